@@ -1,0 +1,1 @@
+"""The block set: seven block types, their colours, names, geometry and symmetries."""

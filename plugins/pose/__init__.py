@@ -1,0 +1,1 @@
+"""First-party pose plugins."""
