@@ -1,0 +1,1 @@
+"""CLEVR-Ref+-style assembly instructions: templates, referring expressions, action phrasings."""

@@ -1,0 +1,1 @@
+"""The `pybullet` driver plugin: the simulated assembly cell."""
