@@ -1,0 +1,57 @@
+"""The simulator oracle: privileged ground truth, kept apart from the driver contract.
+
+Only simulated drivers' plugins provide one (hook ``cell_make_oracle``). Evaluators use it to
+score episodes; oracle plugins (``oracle-grounding``, ``oracle-pose``) use it to return ground
+truth, as the upper bound when evaluating other stages.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+from cell.core.data import GroundingResult, PoseResult, Verification
+
+
+@dataclass(frozen=True)
+class Task:
+    """What an episode asks for: the ``instruction`` text, the scene ids of the ``target`` and
+    ``base`` blocks, the ``action``, and the character spans of both phrases."""
+
+    instruction: str
+    target_id: int
+    base_id: int
+    action: str
+    target_span: tuple[int, int] | None = None
+    base_span: tuple[int, int] | None = None
+    template_id: str | None = None
+
+
+class SimOracle(ABC):
+    """Ground truth of a simulated cell."""
+
+    @abstractmethod
+    def reset(self, seed: int) -> Task:
+        """Build the scene for ``seed`` and return its task (same seed → same scene)."""
+
+    @property
+    @abstractmethod
+    def task(self) -> Task:
+        """The current task."""
+
+    @abstractmethod
+    def true_grounding(self, observation_size: tuple[int, int]) -> GroundingResult:
+        """Ground-truth boxes of target and base in the current camera image."""
+
+    @abstractmethod
+    def true_poses(self) -> PoseResult:
+        """Ground-truth poses of target, base and assembly in the current camera frame."""
+
+    @abstractmethod
+    def verify(self) -> Verification:
+        """Measure the episode after release and settling."""
+
+    def identify(self, grounding: GroundingResult) -> dict[str, int | None]:
+        """Scene ids of the blocks the grounding's boxes cover best (``target_id``,
+        ``base_id``; None when no block matches). Default: unknown."""
+        return {"target_id": None, "base_id": None}
