@@ -59,7 +59,7 @@ class EpisodeResult:
     def __post_init__(self) -> None:
         if self.success and self.failure_stage is not None:
             raise ValidationError("a successful episode has no failure_stage", field="failure_stage")
-        if self.failure_stage is not None and self.failure_stage not in STEPS:
+        if self.failure_stage is not None and self.failure_stage not in STEPS + STAGES:
             raise ValidationError(f"unknown failure_stage {self.failure_stage!r}", field="failure_stage")
 
     def to_json(self) -> dict[str, Any]:

@@ -1,0 +1,10 @@
+"""Registry of the core's own verbs beyond ``plugins`` and ``run``; each module adds itself
+here so main.py stays small."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    """Add the built-in verbs (scene, eval, train, datagen …) as they exist."""

@@ -1,0 +1,19 @@
+"""Options shared by the verbs that load plugins."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def plugin_options() -> argparse.ArgumentParser:
+    """A parent parser with --plugins, --stage, --set and --config."""
+    p = argparse.ArgumentParser(add_help=False)
+    g = p.add_argument_group("plugins and configuration")
+    g.add_argument("--plugins", metavar="LIST",
+                   help="comma-separated plugin names to load (default: $CELL_PLUGINS, then the config file)")
+    g.add_argument("--stage", action="append", default=[], metavar="STAGE=PLUGIN",
+                   help="choose the plugin for a stage when several could provide it (repeatable)")
+    g.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", dest="sets",
+                   help="override a config value (repeatable); VALUE is read as TOML, else as text")
+    g.add_argument("--config", metavar="FILE", help="config file (default: ./cell.toml or [tool.cell] in ./pyproject.toml)")
+    return p

@@ -1,0 +1,92 @@
+"""Entry point of the ``cell`` command."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from typing import Sequence
+
+from cell import __version__
+from cell.core.cli import plugins_cmd, run_cmd
+from cell.core.cli.output import err
+from cell.core.discovery import CellPlugins, parse_plugin_list
+from cell.core.errors import (
+    CellError,
+    ConfigError,
+    PluginError,
+    UsageError,
+)
+from cell.core.logs import configure_logging
+
+
+def _prescan_plugins(argv: Sequence[str]) -> list[str]:
+    for i, a in enumerate(argv):
+        if a == "--plugins" and i + 1 < len(argv):
+            return parse_plugin_list(argv[i + 1])
+        if a.startswith("--plugins="):
+            return parse_plugin_list(a.split("=", 1)[1])
+    return parse_plugin_list(os.environ.get("CELL_PLUGINS"))
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.print_usage(sys.stderr)
+        err(message)
+        raise SystemExit(2)
+
+
+def build_parser(extra_plugins: CellPlugins | None = None) -> argparse.ArgumentParser:
+    """The full parser, with the subcommands of ``extra_plugins`` added."""
+    parser = _Parser(prog="cell", description="cell: language-instructed robotic assembly with swappable "
+                                              "grounding, pose, grasp, motion and driver plugins.")
+    parser.add_argument("--version", action="version", version=f"cell {__version__}")
+    parser.add_argument("--plugins", dest="global_plugins", metavar="LIST",
+                        help="plugins to load for this invocation (their commands are added); as for `cell run`")
+    parser.add_argument("--log-json", action="store_true", help="log JSON lines to standard error")
+    parser.add_argument("--log-level", default="warning", choices=["debug", "info", "warning", "error"],
+                        help="log level (default: warning)")
+    parser.add_argument("-v", "--verbose", action="store_const", const="info", dest="log_level_v",
+                        help="log at info level")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    plugins_cmd.add_parser(sub)
+    run_cmd.add_parser(sub)
+    from cell.core.cli import builtin_commands
+    builtin_commands.add_parsers(sub)
+    if extra_plugins is not None:
+        extra_plugins.safe_call("cell_add_commands", subparsers=sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; returns the exit status (0 ok, 1 failed check or episode, 2 usage)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    configure_logging(json_lines="--log-json" in argv)
+    extra = None
+    names = _prescan_plugins(argv)
+    if names:
+        extra = CellPlugins()
+        try:
+            extra.load(names)
+        except CellError as exc:
+            configure_logging()
+            err(str(exc))
+            return 2
+    parser = build_parser(extra)
+    args = parser.parse_args(argv)
+    configure_logging(json_lines=args.log_json, level=args.log_level_v or args.log_level)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args))
+    except (UsageError, ConfigError, PluginError) as exc:
+        err(str(exc))
+        return 2
+    except CellError as exc:
+        err(f"{type(exc).__name__}: {exc}")
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

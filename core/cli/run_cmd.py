@@ -1,0 +1,68 @@
+"""``cell run``: one assembly episode."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from cell.core.cli.common import plugin_options
+from cell.core.cli.output import emit_json, say, write_result_dir
+from cell.core.data import EpisodeResult, StageRecord
+from cell.core.errors import PluginError
+from cell.core.orchestrator import Orchestrator
+from cell.core.session import open_session
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """Add ``run``."""
+    p = sub.add_parser("run", parents=[plugin_options()], help="run one assembly episode",
+                       description="Run one episode: capture, ground, estimate poses, plan grasp and motion, "
+                                   "execute, verify. Exit 0 on success, 1 on a failed episode, 2 on usage errors.")
+    p.add_argument("--instruction", metavar="TEXT", help="the assembly instruction (simulation: default from the scene)")
+    p.add_argument("--seed", type=int, default=0, help="episode seed (simulation: selects the scene)")
+    p.add_argument("--out", metavar="DIR", type=Path, help="write result.json and the resolved config.json here")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    p.set_defaults(func=cmd_run)
+
+
+def summary_lines(res: EpisodeResult) -> list[str]:
+    """Human-readable summary of an episode."""
+    lines = [f"instruction: {res.instruction}",
+             "plugins:     " + ", ".join(f"{k}={v}" for k, v in res.plugins.items())]
+    for rec in res.stages:
+        lines.append(f"  {rec.step:<10} {rec.plugin or '-':<20} {rec.seconds * 1000:9.1f} ms  {'ok' if rec.ok else 'FAILED'}")
+    if res.success:
+        extra = f" (assembly error {res.assembly_error_mm:.2f} mm)" if res.assembly_error_mm is not None else ""
+        lines.append("result: SUCCESS" + extra)
+    else:
+        lines.append(f"result: FAILED at {res.failure_stage}: {res.error}")
+    return lines
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """Run one episode and report it."""
+    session = open_session(plugins=args.plugins or getattr(args, "global_plugins", None), stages=args.stage, sets=args.sets, config_path=args.config)
+    try:
+        pipeline = session.pipeline()
+    except PluginError as exc:
+        stage = exc.stage or "driver"
+        names = {s: e.plugin for s, e in session.entries.items()}
+        res = EpisodeResult(success=False, instruction=args.instruction or "", plugins=names,
+                            stages=(StageRecord(stage, exc.plugin, 0.0, False),), failure_stage=stage,
+                            error=str(exc), error_type=type(exc).__name__, seed=args.seed)
+    else:
+        orch = Orchestrator(pipeline)
+        try:
+            orch.setup(seed=args.seed)
+            res = orch.run_episode(seed=args.seed, instruction=args.instruction,
+                                   out_dir=str(args.out) if args.out else None)
+        finally:
+            orch.close()
+    if args.out:
+        write_result_dir(args.out, res.to_json(), session.resolved())
+    if args.json:
+        emit_json(res.to_json())
+    else:
+        for line in summary_lines(res):
+            say(line)
+    return 0 if res.success else 1

@@ -1,0 +1,31 @@
+"""structlog set-up: a console renderer on a terminal, JSON lines with ``--log-json``.
+
+Logs go to standard error so that ``--json`` output on standard output stays parseable.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+
+import structlog
+
+
+def configure_logging(*, json_lines: bool = False, level: str = "warning") -> None:
+    """Configure structlog for the CLI. ``level``: debug, info, warning or error."""
+    lvl = getattr(logging, level.upper(), logging.WARNING)
+    processors: list = [
+        structlog.contextvars.merge_contextvars,
+        structlog.processors.add_log_level,
+        structlog.processors.TimeStamper(fmt="iso", utc=True),
+    ]
+    if json_lines:
+        processors += [structlog.processors.dict_tracebacks, structlog.processors.JSONRenderer()]
+    else:
+        processors += [structlog.dev.ConsoleRenderer(colors=sys.stderr.isatty())]
+    structlog.configure(
+        processors=processors,
+        wrapper_class=structlog.make_filtering_bound_logger(lvl),
+        logger_factory=structlog.PrintLoggerFactory(file=sys.stderr),
+        cache_logger_on_first_use=False,
+    )

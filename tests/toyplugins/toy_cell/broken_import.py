@@ -1,0 +1,3 @@
+"""A plugin whose import fails."""
+
+import cell_this_module_does_not_exist  # noqa: F401
