@@ -94,7 +94,7 @@ def pybullet_data_dir() -> Path:
 
 
 def _fmt(values: np.ndarray | tuple[float, ...] | list[float]) -> str:
-    return " ".join(f"{float(v):.9g}" for v in values)
+    return " ".join(f"{float(v):.15g}" for v in values)
 
 
 def _rpy(R: np.ndarray) -> np.ndarray:

@@ -156,7 +156,7 @@ class SafetyGuard:
             j = int(np.argmin(np.isfinite(q)))
             self._raise("nan", j, float(q[j]), None, None, "command is not finite for")
         if np.any(q < self.lower) or np.any(q > self.upper):
-            self._check_positions(q[None, :], dt)
+            self._check_positions(q[None, :], None)
         step = np.abs(q - np.asarray(q_prev_cmd, dtype=np.float64))
         lim = self.v_max * dt
         if not np.all(step <= lim):  # also catches a NaN previous command
@@ -173,7 +173,7 @@ class SafetyGuard:
             when = float(t[k]) if t is not None else k * dt
             self._raise("nan", int(j), float(arr[k, j]), None, when, "non-finite value for")
 
-    def _check_positions(self, stream: np.ndarray, dt: float) -> None:
+    def _check_positions(self, stream: np.ndarray, dt: float | None) -> None:
         over = stream > self.upper
         under = stream < self.lower
         bad = over | under
@@ -182,7 +182,7 @@ class SafetyGuard:
             excess = np.maximum(stream[k] - self.upper, self.lower - stream[k])
             j = int(np.argmax(excess))
             limit = float(self.upper[j] if over[k, j] else self.lower[j])
-            self._raise("position", j, float(stream[k, j]), limit, k * dt,
+            self._raise("position", j, float(stream[k, j]), limit, None if dt is None else k * dt,
                         f"position outside the limits (margin {self.position_margin} rad) for")
 
     def _check_rate(self, x: np.ndarray, lim: np.ndarray, quantity: str, t0: float, dt: float) -> None:
