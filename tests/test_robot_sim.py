@@ -53,8 +53,8 @@ def test_tracks_a_guarded_smooth_move(sim: RobotSim) -> None:
         sim.step_position_targets(q_cmd, n_substeps=5)
         worst = max(worst, float(np.abs(sim.joint_state().q - q_cmd).max()))
     end_error = float(np.abs(sim.joint_state().q - q1).max())
-    assert worst < 2e-3, worst
-    assert end_error < 1e-3, end_error
+    assert worst < 1e-4, worst      # measured ≈ 3e-6 rad
+    assert end_error < 1e-4, end_error
     assert sim.sim_time == pytest.approx(stream.shape[0] * DT)
 
 
@@ -101,6 +101,9 @@ def test_gripper_on_nothing_reports_no_object(sim: RobotSim) -> None:
 
 def test_collision_queries(sim: RobotSim) -> None:
     assert not sim.self_collision()
+    sim.reset_joints(np.zeros(7))
+    assert not sim.self_collision()
+    sim.reset_joints(desc.HOME_Q)
     x, y, z = sim.tcp_pose()[:3, 3]
     far = box(sim.client, [0.05] * 3, [x + 0.5, y, z])
     assert not sim.in_collision()

@@ -231,16 +231,20 @@ class RobotSim:
         self.sim_time += int(n) * self.physics.time_step
 
     def step_position_targets(self, q_cmd: np.ndarray, n_substeps: int = 5, qd_cmd: np.ndarray | None = None) -> None:
-        """One controller cycle: move the arm's position target from the previous command to
-        ``q_cmd`` (rad) over ``n_substeps`` physics steps (linear interpolation, like a real
-        controller's interpolator), with velocity feed-forward ``qd_cmd`` (rad/s; the command
-        difference over the cycle when None). The caller runs the safety guard first."""
+        """One controller cycle: move the arm from the previous command to ``q_cmd`` (rad) over
+        ``n_substeps`` physics steps (linear interpolation, like a real controller's
+        interpolator), with velocity feed-forward ``qd_cmd`` (rad/s; the command difference
+        over the cycle when None). At the end of the cycle the arm is at ``q_cmd`` within a few
+        µrad on smooth streams. The caller runs the safety guard first."""
         q_cmd = np.asarray(q_cmd, dtype=np.float64).reshape(7)
         n = max(int(n_substeps), 1)
         period = n * self.physics.time_step
         q_prev = self._q_cmd
         qd = (q_cmd - q_prev) / period if qd_cmd is None else np.asarray(qd_cmd, dtype=np.float64).reshape(7)
-        for k in range(1, n + 1):
+        # With velocity feed-forward PyBullet's motor lands on a position target one physics
+        # step early (measured: a constant lag-free offset of qd·dt), so each sub-step gets the
+        # interpolated command at its start time; the arm then sits on q_cmd at the cycle's end.
+        for k in range(n):
             self._set_arm_targets(q_prev + (k / n) * (q_cmd - q_prev), qd)
             p.stepSimulation(physicsClientId=self.client)
         self.sim_time += n * self.physics.time_step
