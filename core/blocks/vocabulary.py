@@ -13,7 +13,7 @@ BLOCK_TYPES: tuple[str, ...] = (
     "cube",        # 01  40 mm cube
     "bar",         # 02  80 × 40 × 20 mm cuboid
     "cylinder",    # 03  ø40 × 40 mm
-    "hole_block",  # 04  60 × 60 × 40 mm block with a round vertical through-hole
+    "hole_block",  # 04  60 × 60 × 40 mm block with a round blind hole (10 mm floor)
     "peg",         # 05  ø20 × 50 mm peg that fits the hole with ≤ 2 mm clearance
     "slot_block",  # 06  block with a rectangular slot (U channel) open at the top
     "tongue",      # 07  plate that slides into the slot

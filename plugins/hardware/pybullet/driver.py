@@ -1,0 +1,158 @@
+"""The ``pybullet`` driver: the simulated cell behind the same contract as a real iiwa cell.
+
+It streams joint position commands at the controller period through the shared
+:class:`cell.core.safety.SafetyGuard`, drives a 2F-140-like gripper with object detection, and
+captures RGB + metric depth from the eye-in-hand camera posed by forward kinematics and the
+hand-eye transform. Ground truth is not part of this class: see :mod:`.oracle`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import structlog
+
+from cell.core.data import Camera, CameraIntrinsics, GripperCommand, JointLimits, JointState, JointTrajectory, \
+    Observation
+from cell.core.errors import ConfigError, DriverFault
+from cell.core.robot.limits import iiwa14_limits
+from cell.core.safety.guard import SafetyGuard
+from cell.core.stages import Driver, StageContext
+from cell.plugins.hardware.pybullet.scene import SceneConfig
+
+log = structlog.get_logger(__name__)
+
+
+@dataclass(frozen=True)
+class PyBulletConfig:
+    """Options of the ``pybullet`` driver (section ``[pybullet]``).
+
+    ``gui``: open a window (needs a display). ``control_period``: command period (s);
+    ``physics_dt``: simulation step (s). ``fx``, ``fy``, ``cx``, ``cy``, ``width``, ``height``:
+    colour camera intrinsics (pixels). ``hand_eye``: T_flange_cam as 16 row-major numbers
+    (metres), default: the URDF's mount. ``position_margin`` (rad), ``velocity_scale`` and
+    ``acceleration_scale`` (fractions): safety guard settings. ``success_threshold_mm``: the
+    assembly success criterion; ``settle_time``: s of simulation after release before it is
+    measured. ``min_blocks``, ``max_blocks``, ``max_gradient_deg``: scene ranges; ``split``:
+    instruction split (``train`` or ``held_out``).
+    """
+
+    gui: bool = False
+    control_period: float = 0.005
+    physics_dt: float = 0.001
+    fx: float = 610.0
+    fy: float = 610.0
+    cx: float = 320.0
+    cy: float = 240.0
+    width: int = 640
+    height: int = 480
+    hand_eye: tuple[float, ...] | None = None
+    position_margin: float = 0.035
+    velocity_scale: float = 1.0
+    acceleration_scale: float = 1.0
+    success_threshold_mm: float = 5.0
+    settle_time: float = 1.0
+    min_blocks: int = 2
+    max_blocks: int = 8
+    max_gradient_deg: float = 15.0
+    split: str = "train"
+
+    def intrinsics(self) -> CameraIntrinsics:
+        """The configured camera intrinsics."""
+        return CameraIntrinsics(self.fx, self.fy, self.cx, self.cy, self.width, self.height)
+
+    def T_flange_cam(self) -> np.ndarray | None:
+        """The configured hand-eye transform, or None for the default mount."""
+        if self.hand_eye is None:
+            return None
+        if len(self.hand_eye) != 16:
+            raise ConfigError(f"[pybullet] hand_eye needs 16 numbers (row-major 4×4), got {len(self.hand_eye)}")
+        return np.array(self.hand_eye, dtype=np.float64).reshape(4, 4)
+
+    def scene_config(self) -> SceneConfig:
+        """Scene sampling ranges from this config."""
+        return SceneConfig(min_blocks=self.min_blocks, max_blocks=self.max_blocks,
+                           gradient_deg=(0.0, self.max_gradient_deg))
+
+
+class PyBulletDriver(Driver):
+    """Simulated KUKA LBR iiwa 14 R820 + Robotiq 2F-140 + eye-in-hand D435i."""
+
+    config_cls = PyBulletConfig
+    simulated = True
+
+    def __init__(self, config: PyBulletConfig | None = None) -> None:
+        super().__init__(config)
+        self.world = None
+        self._limits = iiwa14_limits()
+        self.guard = SafetyGuard(self._limits, position_margin=self.config.position_margin,
+                                 velocity_scale=self.config.velocity_scale,
+                                 acceleration_scale=self.config.acceleration_scale)
+        self._stopped = False
+        self.holding = False
+
+    def _setup(self, context: StageContext) -> None:
+        from cell.plugins.hardware.pybullet.world import PyBulletWorld
+        if self.config.control_period < self.config.physics_dt:
+            raise ConfigError("[pybullet] control_period must be ≥ physics_dt")
+        self.world = PyBulletWorld(gui=self.config.gui, intrinsics=self.config.intrinsics(),
+                                   T_flange_cam=self.config.T_flange_cam(), scene_config=self.config.scene_config(),
+                                   physics_dt=self.config.physics_dt)
+
+    def _close(self) -> None:
+        if self.world is not None:
+            self.world.close()
+            self.world = None
+
+    @property
+    def joint_limits(self) -> JointLimits:
+        """The project's iiwa 14 R820 limit table (not the URDF's placeholders)."""
+        return self._limits
+
+    def capture(self) -> Observation:
+        """Render RGB and metric depth from the camera at its FK pose."""
+        self.require_ready()
+        rgbd = self.world.render()
+        cam = Camera(self.config.intrinsics(), self.world.last_render_pose)
+        return Observation(rgb=rgbd.rgb, camera=cam, timestamp=self.world.robot.sim_time, depth=rgbd.depth)
+
+    def joint_state(self) -> JointState:
+        """Measured arm joints (rad, rad/s)."""
+        self.require_ready()
+        return self.world.robot.joint_state()
+
+    def execute(self, trajectory: JointTrajectory) -> None:
+        """Stream ``trajectory`` at ``control_period``; refused before any motion when the
+        guard finds a violation (:class:`SafetyViolation` names joint, quantity and value)."""
+        self.require_ready()
+        robot = self.world.robot
+        q_meas = robot.joint_state().q
+        period = self.config.control_period
+        stream = self.guard.check_trajectory(trajectory, dt=period, q_start=q_meas)
+        n_sub = max(int(round(period / self.config.physics_dt)), 1)
+        self._stopped = False
+        prev = robot.commanded_q().copy()
+        for row in stream:
+            if self._stopped:
+                break
+            self.guard.check_command(row, prev, period)
+            robot.step_position_targets(row, n_substeps=n_sub)
+            prev = row
+        robot.hold()
+        robot.step(n_sub * 4)
+
+    def gripper(self, command: GripperCommand) -> bool:
+        """Move the fingers; True when they stopped on an object."""
+        self.require_ready()
+        res = self.world.robot.move_gripper(command.width, command.speed, command.force)
+        self.holding = bool(res.object_detected)
+        if command.width < self.world.robot.gripper_width() - 0.02 and res.status == "timeout":
+            raise DriverFault(f"gripper did not reach {command.width * 1000:.0f} mm (status {res.status})")
+        return self.holding
+
+    def stop(self) -> None:
+        """Stop streaming and hold the last command."""
+        self._stopped = True
+        if self.world is not None:
+            self.world.robot.hold()

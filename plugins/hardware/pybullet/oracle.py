@@ -1,0 +1,122 @@
+"""The simulator oracle of the ``pybullet`` driver: privileged ground truth of the current
+scene, used by evaluators and by the ``oracle-grounding`` / ``oracle-pose`` plugins."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cell.core.data import GroundedPhrase, GroundingResult, PoseResult, Verification
+from cell.core.errors import VerificationError
+from cell.core.geometry import invert, rotation_distance
+from cell.core.oracle import SimOracle, Task
+from cell.plugins.hardware.pybullet.driver import PyBulletDriver
+
+
+def _box_of(mask: np.ndarray) -> np.ndarray | None:
+    ys, xs = np.nonzero(mask)
+    if xs.size == 0:
+        return None
+    return np.array([xs.min(), ys.min(), xs.max() + 1, ys.max() + 1], dtype=np.float64)
+
+
+def _iou(a: np.ndarray, b: np.ndarray) -> float:
+    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = ix * iy
+    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
+    return inter / union if union > 0 else 0.0
+
+
+def symmetric_rotation_error(R_est: np.ndarray, R_true: np.ndarray, symmetries: list[np.ndarray]) -> float:
+    """Smallest angle (rad) between ``R_est`` and ``R_true · S`` over the block's symmetries."""
+    return min(rotation_distance(R_est, R_true @ S[:3, :3]) for S in symmetries)
+
+
+class PyBulletOracle(SimOracle):
+    """Ground truth of a :class:`PyBulletDriver`'s world."""
+
+    def __init__(self, driver: PyBulletDriver, *, target_type: str | None = None) -> None:
+        self.driver = driver
+        self.target_type = target_type
+
+    @property
+    def world(self):  # type: ignore[no-untyped-def]
+        if self.driver.world is None:
+            raise VerificationError("the pybullet driver is not set up")
+        return self.driver.world
+
+    def reset(self, seed: int) -> Task:
+        """Build scene ``seed`` (the arm goes to the scene's look pose) and return its task."""
+        st = self.world.reset(seed, target_type=self.target_type, split=self.driver.config.split)
+        self.driver.holding = False
+        return st.task
+
+    @property
+    def task(self) -> Task:
+        if self.world.sim_task is None:
+            raise VerificationError("no scene has been built yet")
+        return self.world.sim_task.task
+
+    def _visible_boxes(self) -> dict[int, np.ndarray]:
+        w = self.world
+        if w.last_render is None:
+            w.render()
+        seg = w.last_render.segmentation
+        out = {}
+        for bid, body in w.scene.bodies.items():
+            box = _box_of(seg == body)
+            if box is not None:
+                out[bid] = box
+        return out
+
+    def true_grounding(self, observation_size: tuple[int, int]) -> GroundingResult:
+        """Visible-pixel boxes of target and base in the last capture, with the task's spans."""
+        t = self.task
+        boxes = self._visible_boxes()
+        if t.target_id not in boxes or t.base_id not in boxes:
+            from cell.core.errors import NothingGrounded
+            raise NothingGrounded("target or base is not visible in the last capture")
+        text = t.instruction
+
+        def phrase(bid: int, span: tuple[int, int] | None) -> GroundedPhrase:
+            return GroundedPhrase(boxes[bid], 1.0, text[span[0]:span[1]] if span else "", span)
+
+        return GroundingResult(phrase(t.target_id, t.target_span), phrase(t.base_id, t.base_span),
+                               observation_size, text, t.action)
+
+    def true_poses(self) -> PoseResult:
+        """Target, base and assembly poses in the frame of the last capture's camera."""
+        w = self.world
+        T_cam_world = invert(w.last_render_pose if w.last_render_pose is not None else w.robot.camera_pose())
+        t = self.task
+        return PoseResult(T_cam_world @ w.scene.T_world_block(w.client, t.target_id),
+                          T_cam_world @ w.scene.T_world_block(w.client, t.base_id),
+                          T_cam_world @ w.T_world_assembly_now())
+
+    def verify(self) -> Verification:
+        """Let the scene settle ``settle_time`` s, then measure the target against its
+        assembly pose: position error (mm) and symmetry-aware rotation error (degrees)."""
+        w = self.world
+        cfg = self.driver.config
+        w.robot.hold()
+        w.robot.step(int(round(cfg.settle_time / w.physics.time_step)))
+        t = self.task
+        T_true = w.T_world_assembly_now()
+        T_now = w.scene.T_world_block(w.client, t.target_id)
+        pos_mm = float(np.linalg.norm(T_now[:3, 3] - T_true[:3, 3]) * 1000.0)
+        syms = w.scene.block_specs[t.target_id].symmetry_transforms(n_continuous=72)
+        rot_deg = float(np.degrees(symmetric_rotation_error(T_now[:3, :3], T_true[:3, :3], syms)))
+        ok = pos_mm < cfg.success_threshold_mm
+        reason = None if ok else f"assembly error {pos_mm:.1f} mm ≥ {cfg.success_threshold_mm} mm"
+        return Verification(success=ok, assembly_error_mm=pos_mm, rotation_error_deg=rot_deg,
+                            details={"reason": reason} if reason else {})
+
+    def identify(self, grounding: GroundingResult) -> dict[str, int | None]:
+        """Scene ids of the visible blocks best matching the grounded boxes (IoU ≥ 0.5)."""
+        boxes = self._visible_boxes()
+        out: dict[str, int | None] = {}
+        for role in ("target", "base"):
+            b = getattr(grounding, role).box_xyxy
+            best = max(boxes.items(), key=lambda kv: _iou(b, kv[1]), default=None)
+            out[f"{role}_id"] = best[0] if best is not None and _iou(b, best[1]) >= 0.5 else None
+        return out

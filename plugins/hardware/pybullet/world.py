@@ -1,0 +1,186 @@
+"""The simulated cell: one PyBullet client with the robot, the current scene and its task.
+
+:class:`PyBulletWorld` is shared by the driver (which exposes only what a real cell exposes)
+and the simulator oracle (privileged ground truth). Nothing else should reach into it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+import structlog
+
+from cell.core.assembly.transforms import plan_assembly
+from cell.core.data import CameraIntrinsics
+from cell.core.errors import DriverFault
+from cell.core.geometry import invert, make_transform, rot_axis_angle, rot_z
+from cell.core.language import NoUniqueReferenceError, SceneBlock, generate_instruction
+from cell.core.oracle import Task
+from cell.core.robot import description as desc
+from cell.core.robot.limits import iiwa14_limits
+from cell.plugins.hardware.pybullet.camera import RGBD, render_rgbd
+from cell.plugins.hardware.pybullet.robot_sim import PhysicsSettings, RobotSim, pose_to_pybullet
+from cell.plugins.hardware.pybullet.scene import BuiltScene, SceneConfig, SceneSpec, build_scene, sample_scene, \
+    upright_and_on_plane
+
+log = structlog.get_logger(__name__)
+
+MAX_ATTEMPTS = 25
+MIN_VISIBLE_PX = 250
+
+
+@dataclass(frozen=True)
+class SimTask:
+    """The task of the current scene, with privileged extras: the camera pose the task was
+    phrased from (``T_world_cam``), the assembly pose ``T_world_assembly`` at reset, and the
+    base face used for side actions."""
+
+    task: Task
+    T_world_cam: np.ndarray
+    T_world_assembly: np.ndarray
+    face: str | None
+
+
+def look_at(eye: np.ndarray, target: np.ndarray, down_hint: np.ndarray) -> np.ndarray:
+    """Camera pose (OpenCV axes) at ``eye`` looking at ``target``; image-down (y) is the
+    component of ``down_hint`` orthogonal to the viewing direction."""
+    z = target - eye
+    z = z / np.linalg.norm(z)
+    y = down_hint - (down_hint @ z) * z
+    y = y / np.linalg.norm(y)
+    x = np.cross(y, z)
+    return make_transform(np.column_stack([x, y, z]), eye)
+
+
+class PyBulletWorld:
+    """The physics client, robot, scene and task of a simulated cell."""
+
+    def __init__(self, *, gui: bool = False, intrinsics: CameraIntrinsics, T_flange_cam: np.ndarray | None = None,
+                 scene_config: SceneConfig = SceneConfig(), physics_dt: float = 1.0 / 1000.0) -> None:
+        self.physics = PhysicsSettings(time_step=physics_dt)
+        self.robot = RobotSim(gui=gui, T_flange_cam=T_flange_cam, physics=self.physics)
+        self.client = self.robot.client
+        floor_col = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=self.client)
+        floor_vis = p.createVisualShape(p.GEOM_PLANE, rgbaColor=[0.55, 0.55, 0.55, 1], physicsClientId=self.client)
+        self.floor = p.createMultiBody(0, floor_col, floor_vis, physicsClientId=self.client)
+        self.intrinsics = intrinsics
+        self.scene_config = scene_config
+        self.scene: BuiltScene | None = None
+        self.sim_task: SimTask | None = None
+        self.last_render: RGBD | None = None
+        self.last_render_pose: np.ndarray | None = None
+        self._textures: dict[int, int] = {}
+        self._limits = iiwa14_limits()
+
+    def close(self) -> None:
+        """Disconnect the physics client."""
+        self.robot.close()
+
+    # -- rendering ---------------------------------------------------------------------------
+    def render(self) -> RGBD:
+        """Render from the eye-in-hand camera at the current joint state (FK + hand-eye)."""
+        T = self.robot.camera_pose()
+        self.last_render = render_rgbd(self.client, T, self.intrinsics)
+        self.last_render_pose = T
+        return self.last_render
+
+    # -- scenes ------------------------------------------------------------------------------
+    def _camera_goal(self, spec: SceneSpec, scene: BuiltScene) -> np.ndarray:
+        T_t = scene.T_world_block(self.client, spec.target_id)
+        T_b = scene.T_world_block(self.client, spec.base_id)
+        look = 0.5 * (T_t[:3, 3] + T_b[:3, 3])
+        dist, tilt, az, roll = spec.camera
+        lean = rot_z(np.pi + az) @ np.array([1.0, 0.0, 0.0])  # lean towards the robot (−x), ± azimuth
+        up = np.array([0.0, 0.0, 1.0])
+        u = np.cos(tilt) * up + np.sin(tilt) * lean
+        eye = look + dist * u
+        T = look_at(eye, look, np.array([1.0, 0.0, 0.0]))
+        return T @ make_transform(rot_z(roll))
+
+    def move_camera_to(self, T_world_cam_goal: np.ndarray, *, tol_m: float = 0.01) -> bool:
+        """Put the arm (reset, no motion) where the camera reaches ``T_world_cam_goal``; False
+        when no joint configuration within limits gets within ``tol_m`` / ~3°."""
+        lim = self._limits
+        lo, hi = list(lim.lower + 0.05), list(lim.upper - 0.05)
+        rest = list(desc.HOME_Q)
+        cam_link = self.robot.link_index[desc.CAMERA]
+        pos, quat = pose_to_pybullet(T_world_cam_goal)
+        self.robot.reset_joints(desc.HOME_Q)
+        n_all = len(self.robot.arm_joints) + len(self.robot.finger_joints)
+        for _ in range(4):
+            sol = p.calculateInverseKinematics(
+                self.robot.body, cam_link, pos, quat, lowerLimits=lo + [0.0] * (n_all - 7),
+                upperLimits=hi + [0.07] * (n_all - 7), jointRanges=[h - l for l, h in zip(lo, hi)] + [0.07] * (n_all - 7),
+                restPoses=rest + [0.035] * (n_all - 7), maxNumIterations=200, residualThreshold=1e-6,
+                physicsClientId=self.client)
+            q = np.clip(np.array(sol[:7]), lim.lower + 0.04, lim.upper - 0.04)
+            self.robot.reset_joints(q)
+        T = self.robot.camera_pose()
+        dp = np.linalg.norm(T[:3, 3] - T_world_cam_goal[:3, 3])
+        dr = np.arccos(np.clip((np.trace(T[:3, :3].T @ T_world_cam_goal[:3, :3]) - 1) / 2, -1, 1))
+        return bool(dp < tol_m and dr < np.deg2rad(3.0))
+
+    def _visible(self, rgbd: RGBD, body: int) -> int:
+        return int(np.count_nonzero(rgbd.segmentation == body))
+
+    def reset(self, seed: int, *, target_type: str | None = None, split: str = "train") -> SimTask:
+        """Build the scene of ``seed`` and its task; the arm ends at the look pose.
+
+        Rejects and resamples (deterministically) layouts where a block did not settle upright,
+        the arm cannot reach the look pose, target or base are barely visible, or no unique
+        referring expression exists. Raises :class:`DriverFault` after too many attempts.
+        """
+        if self.scene is not None:
+            self.scene.remove(self.client)
+            self.scene = None
+        for attempt in range(MAX_ATTEMPTS):
+            spec = sample_scene(seed, self.scene_config, target_type=target_type, attempt=attempt)
+            self.robot.reset_joints(desc.HOME_Q, 0.14)
+            scene = build_scene(self.client, spec, self.scene_config, texture_cache=self._textures,
+                                restore_dt=self.physics.time_step)
+            ok = upright_and_on_plane(self.client, scene, plane_size=self.scene_config.plane_size)
+            goal = self._camera_goal(spec, scene) if ok else None
+            if ok and not self.move_camera_to(goal):
+                ok = False
+            rgbd = self.render() if ok else None
+            if ok and min(self._visible(rgbd, scene.bodies[spec.target_id]),
+                          self._visible(rgbd, scene.bodies[spec.base_id])) < MIN_VISIBLE_PX:
+                ok = False
+            if ok:
+                T_world_cam = self.robot.camera_pose()
+                T_cam_world = invert(T_world_cam)
+                blocks = [SceneBlock(b.id, b.type, b.color, (T_cam_world @ scene.T_world_block(self.client, b.id))[:3, 3])
+                          for b in spec.blocks]
+                rng = np.random.default_rng([seed, attempt, 7])
+                try:
+                    ins = generate_instruction(blocks, spec.target_id, spec.base_id, spec.action, rng, split=split)
+                except NoUniqueReferenceError:
+                    ok = False
+            if not ok:
+                scene.remove(self.client)
+                continue
+            self.scene = scene
+            T_world_base = scene.T_world_block(self.client, spec.base_id)
+            plan = plan_assembly(spec.block(spec.base_id).type, spec.block(spec.target_id).type, spec.action,
+                                 T_world_base, T_world_cam[:3, 2], cam_right_ref=T_world_cam[:3, 0],
+                                 up_ref=spec.T_world_plane[:3, 2])
+            task = Task(ins.text, spec.target_id, spec.base_id, spec.action, ins.target_span, ins.base_span,
+                        ins.template_id)
+            self.sim_task = SimTask(task, T_world_cam, plan.T_ref_assembly, plan.face)
+            self.robot.hold()
+            log.debug("scene ready", seed=seed, attempt=attempt, blocks=len(spec.blocks), action=spec.action)
+            return self.sim_task
+        raise DriverFault(f"could not build a valid scene for seed {seed} in {MAX_ATTEMPTS} attempts")
+
+    def T_world_assembly_now(self) -> np.ndarray:
+        """Where the target belongs given the base's *current* pose (the camera view the task
+        was phrased from decides the side for side actions)."""
+        assert self.scene is not None and self.sim_task is not None
+        spec = self.scene.spec
+        T_world_base = self.scene.T_world_block(self.client, spec.base_id)
+        cam = self.sim_task.T_world_cam
+        return plan_assembly(spec.block(spec.base_id).type, spec.block(spec.target_id).type, spec.action,
+                             T_world_base, cam[:3, 2], cam_right_ref=cam[:3, 0],
+                             up_ref=spec.T_world_plane[:3, 2]).T_ref_assembly
