@@ -8,3 +8,6 @@ import argparse
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     """Add the built-in verbs (scene, eval, train, datagen …) as they exist."""
+    from cell.core.cli import scene_cmd
+
+    scene_cmd.add_parser(sub)
