@@ -132,7 +132,7 @@ class PyBulletDriver(Driver):
         stream = self.guard.check_trajectory(trajectory, dt=period, q_start=q_meas)
         n_sub = max(int(round(period / self.config.physics_dt)), 1)
         self._stopped = False
-        prev = robot.commanded_q().copy()
+        prev = np.array(robot.commanded_q)
         for row in stream:
             if self._stopped:
                 break

@@ -63,7 +63,8 @@ class PyBulletWorld:
         self.robot = RobotSim(gui=gui, T_flange_cam=T_flange_cam, physics=self.physics)
         self.client = self.robot.client
         floor_col = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=self.client)
-        floor_vis = p.createVisualShape(p.GEOM_PLANE, rgbaColor=[0.55, 0.55, 0.55, 1], physicsClientId=self.client)
+        floor_vis = p.createVisualShape(p.GEOM_BOX, halfExtents=[3.0, 3.0, 0.001], visualFramePosition=[0, 0, -0.001],
+                                        rgbaColor=[0.55, 0.55, 0.55, 1], physicsClientId=self.client)
         self.floor = p.createMultiBody(0, floor_col, floor_vis, physicsClientId=self.client)
         self.intrinsics = intrinsics
         self.scene_config = scene_config
