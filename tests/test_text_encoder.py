@@ -1,0 +1,37 @@
+"""The shared language model loads offline from its PyPI package and maps spans to tokens."""
+
+import numpy as np
+import pytest
+
+from cell.core.errors import ConfigError, InstructionError
+from cell.core.text import TextEncoder, TextEncoderConfig
+from cell.core.text.encoder import span_token_mask
+
+
+@pytest.fixture(scope="module")
+def enc():
+    return TextEncoder().load()
+
+
+def test_encodes_with_offsets(enc):
+    text = "insert the yellow peg into the blue block with the hole"
+    f = enc.encode([text, "stack the cube on the bar"])
+    assert f.features.shape[0] == 2 and f.features.shape[2] == enc.dim == 384
+    assert f.mask[1].sum() < f.mask[0].sum()
+    m = span_token_mask(f.offsets[0], (7, 21))  # "the yellow peg"
+    toks = [text[s:e] for (s, e), k in zip(f.offsets[0], m) if k]
+    assert toks == ["the", "yellow", "peg"]
+    assert np.isfinite(f.features.numpy()).all()
+
+
+def test_same_text_same_features(enc):
+    a = enc.encode(["put the red cube behind the bar"]).features
+    b = enc.encode(["put the red cube behind the bar"]).features
+    assert (a == b).all()
+
+
+def test_bad_inputs(enc):
+    with pytest.raises(InstructionError):
+        enc.encode(["   "])
+    with pytest.raises(ConfigError, match="config.json"):
+        TextEncoder(TextEncoderConfig(model="/nonexistent/roberta")).load()
