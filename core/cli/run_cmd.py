@@ -22,6 +22,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="episode seed (simulation: selects the scene)")
     p.add_argument("--out", metavar="DIR", type=Path, help="write result.json and the resolved config.json here")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    p.add_argument("--gui", action="store_true", help="open the simulator window (same as --set pybullet.gui=true)")
     p.set_defaults(func=cmd_run)
 
 
@@ -41,7 +42,9 @@ def summary_lines(res: EpisodeResult) -> list[str]:
 
 def cmd_run(args: argparse.Namespace) -> int:
     """Run one episode and report it."""
-    session = open_session(plugins=args.plugins or getattr(args, "global_plugins", None), stages=args.stage, sets=args.sets, config_path=args.config)
+    sets = list(args.sets) + (["pybullet.gui=true"] if args.gui else [])
+    session = open_session(plugins=args.plugins or getattr(args, "global_plugins", None), stages=args.stage,
+                           sets=sets, config_path=args.config)
     try:
         pipeline = session.pipeline()
     except PluginError as exc:

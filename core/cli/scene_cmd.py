@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from cell.core.cli.output import say
+from cell.core.errors import UsageError
 from cell.core.geometry import invert
 
 
@@ -22,6 +24,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     p.add_argument("--target-type", default=None, help="force the type of the block to pick")
     p.add_argument("--split", default="train", choices=["train", "held_out"], help="instruction split")
+    p.add_argument("--gui", action="store_true", help="also open the simulator window (needs a display)")
     p.set_defaults(func=cmd_scene)
 
 
@@ -57,7 +60,9 @@ def cmd_scene(args: argparse.Namespace) -> int:
     from cell.plugins.hardware.pybullet.overlay import draw_scene_overlay
     from cell.plugins.hardware.pybullet.world import PyBulletWorld
 
-    world = PyBulletWorld(intrinsics=D435I_COLOR_640x480)
+    if args.gui and not os.environ.get("DISPLAY"):
+        raise UsageError("--gui needs a display (DISPLAY is not set)")
+    world = PyBulletWorld(intrinsics=D435I_COLOR_640x480, gui=args.gui)
     try:
         world.reset(args.seed, target_type=args.target_type, split=args.split)
         rgbd = world.render()

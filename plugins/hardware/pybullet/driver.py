@@ -8,6 +8,7 @@ hand-eye transform. Ground truth is not part of this class: see :mod:`.oracle`.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -96,6 +97,8 @@ class PyBulletDriver(Driver):
         from cell.plugins.hardware.pybullet.world import PyBulletWorld
         if self.config.control_period < self.config.physics_dt:
             raise ConfigError("[pybullet] control_period must be ≥ physics_dt")
+        if self.config.gui and not os.environ.get("DISPLAY"):
+            raise DriverFault("the pybullet GUI needs a display (DISPLAY is not set); run headless without --gui")
         self.world = PyBulletWorld(gui=self.config.gui, intrinsics=self.config.intrinsics(),
                                    T_flange_cam=self.config.T_flange_cam(), scene_config=self.config.scene_config(),
                                    physics_dt=self.config.physics_dt)
