@@ -16,6 +16,7 @@ import pybullet as p
 from cell.core.assembly.catalog import valid_combinations
 from cell.core.blocks.catalog import BlockSpec, get_block
 from cell.core.blocks.vocabulary import BLOCK_TYPES, COLORS, check_type
+from cell.core.data.actions import ACTIONS
 from cell.core.errors import ValidationError
 from cell.core.geometry import make_transform, rot_axis_angle, rot_z
 from cell.plugins.hardware.pybullet.bodies import create_block_body, get_block_pose
@@ -113,7 +114,11 @@ def sample_scene(seed: int, config: SceneConfig = SceneConfig(), *, target_type:
         combos = [c for c in combos if c[1] == target_type]
         if not combos:
             raise ValidationError(f"no valid assembly has target type {target_type!r}", field="target_type")
-    base_type, tgt_type, action = combos[int(rng.integers(len(combos)))]
+    # actions balanced first (insert and combine have one pair each), then a valid pair
+    actions = sorted({c[2] for c in combos}, key=ACTIONS.index)
+    action = actions[int(rng.integers(len(actions)))]
+    pairs = [c for c in combos if c[2] == action]
+    base_type, tgt_type, _ = pairs[int(rng.integers(len(pairs)))]
     theta = np.deg2rad(rng.uniform(*config.gradient_deg))
     phi = rng.uniform(-np.pi, np.pi)
     centre = np.array([rng.uniform(*config.plane_x), rng.uniform(*config.plane_y), rng.uniform(*config.plane_height)])
