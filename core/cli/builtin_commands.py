@@ -11,3 +11,4 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     from cell.core.cli import scene_cmd
 
     scene_cmd.add_parser(sub)
+    from cell.core.cli import datagen_cmd; datagen_cmd.add_parser(sub)

@@ -68,17 +68,57 @@ def metric_depth(buffer: np.ndarray, near: float, far: float) -> np.ndarray:
     return z.astype(np.float32)
 
 
+@dataclass(frozen=True)
+class Lighting:
+    """Optional light settings of :func:`render_rgbd` (PyBullet's TinyRenderer model).
+
+    ``direction``: world-frame vector towards the light (unnormalised is fine); ``color``: RGB
+    in [0, 1]; ``distance``: light distance (m, matters for shadows only); ``ambient``,
+    ``diffuse``, ``specular``: the Phong coefficients; ``shadow``: cast shadows (≈ +50 % time).
+    A field left None keeps PyBullet's default.
+    """
+
+    direction: tuple[float, float, float] | None = None
+    color: tuple[float, float, float] | None = None
+    distance: float | None = None
+    ambient: float | None = None
+    diffuse: float | None = None
+    specular: float | None = None
+    shadow: bool | None = None
+
+    def kwargs(self) -> dict:
+        """Keyword arguments for ``pybullet.getCameraImage`` (only the fields that are set)."""
+        out: dict = {}
+        if self.direction is not None:
+            out["lightDirection"] = [float(v) for v in self.direction]
+        if self.color is not None:
+            out["lightColor"] = [float(v) for v in self.color]
+        if self.distance is not None:
+            out["lightDistance"] = float(self.distance)
+        if self.ambient is not None:
+            out["lightAmbientCoeff"] = float(self.ambient)
+        if self.diffuse is not None:
+            out["lightDiffuseCoeff"] = float(self.diffuse)
+        if self.specular is not None:
+            out["lightSpecularCoeff"] = float(self.specular)
+        return out
+
+
 def render_rgbd(client: int, T_world_cam: np.ndarray, intrinsics: CameraIntrinsics = D435I_COLOR_640x480, *,
                 near: float = 0.05, far: float = 3.0, renderer: int = p.ER_TINY_RENDERER,
-                shadow: bool = False) -> RGBD:
+                shadow: bool = False, lighting: Lighting | None = None) -> RGBD:
     """Render the world of PyBullet ``client`` seen from ``T_world_cam`` (4×4, m, OpenCV axes)
-    with ``intrinsics``; clip planes ``near`` / ``far`` (m)."""
+    with ``intrinsics``; clip planes ``near`` / ``far`` (m). ``lighting`` (optional) overrides
+    the light; its ``shadow``, when set, overrides ``shadow``. Without it the output is as before."""
     W, H = intrinsics.width, intrinsics.height
     view = view_matrix(T_world_cam)
     proj = projection_matrix(intrinsics, near, far)
+    extra = lighting.kwargs() if lighting is not None else {}
+    if lighting is not None and lighting.shadow is not None:
+        shadow = lighting.shadow
     _, _, rgba, depth_buf, seg = p.getCameraImage(
         W, H, viewMatrix=view.T.reshape(-1).tolist(), projectionMatrix=proj.T.reshape(-1).tolist(),
-        renderer=renderer, shadow=int(shadow), physicsClientId=client)
+        renderer=renderer, shadow=int(shadow), physicsClientId=client, **extra)
     rgb = np.asarray(rgba, dtype=np.uint8).reshape(H, W, 4)[:, :, :3].copy()
     depth = metric_depth(np.asarray(depth_buf, dtype=np.float64).reshape(H, W), near, far)
     segmentation = np.asarray(seg, dtype=np.int32).reshape(H, W)

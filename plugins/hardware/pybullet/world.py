@@ -20,7 +20,7 @@ from cell.core.language import NoUniqueReferenceError, SceneBlock, generate_inst
 from cell.core.oracle import Task
 from cell.core.robot import description as desc
 from cell.core.robot.limits import iiwa14_limits
-from cell.plugins.hardware.pybullet.camera import RGBD, render_rgbd
+from cell.plugins.hardware.pybullet.camera import RGBD, Lighting, render_rgbd
 from cell.plugins.hardware.pybullet.robot_sim import PhysicsSettings, RobotSim, pose_to_pybullet
 from cell.plugins.hardware.pybullet.scene import BuiltScene, SceneConfig, SceneSpec, build_scene, sample_scene, \
     upright_and_on_plane
@@ -74,6 +74,8 @@ class PyBulletWorld:
         self.last_render_pose: np.ndarray | None = None
         self._textures: dict[int, int] = {}
         self._limits = iiwa14_limits()
+        self.lighting: Lighting | None = None
+        """Light used by :meth:`render` (None: PyBullet's default); data generation sets it."""
 
     def close(self) -> None:
         """Disconnect the physics client."""
@@ -83,7 +85,7 @@ class PyBulletWorld:
     def render(self) -> RGBD:
         """Render from the eye-in-hand camera at the current joint state (FK + hand-eye)."""
         T = self.robot.camera_pose()
-        self.last_render = render_rgbd(self.client, T, self.intrinsics)
+        self.last_render = render_rgbd(self.client, T, self.intrinsics, lighting=self.lighting)
         self.last_render_pose = T
         return self.last_render
 

@@ -1,0 +1,155 @@
+"""Every range of the synthetic-data generator in one frozen dataclass.
+
+Geometry ranges of the scene itself (plane gradient and height, camera distance / tilt /
+azimuth / roll, number of blocks = target + base + distractors, plane colour and texture)
+live in :class:`~cell.plugins.hardware.pybullet.scene.SceneConfig`, embedded here as
+``scene``. The remaining fields are the image-side domain randomisation: light, background,
+partial occluders, colour jitter (moderate: colours are referents), sensor noise and blur.
+No geometric image augmentation is done at all (no flips: "left" / "right" are referents).
+Units: metres, degrees, pixel intensities in [0, 255] unless said otherwise.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+from cell.core.errors import ValidationError
+
+
+def _scene_config_default():  # type: ignore[no-untyped-def]
+    from cell.plugins.hardware.pybullet.scene import SceneConfig
+    # low drops settle in fewer physics steps (≈ 25 % faster generation); blocks still settle by physics
+    return SceneConfig(max_blocks=8, gradient_deg=(0.0, 20.0), plane_height=(0.0, 0.15), drop_height=(0.001, 0.008),
+                       camera_distance=(0.34, 0.50), camera_tilt_deg=(0.0, 30.0),
+                       camera_azimuth_deg=(-45.0, 45.0), camera_roll_deg=(-12.0, 12.0))
+
+
+@dataclass(frozen=True)
+class LightConfig:
+    """Light randomisation (PyBullet TinyRenderer Phong model).
+
+    The light direction is sampled as ``elevation_deg`` above the plane of the world x–y axes
+    and any azimuth; ``color_jitter``: each RGB channel of the light colour in
+    [1 − j, 1]; ``ambient`` / ``diffuse`` / ``specular``: coefficient ranges; ``p_shadow``:
+    probability that shadows are cast (costs ≈ 50 % more render time).
+    """
+
+    elevation_deg: tuple[float, float] = (35.0, 90.0)
+    color_jitter: float = 0.15
+    ambient: tuple[float, float] = (0.45, 0.75)
+    diffuse: tuple[float, float] = (0.25, 0.6)
+    specular: tuple[float, float] = (0.0, 0.15)
+    p_shadow: float = 0.0
+
+
+@dataclass(frozen=True)
+class BackgroundConfig:
+    """What is seen beyond the support plane: the floor z = 0, composited analytically
+    (ray–plane depth, Lambert shading, one of the procedural textures tinted with a random
+    colour or a flat colour). ``value_range``: grey level of the base colour; ``tint``: each
+    channel multiplied by [1 − x, 1 + x] (kept low so backgrounds do not look like block
+    colours); ``p_texture``: probability of a texture; ``texture_scale_m``: size of one
+    texture tile on the floor (m)."""
+
+    value_range: tuple[float, float] = (30.0, 220.0)
+    tint: float = 0.25
+    p_texture: float = 0.6
+    texture_scale_m: tuple[float, float] = (0.15, 0.6)
+
+
+@dataclass(frozen=True)
+class OcclusionConfig:
+    """Partial occluders: fronto-parallel textured cards floating in front of a block
+    (written into rgb, depth and the visible masks consistently). ``p_occluder``: probability
+    per image; ``size_frac``: card size relative to the occluded block's box; ``min_visib_keep``:
+    a card is rejected if a block would keep less than this fraction of its visible pixels."""
+
+    p_occluder: float = 0.25
+    max_occluders: int = 2
+    size_frac: tuple[float, float] = (0.3, 0.6)
+    min_visib_keep: float = 0.55
+
+
+@dataclass(frozen=True)
+class PhotometricConfig:
+    """Moderate colour jitter, sensor noise and blur applied to the rendered RGB.
+
+    ``brightness`` / ``contrast`` / ``saturation``: multiplicative factors in [1 − x, 1 + x];
+    ``hue_deg``: hue shift in [−x, x] (small: colour names must stay true); ``noise_std``:
+    Gaussian noise σ range (0..255 units); ``p_blur`` and ``blur_sigma``: Gaussian blur
+    probability and σ range (pixels); ``plane_tint``: extra per-image multiplicative tint of
+    the support plane's pixels (each channel in [1 − x, 1 + x])."""
+
+    brightness: float = 0.12
+    contrast: float = 0.12
+    saturation: float = 0.12
+    hue_deg: float = 4.0
+    noise_std: tuple[float, float] = (0.0, 4.0)
+    p_blur: float = 0.3
+    blur_sigma: tuple[float, float] = (0.3, 0.9)
+    plane_tint: float = 0.2
+
+
+@dataclass(frozen=True)
+class DatagenConfig:
+    """Configuration of ``cell datagen``.
+
+    ``width`` / ``height``: image size (px; intrinsics are the D435i colour camera's, scaled);
+    ``shard_size``: images per shard (= one BOP scene folder, written atomically);
+    ``jpg_quality``: RGB JPEG quality (0 → store PNG); ``depth_scale_mm``: depth PNG unit in mm
+    (0.1 → 0.1 mm steps, up to 6.5 m); ``language_split``: the instruction-template split
+    (``train`` or ``held_out``; both dataset splits train / val use ``train`` by default).
+    """
+
+    width: int = 640
+    height: int = 480
+    shard_size: int = 100
+    jpg_quality: int = 92
+    depth_scale_mm: float = 0.1
+    language_split: str = "train"
+    scene: Any = field(default_factory=_scene_config_default)
+    light: LightConfig = LightConfig()
+    background: BackgroundConfig = BackgroundConfig()
+    occlusion: OcclusionConfig = OcclusionConfig()
+    photometric: PhotometricConfig = PhotometricConfig()
+
+    def __post_init__(self) -> None:
+        if self.width < 32 or self.height < 32:
+            raise ValidationError("image must be at least 32×32", field="width")
+        if self.shard_size < 1:
+            raise ValidationError("shard_size must be ≥ 1", field="shard_size", value=self.shard_size)
+        if not 0 <= self.jpg_quality <= 100:
+            raise ValidationError("jpg_quality must be in [0, 100]", field="jpg_quality")
+        if self.depth_scale_mm <= 0:
+            raise ValidationError("depth_scale_mm must be > 0", field="depth_scale_mm")
+        if self.language_split not in ("train", "held_out"):
+            raise ValidationError("language_split must be 'train' or 'held_out'", field="language_split")
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able nested dict (tuples become lists)."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "DatagenConfig":
+        """Inverse of :meth:`to_dict` (unknown keys are an error)."""
+        from cell.plugins.hardware.pybullet.scene import SceneConfig
+
+        def build(klass, values):  # type: ignore[no-untyped-def]
+            names = {f.name: f for f in dataclasses.fields(klass)}
+            unknown = set(values) - set(names)
+            if unknown:
+                raise ValidationError(f"unknown {klass.__name__} keys: {sorted(unknown)}")
+            kw = {}
+            for k, v in values.items():
+                kw[k] = tuple(v) if isinstance(v, list) else v
+            return klass(**kw)
+
+        d = dict(d)
+        sub = {"scene": SceneConfig, "light": LightConfig, "background": BackgroundConfig,
+               "occlusion": OcclusionConfig, "photometric": PhotometricConfig}
+        for k, klass in sub.items():
+            if k in d:
+                d[k] = build(klass, d[k])
+        return build(cls, d)
