@@ -31,6 +31,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                      "specs and each registered stage against its contract. Exit 1 on a problem.")
     pc.add_argument("name", help="plugin name (entry-point name)")
     pc.add_argument("--json", action="store_true", help="print the findings as JSON")
+    pc.add_argument("--conformance", action="store_true",
+                    help="also run the conformance suite of every stage the plugin provides (prints a table)")
     pc.set_defaults(func=cmd_check)
 
 
@@ -127,6 +129,8 @@ def check_plugin(name: str) -> tuple[list[str], list[str]]:
 def cmd_check(args: argparse.Namespace) -> int:
     """Check one plugin; exit 1 with readable reasons on failure."""
     problems, notes = check_plugin(args.name)
+    if args.conformance and not problems:
+        return _conformance(args)
     if args.json:
         emit_json({"plugin": args.name, "ok": not problems, "problems": problems, "notes": notes})
     else:
@@ -140,3 +144,25 @@ def cmd_check(args: argparse.Namespace) -> int:
     return 0 if not problems else 1
 
 
+
+
+def _conformance(args: argparse.Namespace) -> int:
+    from cell.core.testing.runner import run_conformance
+
+    results, code, output = run_conformance(args.name)
+    bad = [r for r in results if r["status"] in ("fail", "xpass-strict")]
+    if args.json:
+        emit_json({"plugin": args.name, "ok": not bad and code in (0,), "checks": results})
+    else:
+        rows = []
+        for r in results:
+            props = ", ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in r["properties"].items())
+            rows.append([r["stage"], r["check"], r["status"].upper(), (r["message"] or props)[:90]])
+        emit_table(rows, ["stage", "check", "status", "detail"])
+        n = {s: sum(r["status"] == s for r in results) for s in ("pass", "fail", "xfail", "xpass-strict", "skip")}
+        say(f"plugin {args.name!r}: {n['pass']} passed, {n['fail'] + n['xpass-strict']} failed, "
+            f"{n['xfail']} expected failures, {n['skip']} skipped")
+    if not results:
+        err(f"conformance run produced no results:\n{output[-2000:]}")
+        return 1
+    return 1 if bad or code not in (0,) else 0

@@ -1,0 +1,82 @@
+"""Running the conformance suites of an installed plugin (``cell plugins check --conformance``).
+
+A plugin may tune its suites with a module-level ``CELL_CONFORMANCE`` mapping: stage →
+{suite attribute: value}, e.g. ``{"grounding": {"min_iou": 0.7, "expected_failures": {...}}}``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import textwrap
+from pathlib import Path
+from typing import Any, Callable
+
+from cell.core.discovery import CellPlugins
+from cell.core.stages import Stage
+
+_TEMPLATE = '''
+import pytest
+from cell.core.testing import SUITES
+from cell.core.testing.runner import overrides_for, stage_factory_for
+
+{classes}
+'''
+
+_CLASS = '''
+class TestConformance_{ident}(SUITES["{stage}"]):
+    locals().update(overrides_for("{plugin}", "{stage}"))
+
+    @pytest.fixture
+    def stage_factory(self):
+        return stage_factory_for("{plugin}", "{stage}")
+'''
+
+
+def _load(plugin: str) -> CellPlugins:
+    cp = CellPlugins()
+    cp.load([plugin])
+    return cp
+
+
+def stage_factory_for(plugin: str, stage: str) -> Callable[[], Stage]:
+    """A zero-argument factory for ``plugin``'s ``stage`` implementation (default config)."""
+    cp = _load(plugin)
+    entries = [e for e in cp.registry if e.stage == stage and e.plugin == plugin]
+    if not entries:
+        raise LookupError(f"plugin {plugin!r} registers no {stage} stage")
+    return entries[0].create
+
+
+def overrides_for(plugin: str, stage: str) -> dict[str, Any]:
+    """The plugin's ``CELL_CONFORMANCE[stage]`` settings (empty when it declares none)."""
+    cp = _load(plugin)
+    decl = getattr(cp.loaded[plugin], "CELL_CONFORMANCE", {}) or {}
+    return dict(decl.get(stage, {}))
+
+
+def run_conformance(plugin: str, *, extra_args: list[str] | None = None) -> tuple[list[dict[str, Any]], int, str]:
+    """Run the suites of every stage ``plugin`` registers in a pytest subprocess.
+
+    Returns (results, pytest exit code, pytest output). Each result has ``stage``, ``check``,
+    ``status`` (pass, fail, xfail, xpass-strict, skip), ``message`` and ``properties``.
+    """
+    cp = _load(plugin)
+    stages = cp.stages_of(plugin)
+    if not stages:
+        return [], 5, f"plugin {plugin!r} registers no stage"
+    ident = "".join(c if c.isalnum() else "_" for c in plugin)
+    classes = "\n".join(_CLASS.format(ident=f"{ident}_{s}", stage=s, plugin=plugin) for s in stages)
+    with tempfile.TemporaryDirectory(prefix="cell-conformance-") as tmp:
+        test = Path(tmp) / f"test_conformance_{ident}.py"
+        test.write_text(textwrap.dedent(_TEMPLATE.format(classes=classes)))
+        report = Path(tmp) / "report.json"
+        env = dict(os.environ, CELL_CONFORMANCE_REPORT=str(report))
+        cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "--rootdir", tmp, "-c", os.devnull,
+               str(test)] + list(extra_args or [])
+        proc = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=tmp)
+        results = json.loads(report.read_text()) if report.exists() else []
+    return results, proc.returncode, proc.stdout + proc.stderr

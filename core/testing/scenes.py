@@ -1,0 +1,90 @@
+"""Rendered scenes with known ground truth for the conformance suites.
+
+:class:`ConformanceScenes` owns a simulated cell (the ``pybullet`` driver and its oracle). Each
+:class:`SceneCase` is one seeded scene: the captured observation, the task and the ground-truth
+grounding and poses. Stages that need the oracle (privileged plugins) get it in their context;
+:meth:`ConformanceScenes.activate` rebuilds a scene so the oracle's live state matches it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from cell.core.data import GroundingResult, Observation, PoseResult
+from cell.core.oracle import SimOracle, Task
+
+
+@dataclass(frozen=True)
+class SceneCase:
+    """One scene: ``seed``, ``observation``, ``task``, true ``grounding`` and ``poses``, and
+    the block types of target and base."""
+
+    seed: int
+    observation: Observation
+    task: Task
+    grounding: GroundingResult
+    poses: PoseResult
+    target_type: str
+    base_type: str
+
+
+class ConformanceScenes:
+    """A simulated cell serving scenes by seed (built lazily, cached)."""
+
+    def __init__(self, seeds: tuple[int, ...] = (101, 102, 103)) -> None:
+        self.seeds = tuple(seeds)
+        self._driver = None
+        self._oracle: SimOracle | None = None
+        self._cases: dict[int, SceneCase] = {}
+        self._active: int | None = None
+
+    def _ensure(self) -> None:
+        if self._driver is None:
+            from cell.plugins.hardware.pybullet.driver import PyBulletConfig, PyBulletDriver
+            from cell.plugins.hardware.pybullet.oracle import PyBulletOracle
+            self._driver = PyBulletDriver(PyBulletConfig())
+            self._driver.setup()
+            self._oracle = PyBulletOracle(self._driver)
+
+    @property
+    def oracle(self) -> SimOracle:
+        """The oracle of the cell (for privileged stages' contexts)."""
+        self._ensure()
+        assert self._oracle is not None
+        return self._oracle
+
+    @property
+    def driver(self):  # type: ignore[no-untyped-def]
+        """The simulated driver serving the scenes."""
+        self._ensure()
+        return self._driver
+
+    def activate(self, seed: int) -> SceneCase:
+        """Build scene ``seed`` (if it is not the live one) and return its case."""
+        self._ensure()
+        if self._active != seed:
+            task = self._oracle.reset(seed)
+            obs = self._driver.capture()
+            if seed not in self._cases:
+                spec = self._driver.world.scene.spec
+                self._cases[seed] = SceneCase(seed, obs, task, self._oracle.true_grounding((obs.width, obs.height)),
+                                              self._oracle.true_poses(), spec.block(task.target_id).type,
+                                              spec.block(task.base_id).type)
+            self._active = seed
+        return self._cases[seed]
+
+    def cases(self):  # type: ignore[no-untyped-def]
+        """Iterate over every scene, activating each just before it is yielded, so the
+        oracle's live state is the yielded scene's while the caller uses it."""
+        for s in self.seeds:
+            yield self.activate(s)
+
+    def first(self) -> SceneCase:
+        """The first scene, activated."""
+        return self.activate(self.seeds[0])
+
+    def close(self) -> None:
+        """Shut the simulated cell down."""
+        if self._driver is not None:
+            self._driver.close()
+            self._driver = None

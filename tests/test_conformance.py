@@ -1,0 +1,115 @@
+"""The conformance suites: first-party plugins pass them, and deliberately defective stages are
+caught by the check meant for their defect."""
+
+import json
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from cell.core.testing import DriverConformance, GroundingConformance, PoseConformance
+from cell.plugins.grounding.oracle import OracleGrounder
+from cell.plugins.hardware.pybullet.driver import PyBulletDriver
+from cell.plugins.pose.oracle import OraclePose
+
+TOY = Path(__file__).parent / "toyplugins"
+
+
+class TestOracleGroundingConformance(GroundingConformance):
+    min_iou = 0.99
+
+    @pytest.fixture
+    def stage_factory(self):
+        return OracleGrounder
+
+
+class TestOraclePoseConformance(PoseConformance):
+    max_add_s = 0.001
+    min_pass_rate = 1.0
+
+    @pytest.fixture
+    def stage_factory(self):
+        return OraclePose
+
+
+class TestPyBulletDriverConformance(DriverConformance):
+    @pytest.fixture
+    def stage_factory(self):
+        return PyBulletDriver
+
+
+def _run_suite(tmp_path, body: str) -> dict[str, str]:
+    test = tmp_path / "test_defective.py"
+    test.write_text(textwrap.dedent(body))
+    report = tmp_path / "report.json"
+    env = {"CELL_CONFORMANCE_REPORT": str(report), "PYTHONPATH": str(TOY)}
+    import os
+    env = {**os.environ, **env}
+    subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "--rootdir", str(tmp_path),
+                    "-c", os.devnull, str(test)], capture_output=True, text=True, env=env, timeout=300)
+    return {r["check"]: r["status"] for r in json.loads(report.read_text())}
+
+
+def test_suites_catch_defective_stages(tmp_path):
+    out = _run_suite(tmp_path, '''
+        import pytest
+        from cell.core.testing import GroundingConformance, PoseConformance, MotionConformance
+        from toy_cell import defective as d
+
+        class TestOutside(GroundingConformance):
+            @pytest.fixture
+            def stage_factory(self):
+                return d.BoxOutsideImage
+
+        class TestBare(GroundingConformance):
+            @pytest.fixture
+            def stage_factory(self):
+                return d.BareExceptionOnEmpty
+
+        class TestNan(PoseConformance):
+            @pytest.fixture
+            def stage_factory(self):
+                return d.NanPose
+
+        class TestSkew(PoseConformance):
+            @pytest.fixture
+            def stage_factory(self):
+                return d.SkewedRotation
+
+        class TestLimits(MotionConformance):
+            @pytest.fixture
+            def grasp_factory(self):
+                return d.TopDownGrasp
+
+            @pytest.fixture
+            def stage_factory(self):
+                return d.PastJointLimits
+
+        class TestExpected(GroundingConformance):
+            expected_failures = {"check_empty_instruction_typed_error": "known: bare IndexError",
+                                 "check_latency": "claimed slow, but it is fast"}
+            @pytest.fixture
+            def stage_factory(self):
+                return d.BareExceptionOnEmpty
+        ''')
+    # keyed by check name; several classes share names, so look per class via the ids in the report
+    report = json.loads((tmp_path / "report.json").read_text())
+    by = {(r["suite"], r["check"]): r["status"] for r in report}
+    assert by[("TestOutside", "check_valid_result_on_scenes")] == "fail"
+    assert by[("TestBare", "check_empty_instruction_typed_error")] == "fail"
+    assert by[("TestBare", "check_valid_result_on_scenes")] == "pass"
+    assert by[("TestNan", "check_valid_result_on_scenes")] == "fail"
+    assert by[("TestSkew", "check_valid_result_on_scenes")] == "fail"
+    assert by[("TestLimits", "check_plans_respect_limits")] == "fail"
+    assert by[("TestExpected", "check_empty_instruction_typed_error")] == "xfail"
+    assert by[("TestExpected", "check_latency")] == "xpass-strict"  # a fixed failure shows up
+    assert out
+
+
+def test_cli_conformance_table():
+    r = subprocess.run([sys.executable, "-m", "cell.core.cli.main", "plugins", "check", "oracle-pose", "--conformance"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "check_accuracy" in r.stdout and "PASS" in r.stdout and "0 failed" in r.stdout
