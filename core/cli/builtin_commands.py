@@ -8,7 +8,8 @@ import argparse
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     """Add the built-in verbs (scene, eval, train, datagen …) as they exist."""
-    from cell.core.cli import scene_cmd
+    from cell.core.cli import eval_cmd
 
-    scene_cmd.add_parser(sub)
+    eval_cmd.add_parser(sub)
     from cell.core.cli import datagen_cmd; datagen_cmd.add_parser(sub)
+    from cell.core.cli import scene_cmd; scene_cmd.add_parser(sub)

@@ -1,0 +1,155 @@
+"""``cell eval episodes``: N seeded episodes balanced over the 7 block types (the paper's
+Table III: 20 per target type → 140), with per-episode JSONL, a summary and a printed table."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+from cell.core.blocks.vocabulary import BLOCK_TYPES
+from cell.core.cli.common import plugin_options
+from cell.core.cli.output import err, say
+from cell.core.config import config_to_jsonable
+from cell.core.data import EpisodeResult
+from cell.core.errors import CellError, UsageError
+from cell.core.orchestrator import Orchestrator
+from cell.core.session import open_session
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """Add ``eval`` with its ``episodes`` verb."""
+    p = sub.add_parser("eval", help="evaluate the cell over many episodes")
+    esub = p.add_subparsers(dest="eval_verb", metavar="VERB")
+    e = esub.add_parser("episodes", parents=[plugin_options()], help="run N seeded episodes balanced over target types",
+                        description="Run N episodes with seeds S, S+1, …; episode i has target type "
+                                    "BLOCK_TYPES[i mod 7]. Writes DIR/episodes.jsonl and DIR/summary.json and "
+                                    "prints a Table-III-like table. Exit 0 when all episodes ran.")
+    e.add_argument("--episodes", type=int, default=140, help="number of episodes (default 140 = 20 per block type)")
+    e.add_argument("--seed", type=int, default=0, help="first seed")
+    e.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    e.add_argument("--no-progress", action="store_true", help="no progress bar")
+    e.set_defaults(func=cmd_eval_episodes)
+    p.set_defaults(func=lambda args: (err("use: cell eval episodes …"), 2)[1])
+
+
+def _task_types(orch: Orchestrator) -> tuple[str | None, str | None]:
+    """(target type, base type) of the current simulated task, if the oracle exposes its scene."""
+    o = orch.p.oracle
+    try:
+        world = o.world  # type: ignore[union-attr]
+        t = o.task  # type: ignore[union-attr]
+        return world.scene.block_specs[t.target_id].type, world.scene.block_specs[t.base_id].type
+    except Exception:  # noqa: BLE001 - a simulator without scene access
+        return None, None
+
+
+def episode_row(res: EpisodeResult, target_type: str | None, base_type: str | None) -> dict[str, Any]:
+    """The JSONL object of one episode."""
+    task = res.extra.get("task", {})
+    grounded = None
+    if "target_id" in res.extra and task:
+        grounded = bool(res.extra.get("target_id") == task.get("target_id") and res.extra.get("base_id") == task.get("base_id"))
+    return {
+        "seed": res.seed, "instruction": res.instruction, "target_type": target_type, "base_type": base_type,
+        "action": task.get("action", res.extra.get("action")), "success": bool(res.success),
+        "assembly_error_mm": res.assembly_error_mm, "failure_stage": res.failure_stage, "error": res.error,
+        "grounded": grounded, "stages": {r.step: round(r.seconds, 6) for r in res.stages},
+    }
+
+
+def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """``episodes``, ``success_rate``, ``grounding_rate``, ``per_block``, ``failures_by_stage``
+    (rates as fractions in 0..1)."""
+    n = len(rows)
+    per: dict[str, dict[str, Any]] = {}
+    fails: dict[str, int] = {}
+    for r in rows:
+        b = per.setdefault(str(r["target_type"]), {"trials": 0, "succ": 0, "grd": 0})
+        b["trials"] += 1
+        b["succ"] += int(r["success"])
+        b["grd"] += int(bool(r["grounded"]))
+        if not r["success"]:
+            fails[str(r["failure_stage"])] = fails.get(str(r["failure_stage"]), 0) + 1
+    per_block = {k: {"trials": v["trials"], "success_rate": v["succ"] / v["trials"], "grounding_rate": v["grd"] / v["trials"]}
+                 for k, v in per.items()}
+    return {"episodes": n, "success_rate": sum(int(r["success"]) for r in rows) / n if n else 0.0,
+            "grounding_rate": sum(int(bool(r["grounded"])) for r in rows) / n if n else 0.0,
+            "per_block": per_block, "failures_by_stage": fails}
+
+
+def table_lines(summary: dict[str, Any]) -> list[str]:
+    """The summary laid out like the paper's Table III (one column per block type)."""
+    types = [t for t in BLOCK_TYPES if t in summary["per_block"]] + \
+            [t for t in summary["per_block"] if t not in BLOCK_TYPES]
+    w = max(10, *(len(t) for t in types)) + 1
+    head = "".ljust(16) + "".join(t.rjust(w) for t in types) + "total".rjust(w)
+    pb = summary["per_block"]
+    trials = "trials".ljust(16) + "".join(str(pb[t]["trials"]).rjust(w) for t in types) + str(summary["episodes"]).rjust(w)
+    grd = "grounding (%)".ljust(16) + "".join(f"{100 * pb[t]['grounding_rate']:.1f}".rjust(w) for t in types) + \
+        f"{100 * summary['grounding_rate']:.1f}".rjust(w)
+    suc = "success (%)".ljust(16) + "".join(f"{100 * pb[t]['success_rate']:.1f}".rjust(w) for t in types) + \
+        f"{100 * summary['success_rate']:.1f}".rjust(w)
+    fails = ", ".join(f"{k}: {v}" for k, v in sorted(summary["failures_by_stage"].items())) or "none"
+    return [head, trials, grd, suc, f"failures by stage: {fails}"]
+
+
+def run_episodes(plugins: str | None, n: int, seed: int, *, stages: list[str] | None = None, sets: list[str] | None = None,
+                 config: str | None = None, progress: bool = True, jsonl: Path | None = None) -> list[dict[str, Any]]:
+    """Run ``n`` balanced episodes (seeds ``seed`` …) and return their rows; each row is also
+    appended to ``jsonl`` as it finishes."""
+    session = open_session(plugins=plugins, stages=stages or [], sets=sets or [], config_path=config)
+    orch = Orchestrator(session.pipeline())
+    rows: list[dict[str, Any]] = []
+    fh = jsonl.open("w") if jsonl else None
+    try:
+        orch.setup(seed=seed)
+        it = range(n)
+        bar = None
+        if progress:
+            from tqdm import tqdm
+            bar = tqdm(total=n, desc="episodes", unit="ep")
+        for i in it:
+            ttype = BLOCK_TYPES[i % len(BLOCK_TYPES)]
+            if orch.p.oracle is not None and hasattr(orch.p.oracle, "target_type"):
+                orch.p.oracle.target_type = ttype  # type: ignore[attr-defined]
+            t0 = time.perf_counter()
+            res = orch.run_episode(seed=seed + i)
+            tt, bt = _task_types(orch)
+            row = episode_row(res, tt or ttype, bt)
+            row["wall_s"] = round(time.perf_counter() - t0, 3)
+            rows.append(row)
+            if fh:
+                fh.write(json.dumps(config_to_jsonable(row)) + "\n")
+                fh.flush()
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(success=f"{sum(r['success'] for r in rows) / len(rows):.3f}")
+        if bar is not None:
+            bar.close()
+    finally:
+        orch.close()
+        if fh:
+            fh.close()
+    return rows
+
+
+def cmd_eval_episodes(args: argparse.Namespace) -> int:
+    """Run the evaluation and write its files."""
+    if args.episodes < 1:
+        raise UsageError("--episodes must be ≥ 1")
+    args.out.mkdir(parents=True, exist_ok=True)
+    try:
+        rows = run_episodes(args.plugins or getattr(args, "global_plugins", None), args.episodes, args.seed,
+                            stages=args.stage, sets=args.sets, config=args.config, progress=not args.no_progress,
+                            jsonl=args.out / "episodes.jsonl")
+    except CellError as exc:
+        err(str(exc))
+        return 2
+    summary = summarize(rows)
+    (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
+    for line in table_lines(summary):
+        say(line)
+    return 0

@@ -1,0 +1,290 @@
+"""Parallel-jaw grasp planning from block geometry.
+
+Candidates (in the target's canonical frame, z up): **top-down** grasps (tool z = −z_block)
+closing along the block's x or y axis (every 30° for round blocks), both wrist signs; and
+**side** grasps (tool z horizontal along ±x / ±y, camera up) for blocks tall enough for the
+gripper body to clear the plane. Each is filtered by the stroke, pad contact (the pads must
+touch a face that spans the block), table clearance (finger tips above the support plane, and
+above the base's top for insert / combine), collisions of the gripper with the support plane
+and the base, and IK feasibility at the grasp **and** at the place pose
+``T_world_assembly · S · T_target_tcp`` for the target's symmetries S. Survivors are ranked by
+distance from the joint limits and manipulability.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import structlog
+
+from cell.core.data import Grasp
+from cell.core.errors import IKInfeasible, NoGraspFound
+from cell.core.geometry import invert, make_transform
+from cell.core.robot import gripper as g
+from cell.plugins.motion.pinocchio.collision import Box, CollisionChecker, block_boxes
+from cell.plugins.motion.pinocchio.config import PinocchioConfig
+from cell.plugins.motion.pinocchio.ik import IKSolver
+from cell.plugins.motion.pinocchio.model import RobotModel
+from cell.plugins.motion.pinocchio.scene import SceneEstimate
+
+log = structlog.get_logger(__name__)
+
+PAD_HALF_LEN = g.PAD_SIZE[2] / 2.0
+PAD_HALF_WIDTH = g.PAD_SIZE[0] / 2.0
+BODY_HALF_X = g.BODY_SIZE[0] / 2.0
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """A grasp in the target's canonical frame: ``T_block_tcp`` (4×4, m), ``extent`` — the
+    block's width between the pads (m), ``kind`` — ``top`` or ``side``."""
+
+    kind: str
+    T_block_tcp: np.ndarray
+    extent: float
+
+
+@dataclass(frozen=True)
+class PlannedGrasp:
+    """A feasible grasp with its IK solutions (rad): at the grasp and at the place pose."""
+
+    grasp: Grasp
+    q_grasp: np.ndarray
+    q_place: np.ndarray
+    kind: str
+    score: float
+
+
+def _frame(x: np.ndarray, y: np.ndarray, z: np.ndarray, p: np.ndarray) -> np.ndarray:
+    return make_transform(np.column_stack([x, y, z]), p)
+
+
+def _contact_ok(scene: SceneEstimate, axis: int, z_lo: float, z_hi: float, min_contact: float) -> bool:
+    """Both pads (closing along block ``axis`` 0/1, pad spanning block z in [z_lo, z_hi] and
+    ±half pad width along the other horizontal axis) touch a primitive reaching the face."""
+    spec = scene.target
+    other = 1 - axis
+    ext = spec.half_extents[axis]
+    for sign in (1.0, -1.0):
+        ok = False
+        for prim in spec.primitives:
+            c = prim.T_block_prim[:3, 3]
+            half = np.asarray(prim.size) / 2.0 if hasattr(prim, "size") else np.array([prim.radius, prim.radius, prim.height / 2])
+            if sign * c[axis] + half[axis] < ext - 1e-3:
+                continue
+            dz = min(z_hi, c[2] + half[2]) - max(z_lo, c[2] - half[2])
+            db = min(PAD_HALF_WIDTH, c[other] + half[other]) - max(-PAD_HALF_WIDTH, c[other] - half[other])
+            if dz >= min_contact and db >= 0.006:
+                ok = True
+                break
+        if not ok:
+            return False
+    return True
+
+
+def sink_depth(scene: SceneEstimate) -> float:
+    """How far (m) the target's bottom ends below the base's top at the assembly pose (> 0 for
+    insert / combine, 0 otherwise)."""
+    if scene.side:
+        return 0.0
+    T_ba = invert(scene.T_world_base) @ scene.T_world_assembly
+    bottom = T_ba[2, 3] - scene.target.half_extents[2]
+    return max(0.0, float(scene.base.half_extents[2] - bottom))
+
+
+def candidates(scene: SceneEstimate, cfg: PinocchioConfig) -> tuple[list[Candidate], list[str]]:
+    """All geometric candidates for the scene's target and the reasons others were dropped."""
+    spec = scene.target
+    h = spec.half_extents
+    H = 2.0 * h[2]
+    round_ = bool(spec.symmetries.continuous)
+    out: list[Candidate] = []
+    why: list[str] = []
+    ez = np.array([0.0, 0.0, 1.0])
+    # top-down: the deepest grasp, and for side actions one whose finger tips clear the base
+    lift = max(PAD_HALF_LEN + cfg.tip_clearance, sink_depth(scene) + PAD_HALF_LEN + cfg.tip_clearance)
+    heights = [-h[2] + lift]
+    if scene.side:
+        base_top = 2.0 * scene.base.half_extents[2]  # above the shared support plane
+        z_hi = -h[2] + base_top + 0.0035 + PAD_HALF_LEN
+        if z_hi > heights[0] + 1e-3 and h[2] - (z_hi - PAD_HALF_LEN) >= 0.0059:
+            heights.append(z_hi)
+    if min(heights[0] + PAD_HALF_LEN, h[2]) - (heights[0] - PAD_HALF_LEN) < cfg.min_contact:
+        why.append(f"top-down: the {spec.type} is too short for the pads above the "
+                   f"{'base top' if sink_depth(scene) > 0 else 'support plane'}")
+        heights = []
+    dirs: list[tuple[np.ndarray, float, int | None]] = []
+    if round_:
+        for k in range(6):
+            a = np.pi * k / 6
+            dirs.append((np.array([np.cos(a), np.sin(a), 0.0]), 2.0 * h[0], None))
+    else:
+        dirs += [(np.array([1.0, 0.0, 0.0]), 2.0 * h[0], 0), (np.array([0.0, 1.0, 0.0]), 2.0 * h[1], 1)]
+    for hi, z_tcp in enumerate(heights):
+        mc = cfg.min_contact if hi == 0 else 0.0059
+        for a, e, axis in dirs:
+            if e + cfg.open_margin > g.STROKE:
+                why.append(f"top-down across {e * 1000:.0f} mm: wider than the {g.STROKE * 1000:.0f} mm stroke")
+                continue
+            if axis is not None and not _contact_ok(scene, axis, z_tcp - PAD_HALF_LEN, z_tcp + PAD_HALF_LEN, mc):
+                why.append(f"top-down across axis {'xy'[axis]}: pads would not touch a full face")
+                continue
+            for s in (1.0, -1.0):
+                y = s * a
+                z = -ez
+                out.append(Candidate("top", _frame(np.cross(y, z), y, z, np.array([0.0, 0.0, z_tcp])), e))
+    # side
+    if cfg.side_grasps:
+        h_tcp = BODY_HALF_X + cfg.tip_clearance
+        z_c = -h[2] + h_tcp
+        if min(z_c + PAD_HALF_WIDTH, h[2]) - (z_c - PAD_HALF_WIDTH) >= cfg.min_contact and H > h_tcp:
+            for u, axis in ((np.array([1.0, 0, 0]), 1), (np.array([-1.0, 0, 0]), 1), (np.array([0, 1.0, 0]), 0),
+                            (np.array([0, -1.0, 0]), 0)):
+                e = 2.0 * h[axis]
+                if e + cfg.open_margin > g.STROKE:
+                    continue
+                x = ez
+                y = np.cross(u, x)
+                out.append(Candidate("side", _frame(x, y, u, np.array([0.0, 0.0, z_c])), e))
+    return out, why
+
+
+STANDOFFS: tuple[float, ...] = (0.0, 0.0015, 0.003)
+"""Release points short of the assembly pose (m, against the approach) tried when the pads
+would touch the base at the exact pose (side actions with pads wider than the block)."""
+
+
+def place_clearance(chk: CollisionChecker, T_wp: np.ndarray, extent: float,
+                    scene: SceneEstimate) -> tuple[str | None, float]:
+    """(collision or None, standoff m): the smallest standoff in :data:`STANDOFFS` at which the
+    gripper closed on the block (``extent`` m) at ``T_wp`` clears the base and the plane."""
+    hit = None
+    for so in STANDOFFS if scene.side else (0.0,):
+        T = T_wp.copy()
+        T[:3, 3] -= scene.approach * so
+        hit = chk.pose_collision(T, extent, obstacles=chk.obstacles, place=True)
+        if hit is None:
+            return None, so
+    return hit, 0.0
+
+
+class GraspEvaluator:
+    """Filters and ranks candidates with IK and collision checks."""
+
+    def __init__(self, robot: RobotModel, ik: IKSolver, cfg: PinocchioConfig) -> None:
+        self.robot = robot
+        self.ik = ik
+        self.cfg = cfg
+
+    def checker(self, scene: SceneEstimate, at_target: bool = False) -> CollisionChecker:
+        """Collision checker with the base as obstacle and the support plane under the base
+        (``at_target``: under the target)."""
+        return CollisionChecker(self.robot, scene.plane_target if at_target else scene.plane, block_boxes(scene.base, scene.T_world_base, "base"),
+                                plane_margin=self.cfg.collision_margin, block_margin=self.cfg.collision_margin)
+
+    def check_assembly_pose(self, scene: SceneEstimate) -> None:
+        """Raise :class:`NoGraspFound` when the assembly pose puts the target inside the base
+        or below the support plane (by more than 1.5 mm)."""
+        tb = block_boxes(scene.target, scene.T_world_assembly, "target at assembly")
+        chk = self.checker(scene)
+        for b in tb:
+            from cell.plugins.motion.pinocchio.collision import box_plane_distance, boxes_overlap
+            if box_plane_distance(b, scene.plane) < -0.0015:
+                raise NoGraspFound(f"the assembly pose is in collision: {b.name} is "
+                                   f"{-box_plane_distance(b, scene.plane) * 1000:.1f} mm below the support plane")
+            for o in chk.obstacles:
+                if boxes_overlap(b, o, -0.0015):
+                    raise NoGraspFound(f"the assembly pose is in collision: {b.name} overlaps {o.name}")
+
+    def place_symmetries(self, scene: SceneEstimate) -> list[np.ndarray]:
+        """Symmetries S of the target (identity first) giving equivalent place poses."""
+        return scene.target.symmetry_transforms(n_continuous=12)
+
+    def plan(self, scene: SceneEstimate) -> list[PlannedGrasp]:
+        """Feasible grasps, best first. Raises :class:`NoGraspFound` / :class:`IKInfeasible`."""
+        cfg = self.cfg
+        self.check_assembly_pose(scene)
+        cands, why = candidates(scene, cfg)
+        if not cands:
+            raise NoGraspFound(f"no grasp candidate for the {scene.target.type}: " + "; ".join(why))
+        chk = self.checker(scene)
+        chk_g = self.checker(scene, at_target=True)
+        T_wt, T_wt_est, T_wa = scene.T_world_target, scene.T_world_target_est, scene.T_world_assembly
+        radial_g = T_wt[:3, 3].copy()
+        radial_g[2] = 0.0
+        radial_g /= max(np.linalg.norm(radial_g), 1e-9)
+        radial_p = T_wa[:3, 3].copy()
+        radial_p[2] = 0.0
+        radial_p /= max(np.linalg.norm(radial_p), 1e-9)
+        pairs = []
+        for ci, c in enumerate(cands):
+            T_wg = T_wt @ c.T_block_tcp
+            T_t_tcp = invert(T_wt_est) @ T_wg
+            for S in self.place_symmetries(scene):
+                T_wp = T_wa @ S @ T_t_tcp
+                if c.kind == "top" and T_wp[:3, 2] @ scene.up > -0.9:
+                    continue
+                if c.kind == "side" and (abs(T_wp[:3, 2] @ scene.up) > 0.2 or T_wp[:3, 0] @ scene.up < 0.8):
+                    continue
+                prior = float(-T_wg[:3, 0] @ radial_g) + float(-T_wp[:3, 0] @ radial_p) - (1.5 if c.kind == "side" else 0.0)
+                pairs.append((prior, ci, S, T_wg, T_wp, T_t_tcp))
+        pairs.sort(key=lambda x: -x[0])
+        q_grasp_cache: dict[int, np.ndarray | str] = {}
+        found: list[PlannedGrasp] = []
+        reasons: dict[str, int] = {}
+        ik_fail_pose: np.ndarray | None = None
+        evaluated = 0
+        for prior, ci, S, T_wg, T_wp, T_t_tcp in pairs:
+            if len(found) >= cfg.max_candidates or evaluated >= 60:
+                break
+            c = cands[ci]
+            if ci not in q_grasp_cache:
+                width = min(c.extent + cfg.open_margin, g.STROKE)
+                hit = chk_g.pose_collision(T_wg, width)
+                if hit:
+                    q_grasp_cache[ci] = f"grasp collision: {hit}"
+                else:
+                    evaluated += 1
+                    q = self.ik.try_solve(T_wg)
+                    if q is None:
+                        ik_fail_pose = T_wg
+                        q_grasp_cache[ci] = "grasp pose unreachable (IK)"
+                    else:
+                        hit = chk_g.arm_collision(q)
+                        q_grasp_cache[ci] = q if not hit else f"arm collision at grasp: {hit}"
+            qg = q_grasp_cache[ci]
+            if isinstance(qg, str):
+                reasons[qg] = reasons.get(qg, 0) + 1
+                continue
+            hit, _ = place_clearance(chk, T_wp, c.extent, scene)
+            if hit:
+                reasons[f"place collision: {hit}"] = reasons.get(f"place collision: {hit}", 0) + 1
+                continue
+            evaluated += 1
+            qp = self.ik.try_solve(T_wp)
+            if qp is None:
+                ik_fail_pose = T_wp
+                reasons["place pose unreachable (IK)"] = reasons.get("place pose unreachable (IK)", 0) + 1
+                continue
+            hit = chk.arm_collision(qp)
+            if hit:
+                reasons[f"arm collision at place: {hit}"] = reasons.get(f"arm collision at place: {hit}", 0) + 1
+                continue
+            lim = min(self.robot.limit_distance(qg), self.robot.limit_distance(qp)) / 0.5
+            man = min(self.robot.manipulability(qg), self.robot.manipulability(qp)) / 0.12
+            score = float(np.clip(0.45 * min(lim, 1.0) + 0.45 * min(man, 1.0) + 0.05 * (prior + 2) / 4
+                                  + (0.05 if c.kind == "top" else 0.0), 0.0, 1.0))
+            grasp = Grasp(T_world_tcp_grasp=T_wg, T_target_tcp=S @ T_t_tcp, T_world_tcp_place=T_wp,
+                          width=min(c.extent + cfg.open_margin, g.STROKE), force=cfg.grip_force, score=score)
+            found.append(PlannedGrasp(grasp, qg, qp, c.kind, score))
+        if not found:
+            summary = "; ".join(f"{k} ×{v}" for k, v in sorted(reasons.items(), key=lambda kv: -kv[1])[:4])
+            if reasons and all("IK" in k for k in reasons) and ik_fail_pose is not None:
+                raise IKInfeasible(f"the {scene.target.type} cannot be grasped and placed: every candidate is "
+                                   f"out of reach ({summary}); e.g. TCP at {np.round(ik_fail_pose[:3, 3], 3).tolist()} m",
+                                   T_world_tcp=ik_fail_pose)
+            raise NoGraspFound(f"no feasible grasp of the {scene.target.type} out of {len(cands)} candidates: {summary}")
+        found.sort(key=lambda pg: -pg.score)
+        log.debug("grasps ranked", n=len(found), best=round(found[0].score, 3), kind=found[0].kind)
+        return found
