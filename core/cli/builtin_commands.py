@@ -13,3 +13,4 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     eval_cmd.add_parser(sub)
     from cell.core.cli import datagen_cmd; datagen_cmd.add_parser(sub)
     from cell.core.cli import scene_cmd; scene_cmd.add_parser(sub)
+    from cell.core.cli import pose_cmds; pose_cmds.add_parsers(sub)

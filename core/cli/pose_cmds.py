@@ -1,0 +1,142 @@
+"""``cell train pose`` and ``cell eval pose``: training and Table-II evaluation of pose models
+(the LanPose plugin's network). The verbs attach to existing ``train`` / ``eval`` parsers when
+other modules created them first."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+from pathlib import Path
+
+from cell.core.cli.common import plugin_options
+from cell.core.cli.output import emit_json, emit_table, err, say
+from cell.core.errors import CellError
+
+
+def _verbs(sub: argparse._SubParsersAction, name: str, help_: str, dest: str) -> argparse._SubParsersAction:
+    """The nested sub-command action of top-level verb ``name``, creating the verb if needed."""
+    parser = sub.choices.get(name)
+    if parser is None:
+        parser = sub.add_parser(name, help=help_)
+        parser.set_defaults(func=lambda args: (err(f"use: cell {name} VERB …"), 2)[1])
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            return action
+    return parser.add_subparsers(dest=dest, metavar="VERB")
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    """Add ``train pose`` and ``eval pose``."""
+    t = _verbs(sub, "train", "train a model", "train_verb").add_parser(
+        "pose", help="train the LanPose pose network (two stages) on a datagen folder",
+        description="Stage 1 trains the direct 6D pose branch, stage 2 the language-integrated assembly branch "
+                    "(direct branch frozen). Writes FILE (safetensors), FILE.md (model card), FILE.csv/.png "
+                    "(training curves) and FILE.ckpt/ (resumable checkpoint).")
+    t.add_argument("--data", type=Path, required=True, metavar="DIR", help="cell datagen dataset folder")
+    t.add_argument("--out", type=Path, required=True, metavar="FILE", help="output weights (.safetensors)")
+    t.add_argument("--stage1-minutes", type=float, default=40.0, help="wall-time budget of stage 1 (default 40)")
+    t.add_argument("--stage2-minutes", type=float, default=20.0, help="wall-time budget of stage 2 (default 20)")
+    t.add_argument("--stage1-steps", type=int, default=0, help="fixed step count of stage 1 (overrides minutes)")
+    t.add_argument("--stage2-steps", type=int, default=0, help="fixed step count of stage 2 (overrides minutes)")
+    t.add_argument("--stages", default="1,2", help="stages to run (default 1,2; '2' with --init trains the language branch only)")
+    t.add_argument("--init", type=Path, default=None, metavar="FILE", help="start from these weights")
+    t.add_argument("--batch", type=int, default=32, help="ROIs per step (default 32)")
+    t.add_argument("--lr", type=float, default=1e-3, help="peak Adam learning rate (default 1e-3)")
+    t.add_argument("--variants", type=int, default=3, help="dynamic zoom-in crops cached per block (default 3)")
+    t.add_argument("--val-every", type=int, default=500, help="steps between validations and checkpoints")
+    t.add_argument("--val-images", type=int, default=200, help="training images held out for validation")
+    t.add_argument("--threads", type=int, default=1, help="torch threads (default 1: the machine is shared)")
+    t.add_argument("--seed", type=int, default=0, help="training seed")
+    t.add_argument("--max-images", type=int, default=0, help="use only the first N images (0 = all)")
+    t.add_argument("--cache", type=Path, default=None, metavar="DIR", help="ROI cache folder (default: beside --out)")
+    t.add_argument("--text-model", default="minilm", help="text encoder: 'minilm' or a local Hugging Face folder")
+    t.add_argument("--fusion", default="cross_attention", choices=["cross_attention", "concat"],
+                   help="ablation: image–text fusion of the language branch")
+    t.add_argument("--assembly-param", default="absolute", choices=["absolute", "relative"],
+                   help="ablation: absolute P_assembly (camera frame) or relative ΔP to the base")
+    t.add_argument("--resume", action="store_true", help="continue from FILE.ckpt/")
+    t.add_argument("--no-progress", action="store_true", help="no progress bar")
+    t.set_defaults(func=cmd_train_pose)
+
+    e = _verbs(sub, "eval", "evaluate", "eval_verb").add_parser(
+        "pose", parents=[plugin_options()], help="Table II: ADD(-S) and n°n cm of object and assembly poses",
+        description="Run the pose plugin on every image of a datagen folder with ground-truth boxes (or a grounding "
+                    "plugin's) and report ADD(-S) at 0.02d/0.05d/0.1d, 2°2cm and 5°5cm (percent) per block type "
+                    "and mean, for the object poses (target and base) and the assembly pose.")
+    e.add_argument("--data", type=Path, required=True, metavar="DIR", help="cell datagen dataset folder")
+    e.add_argument("--json", action="store_true", help="print one JSON object")
+    e.add_argument("--grounding", default=None, metavar="NAME", help="take boxes from this grounding plugin")
+    e.add_argument("--plots", type=Path, default=None, metavar="DIR", help="write accuracy curves and overlays")
+    e.add_argument("--weights", type=Path, default=None, metavar="FILE", help="LanPose weights (= --set lanpose.weights=FILE)")
+    e.add_argument("--max-images", type=int, default=0, help="evaluate only the first N images")
+    e.add_argument("--threads", type=int, default=0, help="torch threads (0 = default)")
+    e.add_argument("--no-progress", action="store_true", help="no progress bar")
+    e.set_defaults(func=cmd_eval_pose)
+
+
+def cmd_train_pose(args: argparse.Namespace) -> int:
+    """Train LanPose and write the weights, curves and model card."""
+    from cell.plugins.pose.lanpose.card import write_model_card
+    from cell.plugins.pose.lanpose.config import ModelConfig, TrainConfig
+    from cell.plugins.pose.lanpose.train import train
+    try:
+        mcfg = ModelConfig(fusion=args.fusion, assembly_param=args.assembly_param)
+        tcfg = TrainConfig(stage1_minutes=args.stage1_minutes, stage2_minutes=args.stage2_minutes,
+                           stage1_steps=args.stage1_steps, stage2_steps=args.stage2_steps, batch=args.batch, lr=args.lr,
+                           variants=args.variants, val_every=args.val_every, val_images=args.val_images,
+                           threads=args.threads, seed=args.seed, max_images=args.max_images)
+        stages = tuple(int(s) for s in args.stages.split(",") if s.strip())
+        command = "cell " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+        summary = train(args.data, args.out, mcfg=mcfg, tcfg=tcfg, cache_dir=args.cache, text_model=args.text_model,
+                        resume=args.resume, progress=not args.no_progress, command=command, stages=stages, init=args.init)
+        write_model_card(args.out, summary=summary, data=str(args.data), seed=args.seed, command=command)
+    except (CellError, ValueError) as exc:
+        err(str(exc))
+        return 2
+    say(f"wrote {args.out} and {Path(args.out).with_suffix('.md')}")
+    return 0
+
+
+def cmd_eval_pose(args: argparse.Namespace) -> int:
+    """Evaluate a pose plugin on a datagen folder (Table II)."""
+    from cell.plugins.pose.lanpose.eval import METRICS, evaluate
+    from cell.core.discovery import CellPlugins, parse_plugin_list
+    names = parse_plugin_list(args.plugins) or ["lanpose"]
+    try:
+        plugins = CellPlugins()
+        plugins.load(names)
+        pose_names = [e.name for n in names for e in plugins.registry.by_plugin(n) if e.stage == "pose"]
+        if not pose_names:
+            err(f"none of the plugins {names} provides a pose stage")
+            return 2
+        entry = plugins.registry.get("pose", pose_names[0])
+        cfg = None
+        if args.weights is not None:
+            import dataclasses
+            cfg = dataclasses.replace(entry.config_cls(), weights=str(args.weights))
+        if args.threads and cfg is not None and hasattr(cfg, "threads"):
+            import dataclasses
+            cfg = dataclasses.replace(cfg, threads=args.threads)
+        est = entry.create(cfg)
+        est.setup()
+        grounder = None
+        if args.grounding:
+            from cell.plugins.pose.lanpose.eval import _make_grounder
+            grounder = _make_grounder(args.grounding)
+        res = evaluate(args.data, est, grounder=grounder, plots=args.plots, max_images=args.max_images,
+                       progress=not args.no_progress)
+        res["plugin"] = pose_names[0]
+    except CellError as exc:
+        err(str(exc))
+        return 2
+    if args.json:
+        emit_json(res)
+        return 0
+    for part in ("object", "assembly"):
+        say(f"{part} pose ({res['images']} images, boxes: {res['boxes']})")
+        rows = [[b] + [f"{v[m]:.2f}" for m in METRICS] for b, v in res[part]["per_block"].items()]
+        rows.append(["mean"] + [f"{res[part]['mean'][m]:.2f}" for m in METRICS])
+        emit_table(rows, ["block"] + list(METRICS))
+    return 0
