@@ -1,0 +1,91 @@
+"""The ``lanpose`` pose stage: LanPose on the grounded target and base ROIs plus the instruction."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import ClassVar
+
+import numpy as np
+import structlog
+
+from cell.core.data import GroundingResult, Observation, PoseResult
+from cell.core.errors import InstructionError, PoseEstimationFailed, ValidationError
+from cell.core.stages import PoseEstimator, StageContext
+from cell.plugins.pose.lanpose.config import DEFAULT_WEIGHTS, LanPoseConfig
+
+log = structlog.get_logger(__name__)
+
+MIN_BOX_PX = 4.0
+"""Boxes narrower or lower than this (px) are degenerate."""
+
+
+def check_box(box: np.ndarray, role: str, width: int, height: int) -> np.ndarray:
+    """Validate a grounding box (x1, y1, x2, y2) px against the observation's image size:
+    :class:`ValidationError` naming the role and the box when degenerate or outside the image."""
+    b = np.asarray(box, dtype=np.float64).reshape(-1)
+    if b.shape != (4,) or not np.all(np.isfinite(b)):
+        raise ValidationError(f"{role} box must be 4 finite numbers (x1, y1, x2, y2), got {b.tolist()}", field=role)
+    x1, y1, x2, y2 = b
+    if x2 - x1 < MIN_BOX_PX or y2 - y1 < MIN_BOX_PX:
+        raise ValidationError(f"{role} box {b.tolist()} is degenerate (< {MIN_BOX_PX:g} px wide or high)", field=role)
+    if x1 < 0 or y1 < 0 or x2 > width or y2 > height:
+        raise ValidationError(f"{role} box {b.tolist()} lies outside the {width}×{height} image", field=role)
+    return b
+
+
+class LanPoseEstimator(PoseEstimator):
+    """Target pose from the direct branch on the target ROI; base pose and assembly pose from
+    both branches on the base ROI + instruction (OpenCV camera frame, metres)."""
+
+    config_cls: ClassVar[type] = LanPoseConfig
+
+    def _setup(self, context: StageContext) -> None:
+        import torch
+        from cell.core.text.encoder import TextEncoder, TextEncoderConfig
+        from cell.plugins.pose.lanpose.weights import load_model
+        if self.config.threads > 0:
+            torch.set_num_threads(self.config.threads)
+        path = Path(self.config.weights) if self.config.weights else DEFAULT_WEIGHTS
+        self.model, self.meta = load_model(path)
+        self.encoder = TextEncoder(TextEncoderConfig(model=self.config.text_model)).load()
+        if self.encoder.dim != self.model.cfg.text_dim:
+            from cell.plugins.pose.lanpose.weights import WeightsError
+            raise WeightsError(f"weights {path} expect {self.model.cfg.text_dim}-d text features but text model "
+                               f"{self.config.text_model!r} gives {self.encoder.dim}")
+        log.debug("lanpose ready", weights=str(path))
+
+    def _close(self) -> None:
+        self.model = None
+        self.encoder = None
+
+    def estimate(self, observation: Observation, grounding: GroundingResult, instruction: str) -> PoseResult:
+        """See :meth:`PoseEstimator.estimate`. Raises :class:`InstructionError` for an empty
+        instruction, :class:`ValidationError` for a degenerate box or one outside the image and
+        :class:`PoseEstimationFailed` when the network's output is not a valid pose."""
+        import torch
+        from cell.core.geometry import orthonormalize
+        from cell.plugins.pose.lanpose.inference import predict, prepare_rois
+        if not isinstance(instruction, str) or not instruction.strip():
+            raise InstructionError("the instruction is empty")
+        W, H = observation.width, observation.height
+        boxes = [check_box(grounding.target.box_xyxy, "target", W, H), check_box(grounding.base.box_xyxy, "base", W, H)]
+        model = self.model
+        x, rois = prepare_rois(observation.rgb, boxes, model.cfg.input_res, self.config.pad_scale)
+        K = torch.from_numpy(observation.camera.intrinsics.K).float()[None].expand(2, 3, 3)
+        size = torch.tensor([[W, H]], dtype=torch.float32).expand(2, 2)
+        tf = self.encoder.encode([instruction])
+        p = predict(model, x, rois, K, size, tf.features, tf.mask, base_index=1)
+
+        def pose(R: torch.Tensor, t: torch.Tensor, what: str) -> np.ndarray:
+            R_, t_ = R.double().numpy(), t.double().numpy()
+            if not (np.all(np.isfinite(R_)) and np.all(np.isfinite(t_))) or t_[2] <= 0:
+                raise PoseEstimationFailed(f"LanPose gave an invalid {what} pose (t = {t_.tolist()})")
+            T = np.eye(4)
+            T[:3, :3] = orthonormalize(R_)
+            T[:3, 3] = t_
+            return T
+
+        scores = [float(np.clip(v, 0.0, 1.0)) for v in p["mask_mean"].tolist()]
+        return PoseResult(T_cam_target=pose(p["R"][0], p["t"][0], "target"), T_cam_base=pose(p["R"][1], p["t"][1], "base"),
+                          T_cam_assembly=pose(p["R_asm"][0], p["t_asm"][0], "assembly"),
+                          target_score=scores[0], base_score=scores[1], assembly_score=scores[1])

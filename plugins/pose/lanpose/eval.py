@@ -1,0 +1,165 @@
+"""Pose metrics as the BOP toolkit and GDR-Net's evaluator define them (metres, degrees).
+
+* ADD: mean ‖T̂p − Tp‖ over model points; ADI / ADD-S: mean over GT-transformed points of the
+  distance to the nearest estimated-transformed point; ADD(-S): ADI for blocks with symmetries
+  (every block of this set has some), ADD otherwise; if ‖t̂ − t‖ ≥ diameter the error is ∞.
+  Correct when error < k·diameter, k ∈ {0.02, 0.05, 0.1}.
+* n°n cm: rotation error against the closest symmetric ground truth < n° and ‖t̂ − t‖ < n cm.
+
+The evaluation of a dataset (Table II) runs the network on ground-truth boxes (or a grounding
+plugin's boxes): the object pose of the target and of the base block, and the assembly pose
+(grouped by the type of the block being placed, whose model points it is measured with).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import structlog
+
+from cell.core.blocks.catalog import get_block
+from cell.core.blocks.vocabulary import BLOCK_TYPES
+from cell.plugins.pose.lanpose.geometry import is_symmetric, surface_points, symmetry_transforms
+
+log = structlog.get_logger(__name__)
+
+METRICS = ("add_0.02d", "add_0.05d", "add_0.1d", "deg2cm2", "deg5cm5")
+N_EVAL_POINTS = 500
+
+
+def add_error(R: np.ndarray, t: np.ndarray, R_gt: np.ndarray, t_gt: np.ndarray, pts: np.ndarray) -> float:
+    """ADD (m)."""
+    return float(np.linalg.norm((pts @ R.T + t) - (pts @ R_gt.T + t_gt), axis=1).mean())
+
+
+def adi_error(R: np.ndarray, t: np.ndarray, R_gt: np.ndarray, t_gt: np.ndarray, pts: np.ndarray) -> float:
+    """ADI / ADD-S (m): nearest-neighbour distance, averaged over GT-transformed points."""
+    e = pts @ R.T + t
+    g = pts @ R_gt.T + t_gt
+    d = ((g[:, None, :] - e[None]) ** 2).sum(-1)
+    return float(np.sqrt(d.min(1)).mean())
+
+
+def add_s_error(R: np.ndarray, t: np.ndarray, R_gt: np.ndarray, t_gt: np.ndarray, block_type: str) -> float:
+    """ADD(-S) of a block type (m), ∞ when the translation error exceeds the diameter (BOP)."""
+    if np.linalg.norm(np.asarray(t) - np.asarray(t_gt)) >= get_block(block_type).diameter:
+        return float("inf")
+    pts = surface_points(block_type, N_EVAL_POINTS)
+    f = adi_error if is_symmetric(block_type) else add_error
+    return f(np.asarray(R, float), np.asarray(t, float), np.asarray(R_gt, float), np.asarray(t_gt, float), pts)
+
+
+def sym_rotation_error_deg(R: np.ndarray, R_gt: np.ndarray, block_type: str) -> float:
+    """Rotation error (°) against the closest symmetric equivalent R_gt·S."""
+    S = symmetry_transforms(block_type)[:, :3, :3]
+    cand = R_gt[None] @ S
+    tr = np.einsum("ij,kij->k", R, cand)
+    return float(np.degrees(np.arccos(np.clip((tr.max() - 1) / 2, -1, 1))))
+
+
+def pose_correct(R: np.ndarray, t: np.ndarray, R_gt: np.ndarray, t_gt: np.ndarray, block_type: str) -> dict[str, bool]:
+    """The five Table II criteria for one estimate."""
+    d = get_block(block_type).diameter
+    e = add_s_error(R, t, R_gt, t_gt, block_type)
+    re = sym_rotation_error_deg(R, R_gt, block_type)
+    te = float(np.linalg.norm(np.asarray(t) - np.asarray(t_gt)))
+    return {"add_0.02d": e < 0.02 * d, "add_0.05d": e < 0.05 * d, "add_0.1d": e < 0.1 * d,
+            "deg2cm2": re < 2 and te < 0.02, "deg5cm5": re < 5 and te < 0.05,
+            "_add": e, "_re": re, "_te": te}  # type: ignore[dict-item]
+
+
+def summarise(rows: list[tuple[str, dict[str, Any]]]) -> dict[str, Any]:
+    """{"mean": metrics, "per_block": {type: metrics}} in percent; the mean is over block types
+    present (as the paper's table)."""
+    per: dict[str, dict[str, float]] = {}
+    for ty in BLOCK_TYPES:
+        r = [c for t, c in rows if t == ty]
+        if r:
+            per[ty] = {m: round(100.0 * float(np.mean([c[m] for c in r])), 2) for m in METRICS}
+    mean = {m: round(float(np.mean([v[m] for v in per.values()])), 2) if per else 0.0 for m in METRICS}
+    return {"mean": mean, "per_block": per}
+
+
+def evaluate(data_dir: Path, estimator: Any, *, grounder: Any = None, plots: Path | None = None,
+             max_images: int = 0, progress: bool = True) -> dict[str, Any]:
+    """Table II on a datagen folder through the :class:`PoseEstimator` contract: ``estimator``
+    (set up) gets each image with the ground-truth boxes (or ``grounder``'s) and the
+    instruction. Returns {"object": …, "assembly": …, "images": n, "failures": n}; a failed
+    estimate or grounding counts as wrong for every metric."""
+    import cv2
+    from cell.core.data import Camera, CameraIntrinsics, GroundedPhrase, GroundingResult, Observation
+    from cell.core.errors import CellError
+    from cell.plugins.pose.lanpose.data import read_records
+
+    recs = read_records(Path(data_dir), max_images)
+    obj_rows: list[tuple[str, dict[str, Any]]] = []
+    asm_rows: list[tuple[str, dict[str, Any]]] = []
+    examples: list[dict[str, Any]] = []
+    skipped = failures = 0
+    it = recs
+    if progress:
+        from tqdm import tqdm
+        it = tqdm(recs, desc="eval pose", unit="img", mininterval=5)
+    wrong = {m: False for m in METRICS}
+    for rec in it:
+        roles = {d["role"]: d for d in rec.instances}
+        if "target" not in roles or "base" not in roles:
+            skipped += 1
+            continue
+        tt, bt = roles["target"]["type"], roles["base"]["type"]
+        rgb = cv2.cvtColor(cv2.imread(str(rec.rgb_path), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+        obs = Observation(rgb=rgb, camera=Camera(CameraIntrinsics.from_K(rec.K, rec.width, rec.height), np.eye(4)))
+        try:
+            if grounder is not None:
+                g = grounder.ground(obs, rec.instruction)
+            else:
+                g = GroundingResult(target=GroundedPhrase(roles["target"]["box_xyxy"], 1.0),
+                                    base=GroundedPhrase(roles["base"]["box_xyxy"], 1.0),
+                                    image_size=(rec.width, rec.height), instruction=rec.instruction)
+            p = estimator.estimate(obs, g, rec.instruction)
+        except CellError as exc:
+            log.debug("estimate failed", image=rec.index, error=str(exc))
+            failures += 1
+            obj_rows += [(tt, wrong), (bt, wrong)]
+            asm_rows.append((tt, wrong))
+            continue
+        Tt, Tb, Ta = roles["target"]["T"], roles["base"]["T"], rec.T_cam_assembly
+        obj_rows.append((tt, pose_correct(p.T_cam_target[:3, :3], p.T_cam_target[:3, 3], Tt[:3, :3], Tt[:3, 3], tt)))
+        obj_rows.append((bt, pose_correct(p.T_cam_base[:3, :3], p.T_cam_base[:3, 3], Tb[:3, :3], Tb[:3, 3], bt)))
+        asm_rows.append((tt, pose_correct(p.T_cam_assembly[:3, :3], p.T_cam_assembly[:3, 3], Ta[:3, :3], Ta[:3, 3], tt)))
+        if plots is not None and len(examples) < 6:
+            examples.append({"rgb": rgb, "K": rec.K, "instruction": rec.instruction,
+                             "est": [(tt, p.T_cam_target), (bt, p.T_cam_base), (tt, p.T_cam_assembly)],
+                             "gt": [(tt, Tt), (bt, Tb), (tt, Ta)]})
+    result = {"object": summarise(obj_rows), "assembly": summarise(asm_rows), "images": len(recs) - skipped,
+              "failures": failures, "boxes": "grounding" if grounder is not None else "ground_truth"}
+    if plots is not None:
+        from cell.plugins.pose.lanpose.plots import accuracy_curves, overlays
+        Path(plots).mkdir(parents=True, exist_ok=True)
+        accuracy_curves(obj_rows, asm_rows, Path(plots))
+        overlays(examples, Path(plots))
+    return result
+
+
+def _make_grounder(name: str):  # type: ignore[no-untyped-def]
+    """Instantiate and set up the grounding stage of plugin ``name`` (through the plugin
+    registry). Privileged oracle plugins need a simulator and are refused here."""
+    from cell.core.discovery import CellPlugins
+    plugins = CellPlugins()
+    plugins.load([name])
+    names = [e.name for e in plugins.registry.by_plugin(name) if e.stage == "grounding"]
+    if not names:
+        from cell.core.errors import PluginError
+        raise PluginError(f"plugin {name!r} provides no grounding stage", plugin=name, stage="grounding")
+    g = plugins.registry.get("grounding", names[0]).create()
+    g.setup()
+    return g
+
+
+def _ground_boxes(grounder, rgb: np.ndarray, rec) -> list[np.ndarray]:  # type: ignore[no-untyped-def]
+    from cell.core.data import Camera, CameraIntrinsics, Observation
+    cam = Camera(CameraIntrinsics.from_K(rec.K, rec.width, rec.height), np.eye(4))
+    g = grounder.ground(Observation(rgb=rgb, camera=cam), rec.instruction)
+    return [np.asarray(g.target.box_xyxy, float), np.asarray(g.base.box_xyxy, float)]

@@ -1,0 +1,392 @@
+"""Two-stage training of LanPose (paper §III-D "Training strategy").
+
+Stage 1 trains the direct 6D pose regression branch (backbone, geometric head, Patch-PnP) on
+every cached block ROI with L_geom + L_pose. Stage 2 freezes those modules and trains the
+language-integrated pose mapping branch on the base ROIs with L_assembly. Both stages use Adam
+with warm-up, a flat phase and a cosine anneal, wall-time or step budgets, periodic validation on
+held-out images, checkpoints (safetensors + JSON) every validation and resume.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import structlog
+import torch
+
+from cell.core.blocks.vocabulary import BLOCK_TYPES
+from cell.plugins.pose.lanpose.config import ModelConfig, TrainConfig
+from cell.plugins.pose.lanpose.data import build_cache, cache_path, load_cache
+from cell.plugins.pose.lanpose.geometry import padded_symmetry_rotations, surface_points
+from cell.plugins.pose.lanpose.losses import geometry_loss, pose_loss, relative_loss
+from cell.plugins.pose.lanpose.model import LanPose
+from cell.plugins.pose.lanpose.rotation import ego_to_allo
+from cell.plugins.pose.lanpose.translation import site_targets_torch
+from cell.plugins.pose.lanpose.weights import load_optimizer, load_state, save_optimizer, save_weights
+
+log = structlog.get_logger(__name__)
+
+
+@dataclass
+class TrainData:
+    """Cached arrays + encoded instructions (text B_img×L×D float16, mask B_img×L bool)."""
+
+    A: dict[str, np.ndarray]
+    text: torch.Tensor
+    text_mask: torch.Tensor
+
+
+def encode_instructions(texts: list[str], model: str = "minilm", batch: int = 64) -> tuple[torch.Tensor, torch.Tensor]:
+    """Token features of every instruction with the frozen text encoder, padded to the longest:
+    (N×L×D float16, N×L bool)."""
+    from cell.core.text.encoder import TextEncoder, TextEncoderConfig
+    enc = TextEncoder(TextEncoderConfig(model=model))
+    feats, masks = [], []
+    for i in range(0, len(texts), batch):
+        tf = enc.encode(list(texts[i:i + batch]))
+        feats.append(tf.features)
+        masks.append(tf.mask)
+    L = max(f.shape[1] for f in feats)
+    F_ = torch.zeros(len(texts), L, feats[0].shape[2], dtype=torch.float16)
+    M = torch.zeros(len(texts), L, dtype=torch.bool)
+    i = 0
+    for f, m in zip(feats, masks):
+        F_[i:i + len(f), :f.shape[1]] = f.half()
+        M[i:i + len(f), :f.shape[1]] = m
+        i += len(f)
+    return F_, M
+
+
+def prepare_data(root: Path, cache_dir: Path, mcfg: ModelConfig, tcfg: TrainConfig, *, variants: int,
+                 plain_first: bool, text_model: str, max_images: int = 0, seed: int = 0) -> TrainData:
+    """Build (or reuse) the ROI cache and the instruction encodings of a dataset folder."""
+    from safetensors.torch import load_file, save_file
+    params = dict(res=mcfg.input_res, G=mcfg.geo_res, n_regions=mcfg.n_regions, variants=variants,
+                  zoom=tcfg.zoom, min_visib_fract=tcfg.min_visib_fract, seed=seed, max_images=max_images,
+                  plain_first=plain_first)
+    p = cache_path(root, cache_dir, **params)
+    if p.exists():
+        A = load_cache(p)
+        log.info("lanpose cache reused", path=str(p), instances=len(A["rgb"]))
+    else:
+        A = build_cache(root, p, **params)
+    tp = p.with_name(p.stem + f"-text-{Path(text_model).name}.safetensors")
+    if tp.exists():
+        t = load_file(str(tp))
+        text, mask = t["text"], t["mask"]
+    else:
+        text, mask = encode_instructions([str(s) for s in A["img_instruction"]], text_model)
+        save_file({"text": text.contiguous(), "mask": mask.contiguous()}, str(tp))
+    return TrainData(A, text, mask)
+
+
+def lr_at(step: int, total: int, cfg: TrainConfig) -> float:
+    """Warm-up (linear), flat, then cosine to 0 from ``anneal_from`` of ``total``."""
+    if step < cfg.warmup:
+        return cfg.lr * (step + 1) / cfg.warmup
+    a = cfg.anneal_from * total
+    if step < a:
+        return cfg.lr
+    return cfg.lr * 0.5 * (1 + math.cos(math.pi * min(1.0, (step - a) / max(1.0, total - a))))
+
+
+class Batcher:
+    """Turns cached instance / image indices into training tensors."""
+
+    def __init__(self, data: TrainData, mcfg: ModelConfig, pm_points: int) -> None:
+        self.d = data
+        self.A = data.A
+        self.res = mcfg.input_res
+        pts = np.stack([surface_points(t, pm_points) for t in BLOCK_TYPES])
+        self.points = torch.from_numpy(pts).float()  # T×N×3
+        self.syms = torch.from_numpy(padded_symmetry_rotations()).float()  # T×K×3×3
+        A = self.A
+        self.base_variants: list[np.ndarray] = []
+        order = np.lexsort((A["variant"], A["image"]))
+        img_sorted, role_sorted = A["image"][order], A["role"][order]
+        n_img = len(A["img_K"])
+        starts = np.searchsorted(img_sorted, np.arange(n_img + 1))
+        for i in range(n_img):
+            seg = order[starts[i]:starts[i + 1]]
+            self.base_variants.append(seg[role_sorted[starts[i]:starts[i + 1]] == 2])
+
+    def instances(self, idx: np.ndarray) -> dict[str, torch.Tensor]:
+        """Direct-branch batch of instance indices."""
+        A = self.A
+        img = A["image"][idx]
+        ty = torch.from_numpy(A["type"][idx])
+        return {"rgb": torch.from_numpy(A["rgb"][idx]).permute(0, 3, 1, 2).float().div_(255.0),
+                "mask": torch.from_numpy(A["mask"][idx]).float(),
+                "xyz": torch.from_numpy(A["xyz"][idx].astype(np.float32)).permute(0, 3, 1, 2),
+                "region": torch.from_numpy(A["region"][idx].astype(np.int64)),
+                "roi": torch.from_numpy(A["roi"][idx]), "R_allo": torch.from_numpy(A["R_allo"][idx]),
+                "R": torch.from_numpy(A["R"][idx]), "t": torch.from_numpy(A["t"][idx]),
+                "site": torch.from_numpy(A["site"][idx]), "type": ty,
+                "K": torch.from_numpy(A["img_K"][img]), "size": torch.from_numpy(A["img_size"][img]),
+                "points": self.points[ty], "syms": self.syms[ty]}
+
+    def images(self, img: np.ndarray, rng: np.random.Generator | None) -> dict[str, torch.Tensor]:
+        """Language-branch batch of image indices: a (random, or the first) base ROI variant,
+        the instruction features and the assembly targets."""
+        A = self.A
+        inst = np.array([bv[rng.integers(len(bv))] if rng is not None else bv[0] for bv in (self.base_variants[i] for i in img)])
+        b = self.instances(inst)
+        T_asm = torch.from_numpy(A["img_T_asm"][img])
+        T_base = torch.from_numpy(A["img_T_base"][img])
+        tt = torch.from_numpy(A["img_target_type"][img])
+        R_asm, t_asm = T_asm[:, :3, :3], T_asm[:, :3, 3]
+        b.update({"text": self.d.text[img].float(), "text_mask": self.d.text_mask[img],
+                  "R_asm": R_asm, "t_asm": t_asm, "R_asm_allo": ego_to_allo(R_asm, t_asm),
+                  "site_asm": site_targets_torch(t_asm, b["K"], b["roi"], self.res),
+                  "R_rel": T_base[:, :3, :3].transpose(1, 2) @ R_asm,
+                  "t_rel": (T_base[:, :3, :3].transpose(1, 2) @ (t_asm - T_base[:, :3, 3])[:, :, None])[:, :, 0],
+                  "target_type": tt, "asm_points": self.points[tt], "asm_syms": self.syms[tt]})
+        trim = int(b["text_mask"].any(0).nonzero().max()) + 1
+        b["text"], b["text_mask"] = b["text"][:, :trim], b["text_mask"][:, :trim]
+        return b
+
+
+def direct_losses(model: LanPose, b: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """Stage-1 losses of one batch."""
+    out = model.direct(b["rgb"], b["roi"], b["size"])
+    L = geometry_loss(out.mask, out.xyz, out.regions, b["mask"], b["xyz"], b["region"])
+    L.update(pose_loss(out.rot6d, out.site, b["R_allo"], b["site"], b["points"], b["syms"]))
+    return L
+
+
+def assembly_losses(model: LanPose, b: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """Stage-2 losses of one batch (direct branch frozen, run without gradients)."""
+    with torch.no_grad():
+        geo = model.direct(b["rgb"], b["roi"], b["size"]).geo
+    r6, o3 = model.assembly(geo, b["text"], b["text_mask"])
+    if model.cfg.assembly_param == "absolute":
+        return pose_loss(r6, o3, b["R_asm_allo"], b["site_asm"], b["asm_points"], b["asm_syms"])
+    return relative_loss(r6, o3, b["R_rel"], b["t_rel"], b["asm_points"], b["asm_syms"])
+
+
+def git_commit() -> str:
+    """The repository's HEAD commit (or "unknown")."""
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              cwd=Path(__file__).parent, timeout=10).stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def _plot_curves(csv_path: Path, png: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    rows = list(csv.DictReader(csv_path.open()))
+    if not rows:
+        return
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for stage, ax in zip(("1", "2"), axes):
+        r = [x for x in rows if x["stage"] == stage]
+        if not r:
+            continue
+        for key in ("train_loss", "val_loss"):
+            pts = [(int(x["step"]), float(x[key])) for x in r if x[key] not in ("", "nan")]
+            if pts:
+                ax.plot(*zip(*pts), label=key)
+        acc = [(int(x["step"]), float(x["val_add_0.1d"])) for x in r if x.get("val_add_0.1d") not in (None, "", "nan")]
+        if acc:
+            ax2 = ax.twinx()
+            ax2.plot(*zip(*acc), "g--", label="val ADD(-S)-0.1d %")
+            ax2.set_ylim(0, 100)
+            ax2.legend(loc="upper center")
+        ax.set_yscale("log")
+        ax.set_title(f"stage {stage}")
+        ax.set_xlabel("step")
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(png, dpi=90)
+    plt.close(fig)
+
+
+def quick_val(model: LanPose, batcher: Batcher, data_idx: np.ndarray, stage: int, batch: int = 64) -> dict[str, float]:
+    """Mean loss and ADD(-S)-0.1d (%) on held-out instances (stage 1) or images (stage 2)."""
+    from cell.plugins.pose.lanpose.eval import add_s_error
+    from cell.plugins.pose.lanpose.inference import decode_assembly, decode_direct
+    from cell.core.blocks.catalog import get_block
+    model.eval()
+    losses, ok = [], []
+    with torch.no_grad():
+        for i in range(0, len(data_idx), batch):
+            idx = data_idx[i:i + batch]
+            if stage == 1:
+                b = batcher.instances(idx)
+                L = direct_losses(model, b)
+                out = model.direct(b["rgb"], b["roi"], b["size"])
+                R, t = decode_direct(out.rot6d, out.site, b["K"], b["roi"], model.cfg.input_res)
+                Rg, tg, types = b["R"], b["t"], b["type"]
+            else:
+                b = batcher.images(idx, None)
+                L = assembly_losses(model, b)
+                out = model.direct(b["rgb"], b["roi"], b["size"])
+                Rb, tb = decode_direct(out.rot6d, out.site, b["K"], b["roi"], model.cfg.input_res)
+                r6, o3 = model.assembly(out.geo, b["text"], b["text_mask"])
+                R, t = decode_assembly(model, r6, o3, b["K"], b["roi"], Rb, tb)
+                Rg, tg, types = b["R_asm"], b["t_asm"], b["target_type"]
+            losses.append(float(sum(L.values())) * len(idx))
+            for j in range(len(idx)):
+                ty = BLOCK_TYPES[int(types[j])]
+                e = add_s_error(R[j].numpy(), t[j].numpy(), Rg[j].numpy(), tg[j].numpy(), ty)
+                ok.append(e < 0.1 * get_block(ty).diameter)
+    model.train()
+    return {"val_loss": sum(losses) / max(1, len(data_idx)), "val_add_0.1d": 100.0 * float(np.mean(ok)) if ok else float("nan")}
+
+
+def _freeze_direct(model: LanPose) -> None:
+    for m in model.direct_modules():
+        for p in m.parameters():
+            p.requires_grad_(False)
+        m.eval()
+
+
+def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg: TrainConfig = TrainConfig(),
+          cache_dir: Path | None = None, text_model: str = "minilm", resume: bool = False, progress: bool = True,
+          command: str = "", stages: tuple[int, ...] = (1, 2), init: Path | None = None) -> dict[str, Any]:
+    """Train LanPose on a datagen folder and write ``out`` (safetensors), its model card
+    (``out`` with ``.md``), the curves (``.csv``, ``.png``) and resumable checkpoints
+    (``<out>.ckpt/``). ``init``: start from these weights (e.g. stage 2 only). Returns the
+    summary (steps, times, validation metrics)."""
+    torch.manual_seed(tcfg.seed)
+    np.random.seed(tcfg.seed)
+    if tcfg.threads > 0:
+        torch.set_num_threads(tcfg.threads)
+    out = Path(out)
+    cache_dir = Path(cache_dir) if cache_dir else out.parent / ".lanpose-cache"
+    ck = Path(str(out) + ".ckpt")
+    ck.mkdir(parents=True, exist_ok=True)
+    data = prepare_data(Path(data_dir), cache_dir, mcfg, tcfg, variants=tcfg.variants, plain_first=False,
+                        text_model=text_model, max_images=tcfg.max_images, seed=tcfg.seed)
+    A = data.A
+    n_img = len(A["img_K"])
+    if n_img < 2:
+        raise ValueError(f"{data_dir} yields only {n_img} usable images; need ≥ 2")
+    rng = np.random.default_rng(tcfg.seed)
+    n_val = min(tcfg.val_images, max(1, n_img // 10))
+    val_imgs = np.arange(n_img - n_val, n_img)
+    train_imgs = np.arange(0, n_img - n_val)
+    is_train_inst = A["image"] < n_img - n_val
+    train_inst = np.nonzero(is_train_inst)[0]
+    val_inst = np.nonzero((~is_train_inst) & (A["variant"] == 0))[0]
+    batcher = Batcher(data, mcfg, tcfg.pm_points)
+    model = LanPose(mcfg)
+    if init is not None:
+        from safetensors.torch import load_file
+        load_state(model, load_file(str(init)), str(init))
+    csv_path = out.with_suffix(".csv")
+    state: dict[str, Any] = {"stage": stages[0], "step": 0, "elapsed": 0.0, "history": {}}
+    if resume and (ck / "model.safetensors").exists():
+        from safetensors.torch import load_file
+        load_state(model, load_file(str(ck / "model.safetensors")), str(ck / "model.safetensors"))
+        state = json.loads((ck / "state.json").read_text())
+        log.info("resumed", stage=state["stage"], step=state["step"])
+    elif csv_path.exists():
+        csv_path.unlink()
+    new_csv = not csv_path.exists()
+    fcsv = csv_path.open("a", newline="")
+    wr = csv.writer(fcsv)
+    if new_csv:
+        wr.writerow(["stage", "step", "lr", "train_loss", "val_loss", "val_add_0.1d", "elapsed_s"])
+    summary: dict[str, Any] = {"history": state.get("history", {})}
+    t_start = time.time()
+    for stage in stages:
+        if stage < state["stage"]:
+            continue
+        budget_min = tcfg.stage1_minutes if stage == 1 else tcfg.stage2_minutes
+        steps_fixed = tcfg.stage1_steps if stage == 1 else tcfg.stage2_steps
+        if stage == 2:
+            _freeze_direct(model)
+            params = list(model.language.parameters())
+        else:
+            params = [p for m in model.direct_modules() for p in m.parameters()]
+        opt = torch.optim.Adam(params, lr=tcfg.lr, weight_decay=tcfg.weight_decay)
+        step = 0
+        elapsed = 0.0
+        if resume and state["stage"] == stage and state["step"] > 0 and (ck / "opt.safetensors").exists():
+            load_optimizer(opt, ck / "opt.safetensors")
+            step, elapsed = int(state["step"]), float(state["elapsed"])
+            rng = np.random.default_rng(tcfg.seed + 1000 * stage + step)
+        # step budget: fixed, or estimated from the measured speed and the wall-time budget
+        total = steps_fixed if steps_fixed > 0 else int(state.get(f"total{stage}", 0)) or 10 ** 9
+        bar = None
+        if progress:
+            from tqdm import tqdm
+            bar = tqdm(total=total if total < 10 ** 9 else None, initial=step, desc=f"lanpose stage {stage}",
+                       unit="step", mininterval=10, file=sys.stderr)
+        run_loss, run_n = 0.0, 0
+        t0 = time.time() - elapsed
+        while step < total:
+            lr = lr_at(step, total if total < 10 ** 9 else 10 ** 6, tcfg)
+            for g in opt.param_groups:
+                g["lr"] = lr
+            if stage == 1:
+                b = batcher.instances(rng.choice(train_inst, tcfg.batch))
+                L = direct_losses(model, b)
+            else:
+                b = batcher.images(rng.choice(train_imgs, tcfg.batch), rng)
+                L = assembly_losses(model, b)
+            loss = sum(L.values())
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(params, 5.0)
+            opt.step()
+            step += 1
+            run_loss += loss.item()
+            run_n += 1
+            if bar is not None:
+                bar.update(1)
+                if step % 20 == 0:
+                    bar.set_postfix({k: f"{float(v):.3f}" for k, v in L.items()})
+            if total >= 10 ** 9 and step == 50:
+                # fix the step budget from the measured speed (wall-time budget)
+                rate = step / (time.time() - t0)
+                total = max(100, int(rate * budget_min * 60 * 0.97))
+                state[f"total{stage}"] = total
+                if bar is not None:
+                    bar.total = total
+                    bar.refresh()
+                log.info("step budget", stage=stage, steps=total, steps_per_s=round(rate, 2))
+            if step % tcfg.val_every == 0 or step == total:
+                v = quick_val(model, batcher, val_inst if stage == 1 else val_imgs, stage)
+                elapsed = time.time() - t0
+                wr.writerow([stage, step, f"{lr:.3g}", f"{run_loss / max(1, run_n):.5f}", f"{v['val_loss']:.5f}",
+                             f"{v['val_add_0.1d']:.2f}", f"{elapsed:.0f}"])
+                fcsv.flush()
+                run_loss, run_n = 0.0, 0
+                summary["history"][f"stage{stage}"] = {"step": step, **v}
+                log.info("validation", stage=stage, step=step, **{k: round(x, 4) for k, x in v.items()})
+                state.update({"stage": stage, "step": step, "elapsed": elapsed, "history": summary["history"]})
+                save_weights(model, ck / "model.safetensors", mcfg)
+                save_optimizer(opt, ck / "opt.safetensors", {"stage": stage, "step": step})
+                (ck / "state.json").write_text(json.dumps(state))
+                try:
+                    _plot_curves(csv_path, out.with_suffix(".png"))
+                except Exception as exc:  # plotting must never kill a long run
+                    log.warning("plot failed", error=str(exc))
+        if bar is not None:
+            bar.close()
+        summary[f"stage{stage}_steps"] = step
+        summary[f"stage{stage}_minutes"] = round((time.time() - t0) / 60, 1)
+        state.update({"stage": stage + 1, "step": 0, "elapsed": 0.0})
+        (ck / "state.json").write_text(json.dumps(state))
+    fcsv.close()
+    summary.update({"images": n_img, "val_images": int(n_val), "train_instances": int(len(train_inst)),
+                    "wall_minutes": round((time.time() - t_start) / 60, 1)})
+    meta = {"data": str(data_dir), "seed": tcfg.seed, "command": command, "commit": git_commit(),
+            "train_config": json.dumps(dataclasses.asdict(tcfg)), "summary": json.dumps(summary)}
+    save_weights(model, out, mcfg, meta)
+    return summary
