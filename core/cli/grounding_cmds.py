@@ -1,0 +1,159 @@
+"""``cell train grounding`` and ``cell eval grounding``.
+
+``train grounding`` trains the ``mdetr`` plugin's network (:mod:`cell.plugins.grounding.mdetr.train`).
+``eval grounding`` scores any plugin's grounding stage on a ``cell datagen`` folder with the
+paper's Table I (COCO AP / AP50 / AP75 over target and base boxes, precision@1 per role).
+The verbs attach to existing ``train`` / ``eval`` parsers when other modules created them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+from cell.core.cli.common import plugin_options
+from cell.core.cli.output import emit_json, err, say
+
+
+def verb_subparsers(sub: argparse._SubParsersAction, name: str, help_text: str) -> argparse._SubParsersAction:
+    """The sub-verb action of the top-level verb ``name``, creating the verb if needed."""
+    parser = sub.choices.get(name)
+    if parser is None:
+        parser = sub.add_parser(name, help=help_text)
+        parser.set_defaults(func=lambda args: (err(f"use: cell {name} VERB …"), 2)[1])
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            return action
+    return parser.add_subparsers(dest=f"{name}_verb", metavar="VERB")
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """Add ``train grounding`` and ``eval grounding``."""
+    tsub = verb_subparsers(sub, "train", "train a learned stage")
+    t = tsub.add_parser("grounding", help="train the mdetr grounding network",
+                        description="Train MDETR on a `cell datagen` folder; writes OUT (safetensors), "
+                                    "OUT.state.safetensors (resume), OUT.curves.csv/.png, OUT.metrics.json and "
+                                    "MODEL_CARD.md beside OUT.")
+    t.add_argument("--data", required=True, metavar="DIR", help="training data folder (cell datagen)")
+    t.add_argument("--val-data", default="", metavar="DIR", help="validation data folder (another seed)")
+    t.add_argument("--out", required=True, metavar="FILE", help="weights file (.safetensors)")
+    t.add_argument("--epochs", type=float, default=10.0, help="epochs (upper bound; --max-minutes also stops)")
+    t.add_argument("--max-minutes", type=float, default=70.0, help="training time budget (minutes)")
+    t.add_argument("--batch-size", type=int, default=16)
+    t.add_argument("--lr", type=float, default=3e-4)
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--threads", type=int, default=1, help="torch threads (default 1: the machine is shared)")
+    t.add_argument("--val-every", type=int, default=500, help="steps between validations / checkpoints")
+    t.add_argument("--val-images", type=int, default=200, help="validation images used periodically")
+    t.add_argument("--limit", type=int, default=0, help="use only the first N training images")
+    t.add_argument("--text-model", default="minilm", help="language model: minilm or a local HF folder")
+    t.add_argument("--image-size", default="256x192", help="network input WxH")
+    t.add_argument("--queries", type=int, default=10, help="decoder queries")
+    t.add_argument("--no-query-selection", action="store_true", help="learned queries as in MDETR (slower to converge)")
+    t.add_argument("--follow", action="store_true",
+                   help="data still being generated: re-scan DIR (and --val-data) at every validation and add "
+                        "finished shards (the run is then not bit-reproducible)")
+    t.add_argument("--warmup", type=int, default=200, help="warm-up steps")
+    t.add_argument("--resume", action="store_true", help="continue from OUT.state.safetensors")
+    t.set_defaults(func=cmd_train_grounding)
+
+    esub = verb_subparsers(sub, "eval", "evaluate")
+    e = esub.add_parser("grounding", parents=[plugin_options()], help="Table I of a grounding plugin",
+                        description="COCO AP/AP50/AP75 (pycocotools) over the target and base boxes and "
+                                    "precision@1 per role of the grounding stage of --plugins on DIR.")
+    e.add_argument("--data", required=True, metavar="DIR", help="data folder (cell datagen)")
+    e.add_argument("--limit", type=int, default=0, help="first N images only")
+    e.add_argument("--json", action="store_true", help="print one JSON object")
+    e.add_argument("--out", default=None, metavar="FILE", help="also write the JSON to FILE")
+    e.set_defaults(func=cmd_eval_grounding)
+
+
+def cmd_train_grounding(args: argparse.Namespace) -> int:
+    """Train the mdetr network."""
+    from cell.plugins.grounding.mdetr.config import MdetrModelConfig, TrainConfig
+    from cell.plugins.grounding.mdetr.train import train
+
+    w, h = (int(v) for v in args.image_size.lower().split("x"))
+    model = MdetrModelConfig(image_size=(w, h), num_queries=args.queries, query_selection=not args.no_query_selection)
+    cfg = TrainConfig(data=args.data, out=args.out, val_data=args.val_data, epochs=args.epochs,
+                      max_minutes=args.max_minutes, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
+                      threads=args.threads, val_every=args.val_every, val_images=args.val_images,
+                      limit_images=args.limit, follow=args.follow, warmup_steps=args.warmup, text_model=args.text_model, resume=args.resume, model=model)
+    res = train(cfg)
+    say(json.dumps(res, default=float))
+    return 0
+
+
+def evaluate_stage(stage: Any, data_dir: str, limit: int = 0) -> dict[str, Any]:
+    """Table I of a set-up grounding ``stage`` on ``data_dir``. A stage with ``infer`` (mdetr)
+    is scored on its best box per role (``refused`` counts the images its ``ground`` would
+    refuse); other stages through ``ground`` (a refused image counts as a miss)."""
+    import numpy as np
+
+    from cell.core.data import Camera, CameraIntrinsics, Observation
+    from cell.core.errors import GroundingError
+    from cell.plugins.grounding.mdetr.data import load_examples, read_resized
+    from cell.plugins.grounding.mdetr.eval import table_one
+
+    exs = load_examples(data_dir, limit=limit)
+    preds: list[Any] = []
+    refused = 0
+    t0 = time.perf_counter()
+    for ex in exs:
+        rgb = read_resized(ex.path, (ex.width, ex.height))
+        if hasattr(stage, "infer"):
+            dec, _ = stage.infer(rgb, ex.caption)
+            scale = np.array([ex.width, ex.height, ex.width, ex.height], float)
+            preds.append({r: (dec[r].best.box_xyxy * scale, dec[r].best.score) for r in ("target", "base")})
+            cfg = stage.config
+            for r in ("target", "base"):
+                d = dec[r]
+                if d.best.score < cfg.min_score or any(a.score >= cfg.min_score and
+                                                       a.score >= cfg.ambiguity_ratio * d.best.score
+                                                       for a in d.alternatives):
+                    refused += 1
+                    break
+            continue
+        K = np.asarray(ex.extra.get("K") or [[ex.width, 0, ex.width / 2], [0, ex.width, ex.height / 2], [0, 0, 1]])
+        obs = Observation(rgb=rgb, camera=Camera(CameraIntrinsics.from_K(K, ex.width, ex.height), np.eye(4)))
+        try:
+            g = stage.ground(obs, ex.caption)
+            preds.append({"target": (g.target.box_xyxy, g.target.score), "base": (g.base.box_xyxy, g.base.score)})
+        except GroundingError:
+            refused += 1
+            preds.append(None)
+    m = table_one([e.boxes for e in exs], preds, [(e.width, e.height) for e in exs])
+    m["refused"] = refused
+    m["seconds_per_image"] = (time.perf_counter() - t0) / max(len(exs), 1)
+    return m
+
+
+def cmd_eval_grounding(args: argparse.Namespace) -> int:
+    """Evaluate the grounding stage of --plugins."""
+    from cell.core.session import open_session
+    from cell.core.stages import StageContext
+
+    session = open_session(plugins=args.plugins or getattr(args, "global_plugins", None), stages=args.stage,
+                           sets=args.sets, config_path=args.config, needed=["grounding"])
+    entry = session.entries["grounding"]
+    stage = entry.create(session.stage_configs.get("grounding"))
+    stage.setup(StageContext(plugin=entry.plugin))
+    try:
+        m = evaluate_stage(stage, args.data, args.limit)
+    finally:
+        stage.close()
+    m["plugin"] = entry.plugin
+    m["data"] = str(args.data)
+    if args.out:
+        Path(args.out).write_text(json.dumps(m, indent=1))
+    if args.json:
+        emit_json(m)
+    else:
+        say(f"grounding plugin {entry.plugin} on {args.data} ({m['n_images']} images)")
+        say(f"  AP {m['AP']:.3f}  AP50 {m['AP50']:.3f}  AP75 {m['AP75']:.3f}   "
+            f"P@1 target {m['p_at_1_target']:.3f}  base {m['p_at_1_base']:.3f}   refused {m['refused']}")
+        say("  paper (ResNet-101 MDETR): AP 0.794  AP50 0.990  AP75 0.930")
+    return 0
