@@ -322,7 +322,7 @@ def generate_dataset(out: str | Path, *, images: int, split: str, seed: int, wor
         from tqdm import tqdm
         bar = tqdm(total=todo_images, unit="img", desc=f"datagen {split}", file=stream, dynamic_ncols=True)
     try:
-        if workers == 1 or len(jobs) <= 1:
+        if len(jobs) <= 1:
             for j in jobs:
                 render_shard(Path(j[0]), j[1], j[2], j[3], j[4], config, tick=(bar.update if bar else None))
         elif jobs:
@@ -344,7 +344,10 @@ def generate_dataset(out: str | Path, *, images: int, split: str, seed: int, wor
 def _run_pool(jobs: list[tuple], workers: int, bar: Any) -> None:
     ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context("spawn")
     q = ctx.Queue()
-    with ctx.Pool(processes=min(workers, len(jobs)), initializer=_init_worker, initargs=(q,)) as pool:
+    # one process per shard: PyBullet does not return the memory of removed bodies / closed
+    # clients to the OS (≈ 1–2 MB per image), so long-lived workers would grow without bound
+    with ctx.Pool(processes=min(workers, len(jobs)), initializer=_init_worker, initargs=(q,),
+                  maxtasksperchild=1) as pool:
         res = pool.map_async(_shard_job, jobs, chunksize=1)
         while True:
             try:
