@@ -38,9 +38,15 @@ def render_annotations(root: str | Path, index: int, split: str | None = None) -
     """RGB image (H × (W) + caption band) of image ``index`` (its COCO id) of ``split`` (the
     first split of the dataset when None) with the annotations drawn."""
     root = Path(root)
+    if not (root / bop.DATASET_FILE).exists():
+        raise DatagenError(f"{root} is not a cell datagen dataset (no {bop.DATASET_FILE})")
     meta = bop.read_json(root / bop.DATASET_FILE)
     split = split or next(iter(meta["splits"]))
-    g = bop.read_json(root / f"grounding_{split}.json")
+    gpath = root / f"grounding_{split}.json"
+    if not gpath.exists():
+        raise DatagenError(f"{gpath} not found: split {split!r} has not been merged yet (it is written when "
+                           f"`cell datagen` finishes; rerun it to resume)")
+    g = bop.read_json(gpath)
     im = next((r for r in g["images"] if r["id"] == index), None)
     if im is None:
         raise DatagenError(f"no image with index {index} in split {split!r} ({len(g['images'])} images)")
