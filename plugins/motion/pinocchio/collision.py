@@ -156,7 +156,7 @@ class CollisionChecker:
         self.obstacles = list(obstacles)
         self.plane_margin = plane_margin
         self.block_margin = block_margin
-        self.place_margin = min(block_margin, 0.001)
+        self.place_margin = min(block_margin, 0.0005)
 
     def pose_collision(self, T_world_tcp: np.ndarray, width: float, held: list[Box] | None = None,
                        T_tcp_held: list[np.ndarray] | None = None, *, obstacles: list[Box] | None = None,

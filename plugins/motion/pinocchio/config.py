@@ -41,7 +41,7 @@ class PinocchioConfig:
     pregrasp_offset: float = 0.10
     lift_height: float = 0.10
     preplace_offset: float = 0.08
-    side_preplace_offset: float = 0.05
+    side_preplace_offset: float = 0.012
     retreat_distance: float = 0.08
     release_height: float = 0.002
     cartesian_step: float = 0.01

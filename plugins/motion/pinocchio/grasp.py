@@ -150,20 +150,21 @@ def candidates(scene: SceneEstimate, cfg: PinocchioConfig) -> tuple[list[Candida
     return out, why
 
 
-STANDOFFS: tuple[float, ...] = (0.0, 0.0015, 0.003)
+STANDOFFS: tuple[float, ...] = (0.0, 0.0015, 0.003, 0.004)
 """Release points short of the assembly pose (m, against the approach) tried when the pads
 would touch the base at the exact pose (side actions with pads wider than the block)."""
 
 
-def place_clearance(chk: CollisionChecker, T_wp: np.ndarray, extent: float,
+def place_clearance(chk: CollisionChecker, T_wp: np.ndarray, extent: float, open_width: float,
                     scene: SceneEstimate) -> tuple[str | None, float]:
     """(collision or None, standoff m): the smallest standoff in :data:`STANDOFFS` at which the
-    gripper closed on the block (``extent`` m) at ``T_wp`` clears the base and the plane."""
+    gripper at ``T_wp``, closed on the block (``extent`` m) and opened to release it
+    (``open_width`` m), clears the base and the plane."""
     hit = None
     for so in STANDOFFS if scene.side else (0.0,):
         T = T_wp.copy()
         T[:3, 3] -= scene.approach * so
-        hit = chk.pose_collision(T, extent, obstacles=chk.obstacles, place=True)
+        hit = chk.pose_collision(T, extent, place=True) or chk.pose_collision(T, open_width, place=True)
         if hit is None:
             return None, so
     return hit, 0.0
@@ -185,7 +186,8 @@ class GraspEvaluator:
 
     def check_assembly_pose(self, scene: SceneEstimate) -> None:
         """Raise :class:`NoGraspFound` when the assembly pose puts the target inside the base
-        or below the support plane (by more than 1.5 mm)."""
+        or below the support plane (by more than 1.5 mm; 6 mm for the block boxes, whose round
+        primitives are approximated by octagons)."""
         tb = block_boxes(scene.target, scene.T_world_assembly, "target at assembly")
         chk = self.checker(scene)
         for b in tb:
@@ -194,7 +196,7 @@ class GraspEvaluator:
                 raise NoGraspFound(f"the assembly pose is in collision: {b.name} is "
                                    f"{-box_plane_distance(b, scene.plane) * 1000:.1f} mm below the support plane")
             for o in chk.obstacles:
-                if boxes_overlap(b, o, -0.0015):
+                if boxes_overlap(b, o, -0.003):
                     raise NoGraspFound(f"the assembly pose is in collision: {b.name} overlaps {o.name}")
 
     def place_symmetries(self, scene: SceneEstimate) -> list[np.ndarray]:
@@ -257,7 +259,7 @@ class GraspEvaluator:
             if isinstance(qg, str):
                 reasons[qg] = reasons.get(qg, 0) + 1
                 continue
-            hit, _ = place_clearance(chk, T_wp, c.extent, scene)
+            hit, _ = place_clearance(chk, T_wp, c.extent, min(c.extent + cfg.open_margin, g.STROKE), scene)
             if hit:
                 reasons[f"place collision: {hit}"] = reasons.get(f"place collision: {hit}", 0) + 1
                 continue

@@ -141,7 +141,7 @@ class MotionBuilder:
 
         chk_place = CollisionChecker(self.robot, scene.plane, base_boxes,
                                      plane_margin=cfg.collision_margin, block_margin=cfg.collision_margin)
-        hit, standoff = place_clearance(chk_place, grasp.T_world_tcp_place, extent, scene)
+        hit, standoff = place_clearance(chk_place, grasp.T_world_tcp_place, extent, grasp.width, scene)
         if hit:
             raise TrajectoryInfeasible(f"the gripper collides at the assembly pose: {hit}")
         T_rel = translated(T_rel, -scene.approach * standoff)
