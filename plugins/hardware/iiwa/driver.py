@@ -1,0 +1,327 @@
+"""The ``iiwa`` driver: a KUKA LBR iiwa 14 R820 over FRI, plus a gripper and a camera.
+
+Composition (lerobot-style, one config per device, built from the flat ``[iiwa]`` section):
+the arm (:class:`FriArmConfig`: FRI client + safety guard), the gripper
+(:class:`GripperConfig`) and the camera (:class:`CameraConfig`). Until the Robotiq 2F-140 and
+RealSense D435i drivers exist (issue 9), the only gripper and camera are ``emulator`` — served
+by the simulated plant of a Sunrise emulator running *in this process* — or ``none``.
+
+``emulate = "kinematic" | "pybullet"`` starts such an emulator on loopback inside the driver
+(the Sunrise app is emulated too: it starts the overlay when the session is ready and again
+after a simulation reset). With ``pybullet`` the plugin's ``cell_make_oracle`` returns a
+simulator oracle; against a real controller, or an emulator in another process, there is none.
+
+Security: the driver talks to a non-loopback controller only with ``real = true``, binds the
+configured local interface (``bind_host``, required for a real controller), and accepts
+datagrams only from ``host``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import structlog
+
+from cell.core.data import Camera, GripperCommand, JointLimits, JointState, JointTrajectory, Observation
+from cell.core.errors import ConfigError, DriverFault, NotConnected
+from cell.core.robot.limits import JOINT_NAMES, iiwa14_limits
+from cell.core.safety.guard import SafetyGuard
+from cell.core.stages import Driver, StageContext
+from cell.plugins.hardware.iiwa.client import FriClient, FriClientConfig, is_loopback
+from cell.plugins.hardware.iiwa.fri_schema import SessionState
+
+log = structlog.get_logger(__name__)
+
+
+@dataclass(frozen=True)
+class FriArmConfig:
+    """The arm: FRI client settings and the guard (``position_margin`` rad, scales of the
+    limit table), how long to wait for the overlay (``overlay_timeout`` s) and for the arm to
+    settle on the goal after a stream (``settle_tolerance`` rad, ``settle_timeout`` s)."""
+
+    client: FriClientConfig
+    position_margin: float = 0.035
+    velocity_scale: float = 1.0
+    acceleration_scale: float = 1.0
+    overlay_timeout: float = 10.0
+    settle_tolerance: float = 1e-3
+    settle_timeout: float = 1.0
+
+    def guard(self) -> SafetyGuard:
+        return SafetyGuard(iiwa14_limits(), position_margin=self.position_margin, velocity_scale=self.velocity_scale,
+                           acceleration_scale=self.acceleration_scale)
+
+
+@dataclass(frozen=True)
+class GripperConfig:
+    """``kind``: ``emulator`` (the in-process emulator's simulated 2F-140) or ``none``."""
+
+    kind: str = "emulator"
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """``kind``: ``emulator`` (the in-process emulator's simulated D435i) or ``none``."""
+
+    kind: str = "emulator"
+
+
+@dataclass(frozen=True)
+class IiwaConfig:
+    """Options of the ``iiwa`` driver (section ``[iiwa]``).
+
+    ``host``: the controller's FRI address (KONI, e.g. 192.170.10.2; 127.0.0.1 = emulator).
+    ``port``: local UDP port the client binds (30200; 0 = any free port, emulator only).
+    ``bind_host``: local interface (the PC's KONI address); default 127.0.0.1 for a loopback
+    host, required otherwise. ``controller_port``: also require this source port.
+    ``real``: allow a non-loopback controller (the arm moves!). ``emulate``: run a Sunrise
+    emulator in this process (``kinematic`` or ``pybullet``); ``faults``: its fault spec.
+    ``gripper`` / ``camera``: ``emulator`` or ``none``. ``velocity_scale`` /
+    ``acceleration_scale`` / ``position_margin``: guard settings (use ≤ 0.2 for first runs in
+    T1). ``connect_timeout`` / ``overlay_timeout`` (s): waits for the first datagram and for
+    COMMANDING_ACTIVE. ``receive_timeout`` (s): silence after which the connection is lost
+    (0 = max(10 ms, 5 × sendPeriod); an in-process PyBullet emulator pauses while it renders or
+    resets, so 30 s is used there). ``realtime_priority``: SCHED_FIFO priority of the loop
+    thread (0 = normal scheduling). ``settle_tolerance`` (rad) / ``settle_timeout`` (s): wait
+    for the measured joints to reach the goal after a stream. ``split``, ``settle_time``,
+    ``success_threshold_mm``: scene split and success check of the emulated PyBullet cell.
+    """
+
+    host: str = "127.0.0.1"
+    port: int = 30200
+    bind_host: str = ""
+    controller_port: int = 0
+    real: bool = False
+    emulate: Literal["none", "kinematic", "pybullet"] = "none"
+    faults: str = ""
+    gripper: Literal["emulator", "none"] = "emulator"
+    camera: Literal["emulator", "none"] = "emulator"
+    velocity_scale: float = 1.0
+    acceleration_scale: float = 1.0
+    position_margin: float = 0.035
+    connect_timeout: float = 10.0
+    overlay_timeout: float = 10.0
+    receive_timeout: float = 0.0
+    realtime_priority: int = 0
+    settle_tolerance: float = 1e-3
+    settle_timeout: float = 1.0
+    split: str = "train"
+    settle_time: float = 1.0
+    success_threshold_mm: float = 5.0
+
+    def validate(self) -> None:
+        """Raise :class:`ConfigError` for an unsafe or inconsistent configuration."""
+        if not is_loopback(self.host) and not self.real:
+            raise ConfigError(f"[iiwa] host {self.host} is not loopback: set real = true (the arm will move) "
+                              f"or use the emulator on 127.0.0.1")
+        if self.emulate != "none" and not is_loopback(self.host):
+            raise ConfigError("[iiwa] emulate needs a loopback host (the emulator runs on 127.0.0.1 only)")
+        if not is_loopback(self.host) and not self.bind_host:
+            raise ConfigError("[iiwa] a real controller needs bind_host: the PC's address on the KONI network "
+                              "(e.g. 192.170.10.1); the client never binds all interfaces by default")
+        if not 0 <= self.port <= 65535:
+            raise ConfigError(f"[iiwa] port {self.port} out of range")
+
+    def arm(self) -> FriArmConfig:
+        """The arm's device config."""
+        bind = self.bind_host or ("127.0.0.1" if is_loopback(self.host) else "")
+        rt = self.receive_timeout or (30.0 if self.emulate == "pybullet" else None)
+        client = FriClientConfig(controller_host="127.0.0.1" if self.host == "localhost" else self.host,
+                                 controller_port=self.controller_port or None, bind_host=bind, port=self.port,
+                                 receive_timeout=rt, connect_timeout=self.connect_timeout,
+                                 realtime_priority=self.realtime_priority or None)
+        return FriArmConfig(client, position_margin=self.position_margin, velocity_scale=self.velocity_scale,
+                            acceleration_scale=self.acceleration_scale, overlay_timeout=self.overlay_timeout,
+                            settle_tolerance=self.settle_tolerance, settle_timeout=self.settle_timeout)
+
+    def gripper_config(self) -> GripperConfig:
+        return GripperConfig(self.gripper)
+
+    def camera_config(self) -> CameraConfig:
+        return CameraConfig(self.camera)
+
+
+class IiwaDriver(Driver):
+    """KUKA LBR iiwa 14 R820 over FRI 1.15 (+ gripper + camera as configured)."""
+
+    config_cls = IiwaConfig
+    simulated = False
+
+    def __init__(self, config: IiwaConfig | None = None) -> None:
+        super().__init__(config)
+        self.arm_config = self.config.arm()
+        self.guard = self.arm_config.guard()
+        self._limits = iiwa14_limits()
+        self.client: FriClient | None = None
+        self.emulator = None
+        self._owns_emulator = False
+        self.holding = False
+        self.last_job = None
+
+    # --- lifecycle ----------------------------------------------------------------------------
+
+    def _setup(self, context: StageContext) -> None:
+        cfg = self.config
+        cfg.validate()
+        arm = self.arm_config
+        client_cfg = arm.client
+        if cfg.emulate != "none" and client_cfg.port != 0:
+            from dataclasses import replace
+            client_cfg = replace(client_cfg, port=0)  # the in-process emulator is told the port
+        self.client = FriClient(client_cfg, self.guard).start()
+        try:
+            if cfg.emulate != "none":
+                self._start_emulator()
+            if not self.client.wait_connected(client_cfg.connect_timeout):
+                raise NotConnected(f"no FRI monitoring message from {cfg.host} within {client_cfg.connect_timeout:.0f} s "
+                                   f"on UDP {client_cfg.bind_host}:{self.client.address[1]}: is the Sunrise FRI app "
+                                   f"running and its client IP/port set to this PC?")
+            if self.emulator is None:
+                from cell.plugins.hardware.iiwa.emulator import registry
+                self.emulator = registry.find(self.client.address[1])
+            for dev in (cfg.gripper, cfg.camera):
+                if dev == "emulator" and self.sim_plant() is None:
+                    log.info("iiwa: no in-process simulated plant; gripper/camera 'emulator' unavailable",
+                             emulate=cfg.emulate)
+                    break
+            log.info("iiwa driver connected", host=cfg.host, state=self.client.session.state.name,
+                     quality=self.client.session.quality.name)
+        except BaseException:
+            self._close()
+            raise
+
+    def _start_emulator(self) -> None:
+        from cell.plugins.hardware.iiwa.emulator import EmulatorConfig, KinematicPlant, PyBulletPlant, \
+            SunriseEmulator, parse_faults
+        cfg = self.config
+        plant = (PyBulletPlant(split=cfg.split, settle_time=cfg.settle_time, success_threshold_mm=cfg.success_threshold_mm)
+                 if cfg.emulate == "pybullet" else KinematicPlant())
+        ecfg = EmulatorConfig(client_port=self.client.address[1], auto_overlay=True, restart_overlay=True,
+                              faults=parse_faults(cfg.faults), realtime_priority=cfg.realtime_priority or None)
+        self.emulator = SunriseEmulator(ecfg, plant).start()
+        self._owns_emulator = True
+
+    def _close(self) -> None:
+        if self.client is not None:
+            self.client.streamer.cancel("driver closed")
+            self.client.stop()
+            self.client = None
+        if self.emulator is not None and self._owns_emulator:
+            self.emulator.close()
+        self.emulator = None
+        self._owns_emulator = False
+
+    # --- helpers ------------------------------------------------------------------------------
+
+    def sim_plant(self):  # type: ignore[no-untyped-def]
+        """The simulated PyBullet plant of an in-process emulator serving this driver, or None
+        (always None against a real controller or an emulator in another process)."""
+        from cell.plugins.hardware.iiwa.emulator.plant import PyBulletPlant
+        emu = self.emulator
+        if emu is None or not is_loopback(self.config.host):
+            return None
+        return emu.plant if isinstance(emu.plant, PyBulletPlant) else None
+
+    def _link(self) -> FriClient:
+        self.require_ready()
+        c = self.client
+        if c is None or not c.running:
+            raise NotConnected(f"FRI connection lost: {c.lost if c is not None else 'not connected'}")
+        return c
+
+    # --- Driver contract ----------------------------------------------------------------------
+
+    @property
+    def joint_limits(self) -> JointLimits:
+        """The project's iiwa 14 R820 limit table (what the guard enforces)."""
+        return self._limits
+
+    def joint_state(self) -> JointState:
+        """Measured joints (rad) from the last monitoring message; ``timestamp``: its FRI
+        (Unix) time in s. Velocities are not measured by FRI (None)."""
+        c = self._link()
+        s = c.session
+        q = s.measured_q
+        if q is None:
+            raise DriverFault("no measured joint positions received yet")
+        ts = (s.message.get("monitorData") or {}).get("timestamp") or {}
+        t = ts.get("sec", 0) + ts.get("nanosec", 0) * 1e-9
+        return JointState(names=JOINT_NAMES, q=np.array(q), timestamp=float(t))
+
+    def execute(self, trajectory: JointTrajectory) -> None:
+        """Check ``trajectory`` as it will be streamed at the session's command period (refused
+        before motion on a violation), stream it in COMMANDING_ACTIVE, and wait until the arm
+        settles on the goal. Raises :class:`SafetyViolation` or :class:`DriverFault` (quality,
+        safety stop, overlay ended, connection lost) — the arm then holds."""
+        c = self._link()
+        if not c.wait_for_state((SessionState.COMMANDING_ACTIVE,), self.arm_config.overlay_timeout):
+            s = c.session
+            raise DriverFault(f"the FRI overlay is not active (session {s.state.name}, quality {s.quality.name}): "
+                              f"start the FRI application on the smartPAD" + (f"; {c.lost}" if c.lost else ""))
+        dt = c.session.command_period
+        q_meas = self.joint_state().q
+        stream = self.guard.check_trajectory(trajectory, dt=dt, q_start=q_meas)
+        job = c.submit(stream)
+        self.last_job = job
+        if not job.wait(stream.shape[0] * dt * 3.0 + 5.0):
+            c.streamer.cancel("trajectory did not finish in time")
+            job.wait(1.0)
+        if job.error is not None:
+            raise job.error
+        goal = stream[-1]
+        deadline = time.monotonic() + self.arm_config.settle_timeout
+        err = np.inf
+        while time.monotonic() < deadline:
+            err = float(np.max(np.abs(np.asarray(c.session.measured_q) - goal)))
+            if err <= self.arm_config.settle_tolerance:
+                break
+            time.sleep(dt)
+        log.info("iiwa trajectory done", rows=stream.shape[0], goal_error_rad=err, max_step_rad=job.max_step)
+
+    def stop(self) -> None:
+        """Abort the stream now; the arm holds the last command."""
+        if self.client is not None:
+            self.client.streamer.cancel("stop requested")
+
+    def gripper(self, command: GripperCommand) -> bool:
+        """Move the fingers (``emulator`` gripper: the simulated 2F-140); True when an object is
+        held afterwards."""
+        self._link()
+        plant = self._device_plant("gripper", self.config.gripper)
+
+        def move(p):  # type: ignore[no-untyped-def]
+            robot = p.world.robot
+            start = robot.gripper_width()
+            res = robot.move_gripper(command.width, command.speed, command.force)
+            return res, start
+
+        res, start = plant.call(move)
+        self.holding = plant.holding = bool(res.object_detected)
+        if command.width < start - 0.02 and res.status == "timeout":
+            raise DriverFault(f"gripper did not reach {command.width * 1000:.0f} mm (status {res.status})")
+        return self.holding
+
+    def capture(self) -> Observation:
+        """One RGB-D capture (``emulator`` camera: rendered at the simulated arm's pose)."""
+        self._link()
+        plant = self._device_plant("camera", self.config.camera)
+
+        def render(p):  # type: ignore[no-untyped-def]
+            rgbd = p.world.render()
+            return rgbd, p.world.last_render_pose, p.world.robot.sim_time
+
+        rgbd, pose, t = plant.call(render)
+        cam = Camera(plant.config.intrinsics(), pose)
+        return Observation(rgb=rgbd.rgb, camera=cam, timestamp=t, depth=rgbd.depth)
+
+    def _device_plant(self, what: str, kind: str):  # type: ignore[no-untyped-def]
+        if kind == "none":
+            raise DriverFault(f"no {what} configured ([iiwa] {what} = \"none\")")
+        plant = self.sim_plant()
+        if plant is None:
+            raise DriverFault(f"{what} 'emulator' needs a Sunrise emulator with the pybullet plant in this process "
+                              f"([iiwa] emulate = \"pybullet\"); a real {what} driver does not exist yet (issue 9)")
+        return plant
