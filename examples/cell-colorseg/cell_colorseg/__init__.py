@@ -1,0 +1,1 @@
+"""cell-colorseg: a classical grounding baseline plugin for cell."""

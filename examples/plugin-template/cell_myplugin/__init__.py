@@ -1,0 +1,1 @@
+"""cell-myplugin: copy this folder to start a cell plugin."""
