@@ -1,0 +1,207 @@
+"""Adapter from the ``cell datagen`` grounding files to training / evaluation batches.
+
+Reads ``DIR/grounding_<split>.json`` (COCO + MDETR refexp extensions, see
+:mod:`cell.core.datagen.coco`); when a split is still being generated, the per-shard
+``scene_grounding.json`` files present are merged instead. Images are decoded once, resized to
+the network input size and kept in memory as uint8; captions are encoded once by the frozen
+text encoder (float16 in memory). Nothing is written into the data folder.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import cv2
+import numpy as np
+import structlog
+
+from cell.core.errors import UsageError
+
+log = structlog.get_logger(__name__)
+
+ROLE_TAGS = {"other": 0, "target": 1, "base": 2}
+
+
+@dataclass
+class GroundingExample:
+    """One image + instruction. Boxes are xyxy pixels of the original ``width``×``height``
+    image; ``spans`` maps role → [start, end) character span of its phrase."""
+
+    image_id: int
+    path: Path
+    width: int
+    height: int
+    caption: str
+    action: str | None
+    template_id: str | None
+    boxes: dict[str, np.ndarray]
+    spans: dict[str, tuple[int, int]]
+    all_boxes: np.ndarray
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def _xywh_to_xyxy(b: Sequence[float]) -> np.ndarray:
+    x, y, w, h = (float(v) for v in b)
+    return np.array([x, y, x + w, y + h], np.float32)
+
+
+def find_grounding_file(root: Path) -> list[Path]:
+    """The merged grounding file(s) of ``root``, else the shard files present."""
+    merged = sorted(root.glob("grounding_*.json"))
+    if merged:
+        return merged
+    shards = sorted(root.glob("*/*/scene_grounding.json"))
+    if shards:
+        log.warning("no merged grounding file; using shard files present", root=str(root), shards=len(shards))
+        return shards
+    raise UsageError(f"{root} has no grounding_<split>.json nor shard scene_grounding.json files "
+                     f"(make one with `cell datagen`)")
+
+
+def load_examples(root: str | Path, *, limit: int = 0) -> list[GroundingExample]:
+    """Parse the grounding annotations of ``root`` (images are not read). Images whose target
+    or base block has no visible box are skipped."""
+    root = Path(root)
+    images: list[dict[str, Any]] = []
+    anns: list[dict[str, Any]] = []
+    for f in find_grounding_file(root):
+        d = json.loads(f.read_text())
+        images += d["images"]
+        anns += d["annotations"]
+    by_img: dict[int, list[dict[str, Any]]] = {}
+    for a in anns:
+        by_img.setdefault(int(a["image_id"]), []).append(a)
+    out: list[GroundingExample] = []
+    skipped = 0
+    for im in sorted(images, key=lambda r: r["id"]):
+        rows = by_img.get(int(im["id"]), [])
+        boxes: dict[str, np.ndarray] = {}
+        spans: dict[str, tuple[int, int]] = {}
+        for a in rows:
+            if a.get("role") in ("target", "base"):
+                boxes[a["role"]] = _xywh_to_xyxy(a["bbox"])
+                if a.get("tokens_positive"):
+                    s = a["tokens_positive"][0]
+                    spans[a["role"]] = (int(s[0]), int(s[1]))
+        tpe = im.get("tokens_positive_eval") or [None, None]
+        for role, s in zip(("target", "base"), tpe):
+            if role not in spans and s:
+                spans[role] = (int(s[0]), int(s[1]))
+        if "target" not in boxes or "base" not in boxes or len(spans) < 2:
+            skipped += 1
+            continue
+        allb = np.stack([_xywh_to_xyxy(a["bbox"]) for a in rows]).astype(np.float32)
+        out.append(GroundingExample(int(im["id"]), root / im["file_name"], int(im["width"]), int(im["height"]),
+                                    im["caption"], im.get("action"), im.get("template_id"), boxes, spans, allb,
+                                    {"target_block_id": im.get("target_block_id"),
+                                     "base_block_id": im.get("base_block_id"), "K": im.get("K")}))
+        if limit and len(out) >= limit:
+            break
+    if skipped:
+        log.info("skipped images without visible target/base", skipped=skipped)
+    return out
+
+
+def read_resized(path: Path, size: tuple[int, int]) -> np.ndarray:
+    """Decode ``path`` as RGB uint8 and resize to ``size`` = (W, H) with area interpolation."""
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise UsageError(f"cannot read image {path}")
+    rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    if (rgb.shape[1], rgb.shape[0]) != tuple(size):
+        rgb = cv2.resize(rgb, tuple(size), interpolation=cv2.INTER_AREA)
+    return rgb
+
+
+class GroundingData:
+    """In-memory images (model size) and text features of a list of examples."""
+
+    def __init__(self, examples: list[GroundingExample], image_size: tuple[int, int], encoder: Any,
+                 num_token_slots: int) -> None:
+        self.image_size = tuple(image_size)
+        W, H = self.image_size
+        self.examples: list[GroundingExample] = []
+        self.images = np.zeros((0, H, W, 3), np.uint8)
+        self.encoder = encoder
+        self.S = num_token_slots
+        self.text: list[tuple[np.ndarray, np.ndarray]] = []
+        self.extend(examples)
+
+    def extend(self, examples: list[GroundingExample]) -> int:
+        """Add examples whose image ids are new; returns how many were added."""
+        have = {e.image_id for e in self.examples}
+        new = [e for e in examples if e.image_id not in have]
+        if not new:
+            return 0
+        W, H = self.image_size
+        imgs = np.zeros((len(new), H, W, 3), np.uint8)
+        for i, ex in enumerate(new):
+            imgs[i] = read_resized(ex.path, self.image_size)
+            tf = self.encoder.encode([ex.caption])
+            n = int(tf.mask[0].sum())
+            self.text.append((tf.features[0, :n].numpy().astype(np.float16), tf.offsets[0, :n]))
+        self.images = np.concatenate([self.images, imgs]) if len(self.images) else imgs
+        self.examples += new
+        return len(new)
+
+    def __len__(self) -> int:
+        return len(self.examples)
+
+    def batch(self, idx: Sequence[int]) -> tuple[Any, Any, Any, list[dict[str, Any]]]:
+        """(images B×H×W×3 uint8 tensor, text features B×L×D, text mask B×L, targets)."""
+        import torch
+
+        L = min(max(self.text[i][0].shape[0] for i in idx), self.S)
+        D = self.text[idx[0]][0].shape[1]
+        feats = np.zeros((len(idx), L, D), np.float32)
+        mask = np.zeros((len(idx), L), bool)
+        targets = []
+        for k, i in enumerate(idx):
+            f, off = self.text[i]
+            n = min(f.shape[0], L)
+            feats[k, :n] = f[:n]
+            mask[k, :n] = True
+            targets.append(make_target(self.examples[i], off[:n], L, self.S))
+        images = torch.from_numpy(self.images[list(idx)])
+        return images, torch.from_numpy(feats), torch.from_numpy(mask), targets
+
+
+def span_tokens(offsets: np.ndarray, span: tuple[int, int]) -> np.ndarray:
+    """Boolean mask of the (non-special) tokens overlapping ``span``."""
+    from cell.core.text.encoder import span_token_mask
+    return span_token_mask(offsets, span)
+
+
+def make_target(ex: GroundingExample, offsets: np.ndarray, L: int, S: int) -> dict[str, Any]:
+    """Training target of one example: referred boxes (normalised cxcywh), positive maps over
+    S+1 slots, all visible boxes, and token role tags padded to L (−100 = padding)."""
+    import torch
+
+    W, H = ex.width, ex.height
+    scale = np.array([W, H, W, H], np.float32)
+
+    def cxcywh(b: np.ndarray) -> np.ndarray:
+        b = b / scale
+        return np.stack([(b[..., 0] + b[..., 2]) / 2, (b[..., 1] + b[..., 3]) / 2,
+                         b[..., 2] - b[..., 0], b[..., 3] - b[..., 1]], -1)
+
+    boxes, pmaps = [], []
+    roles = np.full(L, -100, np.int64)
+    roles[: len(offsets)] = 0
+    for role in ("target", "base"):
+        m = span_tokens(offsets, ex.spans[role])
+        pm = np.zeros(S + 1, np.float32)
+        if m.any():
+            pm[: len(m)][m] = 1.0 / m.sum()
+        else:
+            pm[S] = 1.0
+        roles[: len(m)][m] = ROLE_TAGS[role]
+        boxes.append(cxcywh(ex.boxes[role]))
+        pmaps.append(pm)
+    return {"boxes": torch.from_numpy(np.stack(boxes).astype(np.float32)),
+            "positive_map": torch.from_numpy(np.stack(pmaps)),
+            "all_boxes": torch.from_numpy(cxcywh(ex.all_boxes).astype(np.float32)),
+            "roles": torch.from_numpy(roles)}

@@ -1,0 +1,139 @@
+"""The ``mdetr`` Grounder: image + instruction → target and base boxes.
+
+Input checks (before the network): an RGB image whose three channels are identical everywhere
+is refused as grayscale (colours are referents; :class:`ImageRefused`); an image of another
+size is resized to the network input when its aspect ratio matches (within
+``aspect_tolerance``), else refused. Output rules: a role whose best score is below
+``min_score`` → :class:`NothingGrounded` (never a random box); a second candidate box for the
+same role (IoU ≤ 0.5 with the best) scoring at least ``ambiguity_ratio`` × the best (and ≥
+``min_score``) → :class:`AmbiguousReference` with the candidates (pixel boxes, scores). The
+action comes from :func:`cell.core.language.match_action` (None when no phrasing matches).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import cv2
+import numpy as np
+import structlog
+
+from cell.core.data import GroundedPhrase, GroundingResult, Observation
+from cell.core.errors import AmbiguousReference, ConfigError, GroundingError, InstructionError, NothingGrounded
+from cell.core.stages import Grounder, StageContext
+from cell.plugins.grounding.mdetr.config import DEFAULT_WEIGHTS, MdetrConfig
+
+log = structlog.get_logger(__name__)
+
+ROLES = ("target", "base")
+
+
+class ImageRefused(GroundingError):
+    """The image cannot be grounded as given (grayscale, or another aspect ratio)."""
+
+
+def parse_action(instruction: str) -> str | None:
+    """The action an instruction asks for, by the rule-based phrasing matcher (None if none)."""
+    from cell.core.language import match_action
+    try:
+        return match_action(instruction).action
+    except Exception:  # noqa: BLE001 - UnknownPhraseError and friends: the action is unknown
+        return None
+
+
+class MdetrGrounder(Grounder):
+    """MDETR grounding (see the module docstring and docs/mdetr.md)."""
+
+    config_cls = MdetrConfig
+
+    def _setup(self, context: StageContext) -> None:
+        import torch
+
+        from cell.core.text.encoder import TextEncoder, TextEncoderConfig
+        from cell.plugins.grounding.mdetr.checkpoint import load_weights
+
+        if self.config.num_threads > 0:
+            torch.set_num_threads(self.config.num_threads)
+        path = self.config.weights or str(DEFAULT_WEIGHTS)
+        self.model, self.model_cfg, self.meta = load_weights(path)
+        trained_with = self.meta.get("text_model", "minilm")
+        text_model = self.config.text_model
+        if text_model != trained_with:
+            raise ConfigError(f"mdetr weights {path} were trained with text model {trained_with!r}, "
+                              f"but text_model is {text_model!r}")
+        self.encoder = TextEncoder(TextEncoderConfig(model=text_model, max_tokens=self.model_cfg.num_token_slots)).load()
+        self._torch = torch
+        log.info("mdetr grounder ready", weights=str(path), image_size=self.model_cfg.image_size)
+
+    # -- input -----------------------------------------------------------------------------------
+    def prepare_image(self, rgb: np.ndarray) -> np.ndarray:
+        """Check ``rgb`` (H×W×3 uint8) and resize it to the network input size."""
+        rgb = np.asarray(rgb)
+        if rgb.ndim != 3 or rgb.shape[2] != 3:
+            raise ImageRefused(f"mdetr needs an H×W×3 RGB image, got shape {rgb.shape}: grayscale images are "
+                               f"refused because colours are part of the instructions")
+        if rgb.dtype != np.uint8:
+            raise ImageRefused(f"mdetr needs a uint8 image, got {rgb.dtype}")
+        sub = rgb[::4, ::4].astype(np.int16)
+        if np.abs(sub[..., 0] - sub[..., 1]).max() <= 2 and np.abs(sub[..., 1] - sub[..., 2]).max() <= 2:
+            raise ImageRefused("the image is grayscale (its three channels are equal): mdetr needs colour, "
+                               "because colours are part of the instructions")
+        W, H = self.model_cfg.image_size
+        h, w = rgb.shape[:2]
+        if (w, h) == (W, H):
+            return np.ascontiguousarray(rgb)
+        if abs((w / h) / (W / H) - 1.0) > self.config.aspect_tolerance or not self.config.resize:
+            raise ImageRefused(f"image is {w}×{h}; mdetr takes {W}×{H} or any size with the aspect ratio "
+                               f"{W}:{H} (resized); crop or pad the image to that ratio")
+        return cv2.resize(rgb, (W, H), interpolation=cv2.INTER_AREA)
+
+    # -- inference -------------------------------------------------------------------------------
+    def infer(self, rgb: np.ndarray, instruction: str) -> tuple[dict[str, Any], np.ndarray]:
+        """Run the network on one image; returns (role decisions, token offsets)."""
+        from cell.plugins.grounding.mdetr.roles import predict_roles
+
+        if not isinstance(instruction, str) or not instruction.strip():
+            raise InstructionError("the instruction is empty")
+        torch = self._torch
+        img = self.prepare_image(rgb)
+        tf = self.encoder.encode([instruction])
+        with torch.no_grad():
+            x = self.model.normalize_images(torch.from_numpy(img)[None])
+            out = self.model(x, tf.features, tf.mask)
+        return predict_roles(out, 0, tf.offsets[0]), tf.offsets[0]
+
+    def ground(self, observation: Observation, instruction: str) -> GroundingResult:
+        t0 = time.perf_counter()
+        W, H = observation.width, observation.height
+        decisions, _ = self.infer(observation.rgb, instruction)
+        scale = np.array([W, H, W, H], float)
+        phrases: dict[str, GroundedPhrase] = {}
+        for role in ROLES:
+            d = decisions[role]
+            phrase = instruction[d.span[0]:d.span[1]] if d.span else ""
+            if d.best.score < self.config.min_score:
+                raise NothingGrounded(f"no block in view matches the {role} phrase {phrase!r} "
+                                      f"(best score {d.best.score:.2f} < {self.config.min_score})")
+            rivals = [a for a in d.alternatives
+                      if a.score >= self.config.min_score and a.score >= self.config.ambiguity_ratio * d.best.score]
+            if rivals:
+                cands = [(tuple(float(v) for v in (c.box_xyxy * scale)), float(c.score)) for c in [d.best] + rivals]
+                raise AmbiguousReference(f"the {role} phrase {phrase!r} fits {len(cands)} blocks "
+                                         f"(scores {', '.join(f'{c[1]:.2f}' for c in cands)})",
+                                         role=role, candidates=cands)
+            box = _pixel_box(d.best.box_xyxy * scale, W, H)
+            phrases[role] = GroundedPhrase(box_xyxy=box, score=float(min(max(d.best.score, 0.0), 1.0)),
+                                           phrase=phrase, span=d.span)
+        log.debug("grounded", ms=round(1000 * (time.perf_counter() - t0), 1))
+        return GroundingResult(target=phrases["target"], base=phrases["base"], image_size=(W, H),
+                               instruction=instruction, action=parse_action(instruction))
+
+
+def _pixel_box(b: np.ndarray, W: int, H: int) -> np.ndarray:
+    """Clip to the image and keep at least one pixel of width and height."""
+    x1, y1, x2, y2 = (float(v) for v in b)
+    x1, x2 = min(max(x1, 0.0), W - 1.0), min(max(x2, 0.0), float(W))
+    y1, y2 = min(max(y1, 0.0), H - 1.0), min(max(y2, 0.0), float(H))
+    x2, y2 = max(x2, x1 + 1.0), max(y2, y1 + 1.0)
+    return np.array([x1, y1, min(x2, float(W)), min(y2, float(H))])

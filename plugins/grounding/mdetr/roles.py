@@ -1,0 +1,118 @@
+"""Which predicted box is the target and which the base.
+
+Choice (docs/mdetr.md): **a span head**. MDETR's soft-token head already says which *tokens* a
+box belongs to; a per-token role tagger on the encoder's text memory (``role_embed``: other /
+target / base, trained with cross-entropy from the datagen's phrase spans) says which tokens
+form the target phrase and which the base phrase. The role score of a query is
+
+    score_q(r) = Σ_j p_q(j) · P(role_j = r),
+
+the query's probability mass on the tokens of role r (no-object mass counts for nothing), in
+[0, 1]. The target is the best query for "target", the base the best other query for "base".
+Because the tagger reads the contextual language-model features, it follows the sentence
+structure ("X is the base: put Y on it") instead of word order, and needs no hand parser.
+Models without a role head (published checkpoints) take the role token masks from given
+character spans (:func:`role_probs_from_spans`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from cell.plugins.grounding.mdetr.box_ops import box_cxcywh_to_xyxy, box_iou
+
+ROLE_INDEX = {"target": 1, "base": 2}
+
+
+@dataclass(frozen=True)
+class RoleCandidate:
+    """One query as a candidate for a role: normalised xyxy box and role score."""
+
+    query: int
+    box_xyxy: np.ndarray
+    score: float
+
+
+@dataclass(frozen=True)
+class RoleDecision:
+    """The chosen candidate of a role, the ranked alternatives (distinct boxes, best first),
+    and the character span of the role's phrase as the tagger read it (None if no token)."""
+
+    best: RoleCandidate
+    alternatives: tuple[RoleCandidate, ...]
+    span: tuple[int, int] | None
+
+
+def role_probs_from_spans(offsets: np.ndarray, spans: dict[str, tuple[int, int]], L: int) -> Tensor:
+    """L×3 role probabilities from known character spans (one-hot)."""
+    from cell.core.text.encoder import span_token_mask
+    p = torch.zeros(L, 3)
+    p[:, 0] = 1
+    for role, idx in ROLE_INDEX.items():
+        if role in spans:
+            m = torch.from_numpy(span_token_mask(offsets[:L], spans[role]))
+            p[: len(m)][m] = torch.nn.functional.one_hot(torch.tensor(idx), 3).float()
+    return p
+
+
+def role_scores(pred_logits: Tensor, role_probs: Tensor, text_mask: Tensor) -> Tensor:
+    """Q×2 scores (target, base) of one image: ``pred_logits`` Q×(S+1), ``role_probs`` L×3,
+    ``text_mask`` L."""
+    prob = pred_logits.softmax(-1)
+    L = role_probs.shape[0]
+    rp = role_probs * text_mask[:, None].float()
+    return prob[:, :L] @ rp[:, 1:]
+
+
+def phrase_span(role_probs: Tensor, text_mask: Tensor, offsets: np.ndarray, role: str) -> tuple[int, int] | None:
+    """[start, end) characters covered by the tokens tagged ``role`` (argmax)."""
+    tags = role_probs.argmax(-1).numpy()
+    idx = [j for j in range(len(tags)) if text_mask[j] and tags[j] == ROLE_INDEX[role]
+           and j < len(offsets) and offsets[j][1] > offsets[j][0]]
+    if not idx:
+        return None
+    return int(min(offsets[j][0] for j in idx)), int(max(offsets[j][1] for j in idx))
+
+
+def _ranked(scores: Tensor, boxes_xyxy: Tensor, exclude: int | None, iou_dup: float = 0.5) -> list[RoleCandidate]:
+    order = torch.argsort(scores, descending=True).tolist()
+    kept: list[RoleCandidate] = []
+    for q in order:
+        if q == exclude:
+            continue
+        b = boxes_xyxy[q]
+        if any(float(box_iou(b[None], torch.as_tensor(k.box_xyxy)[None])[0][0, 0]) > iou_dup for k in kept):
+            continue
+        kept.append(RoleCandidate(int(q), b.numpy().copy(), float(scores[q])))
+    return kept
+
+
+def assign_roles(pred_logits: Tensor, pred_boxes: Tensor, role_probs: Tensor, text_mask: Tensor,
+                 offsets: np.ndarray) -> dict[str, RoleDecision]:
+    """Decide target and base of one image (tensors without batch dimension; boxes normalised
+    cxcywh). The base never reuses the target's query."""
+    sc = role_scores(pred_logits, role_probs, text_mask)
+    boxes = box_cxcywh_to_xyxy(pred_boxes).clamp(0, 1)
+    out: dict[str, RoleDecision] = {}
+    tgt = _ranked(sc[:, 0], boxes, None)
+    out["target"] = RoleDecision(tgt[0], tuple(tgt[1:]), phrase_span(role_probs, text_mask, offsets, "target"))
+    base = _ranked(sc[:, 1], boxes, tgt[0].query)
+    out["base"] = RoleDecision(base[0], tuple(base[1:]), phrase_span(role_probs, text_mask, offsets, "base"))
+    return out
+
+
+def predict_roles(outputs: dict, b: int, offsets: np.ndarray,
+                  spans: dict[str, tuple[int, int]] | None = None) -> dict[str, RoleDecision]:
+    """:func:`assign_roles` for batch row ``b`` of model ``outputs`` (role head, else ``spans``)."""
+    tm = outputs["text_mask"][b]
+    if "role_logits" in outputs:
+        rp = outputs["role_logits"][b].softmax(-1)
+    else:
+        if spans is None:
+            raise ValueError("this model has no role head: pass the target/base character spans")
+        rp = role_probs_from_spans(offsets, spans, tm.shape[0])
+    return assign_roles(outputs["pred_logits"][b], outputs["pred_boxes"][b], rp, tm, offsets)
