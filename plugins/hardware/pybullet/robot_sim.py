@@ -296,7 +296,8 @@ class RobotSim:
             if abs(w - width) <= width_tolerance and still >= settle // 3:
                 status = "at_target"
                 break
-            if still >= settle and t > 0.02:
+            # opening from a squeeze starts slowly (static friction on the pads): give it 150 ms
+            if still >= settle and t > (0.02 if closing else 0.15):
                 status = "contact_closing" if closing else "contact_opening"
                 break
         w = self.gripper_width()

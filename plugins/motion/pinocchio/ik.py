@@ -111,6 +111,16 @@ class IKSolver:
         if q is not None and self.accept(q, T):
             self.stats["pink"] += 1
             return q
+        # restarts: the same elbow-up posture with the wrist (A7) and A5 turned, then DLS
+        for a7 in (1.6, -1.6, 2.8, -2.8):
+            for a5, a3 in ((0.0, 0.0), (1.2, 0.0), (-1.2, 0.0), (0.0, 0.9), (0.0, -0.9)):
+                s = post.copy()
+                s[6] = np.clip(post[6] + a7, self.lo[6], self.hi[6])
+                s[4], s[2] = a5, a3
+                q = self._pink_solve(T, s, s, max_iters or self.opt.max_iters)
+                if q is not None and self.accept(q, T):
+                    self.stats["pink"] += 1
+                    return q
         rng = np.random.default_rng(abs(hash(T[:3, 3].round(6).tobytes())) % (2 ** 32))
         seeds = [post] + ([seed] if q_seed is not None else []) + [np.clip(post + rng.normal(0.0, 0.35, post.shape), self.lo, self.hi)
                                 for _ in range(self.opt.restarts)]
@@ -121,6 +131,10 @@ class IKSolver:
                 return q
         self.stats["fail"] += 1
         return None
+
+    def _close(self, q: np.ndarray, T: np.ndarray, tol: float) -> bool:
+        dp, _ = pose_error(self.robot.fk(q), T)
+        return dp < tol
 
     def accept(self, q: np.ndarray, T_world_tcp: np.ndarray) -> bool:
         """True when FK(q) is within the tolerances of ``T_world_tcp`` and q inside the limits

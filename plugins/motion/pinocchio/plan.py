@@ -54,6 +54,8 @@ class MotionBuilder:
         self.robot = robot
         self.ik = ik
         self.cfg = cfg
+        self.last_waypoints: list[tuple[str, np.ndarray]] = []
+        """(label, K×7 rad) joint waypoints of each trajectory of the last plan (benchmarks)."""
         self.timing = TimingOptions(velocity_scale=cfg.velocity_scale, acceleration_scale=cfg.acceleration_scale,
                                     dt=cfg.control_period)
 
@@ -113,12 +115,14 @@ class MotionBuilder:
     def timed(self, W: np.ndarray, name: str, slow: bool = False) -> JointTrajectory:
         """TOPP-RA trajectory through ``W`` (slow: with the approach speed scale)."""
         vs = self.cfg.velocity_scale * (self.cfg.approach_speed_scale if slow else 1.0)
+        self.last_waypoints.append((name, np.array(W)))
         return time_parameterize(W, self.robot.limits, self.timing, velocity_scale=vs, name=name)
 
     # -- the plan ----------------------------------------------------------------------------
     def build(self, request: MotionRequest, scene: SceneEstimate) -> MotionPlan:
         """The full pick-and-place plan (see the module docstring)."""
         cfg = self.cfg
+        self.last_waypoints = []
         grasp = request.grasp
         q0 = np.asarray(request.joint_state.q, dtype=np.float64)
         up = scene.up

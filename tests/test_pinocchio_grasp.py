@@ -1,0 +1,106 @@
+"""Grasp planning and bad input: geometry filters, typed errors (real Pinocchio / pink)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from cell.core.blocks.catalog import Box as PrimBox
+from cell.core.blocks.catalog import get_block
+from cell.core.data import Camera, CameraIntrinsics, GraspRequest, GroundedPhrase, GroundingResult, Observation, \
+    PoseResult
+from cell.core.errors import IKInfeasible, NoGraspFound
+from cell.core.geometry import invert, make_transform, rot_z
+from cell.core.robot import gripper as g
+from cell.plugins.motion.pinocchio.collision import Box, Plane, boxes_overlap, box_plane_distance
+from cell.plugins.motion.pinocchio.config import PinocchioConfig
+from cell.plugins.motion.pinocchio.grasp import candidates
+from cell.plugins.motion.pinocchio.plugin import PinocchioGraspPlanner
+from cell.plugins.motion.pinocchio.scene import estimate_scene
+
+T_WORLD_CAM = make_transform(np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]]), [0.55, 0.0, 0.55])
+
+
+def request(T_world_target: np.ndarray, T_world_base: np.ndarray, T_world_assembly: np.ndarray, *,
+            target: str = "cube", base: str = "cube", action: str = "stack") -> GraspRequest:
+    K = CameraIntrinsics(610, 610, 320, 240, 640, 480)
+    obs = Observation(rgb=np.zeros((480, 640, 3), np.uint8), camera=Camera(K, T_WORLD_CAM))
+    text = f"put the red {target} on the blue {base}"
+    gr = GroundingResult(GroundedPhrase(np.array([10, 10, 50, 50.0]), 1.0, f"the red {target}"),
+                         GroundedPhrase(np.array([60, 60, 90, 90.0]), 1.0, f"the blue {base}"), (640, 480), text, action)
+    Tc = invert(T_WORLD_CAM)
+    return GraspRequest(obs, gr, PoseResult(Tc @ T_world_target, Tc @ T_world_base, Tc @ T_world_assembly))
+
+
+def on_table(x: float, y: float, type_: str, yaw: float = 0.0, z0: float = 0.05) -> np.ndarray:
+    return make_transform(rot_z(yaw), [x, y, z0 + get_block(type_).half_extents[2]])
+
+
+@pytest.fixture(scope="module")
+def planner() -> PinocchioGraspPlanner:
+    p = PinocchioGraspPlanner()
+    p.setup()
+    return p
+
+
+def test_stack_grasp_is_top_down_and_consistent(planner: PinocchioGraspPlanner) -> None:
+    Tt, Tb = on_table(0.55, -0.12, "cube", 0.4), on_table(0.6, 0.1, "cube", -0.3)
+    Ta = Tb @ make_transform(t=[0, 0, 0.04])
+    grasp = planner.plan_grasp(request(Tt, Tb, Ta))
+    assert grasp.T_world_tcp_grasp[2, 2] < -0.9  # approach down
+    assert np.allclose(Ta @ grasp.T_target_tcp, grasp.T_world_tcp_place, atol=1e-9)
+    assert 0.04 < grasp.width <= g.STROKE
+    # finger tips above the table
+    assert grasp.T_world_tcp_grasp[2, 3] - g.PAD_SIZE[2] / 2 > 0.05
+
+
+def test_grasp_of_thin_bar_keeps_tips_off_the_table(planner: PinocchioGraspPlanner) -> None:
+    Tt, Tb = on_table(0.5, -0.1, "bar", 1.0), on_table(0.62, 0.08, "cube")
+    grasp = planner.plan_grasp(request(Tt, Tb, Tb @ make_transform(t=[0, 0, 0.03]), target="bar"))
+    tips = grasp.T_world_tcp_grasp[:3, 3] + grasp.T_world_tcp_grasp[:3, 2] * g.PAD_SIZE[2] / 2
+    assert tips[2] >= 0.05 + 0.005
+
+
+def test_target_outside_workspace_is_ik_infeasible(planner: PinocchioGraspPlanner) -> None:
+    Tt, Tb = on_table(1.6, 0.0, "cube"), on_table(0.6, 0.1, "cube")
+    with pytest.raises(IKInfeasible) as ei:
+        planner.plan_grasp(request(Tt, Tb, Tb @ make_transform(t=[0, 0, 0.04])))
+    assert ei.value.T_world_tcp is not None
+
+
+def test_assembly_pose_in_collision_is_rejected(planner: PinocchioGraspPlanner) -> None:
+    Tt, Tb = on_table(0.55, -0.12, "cube"), on_table(0.6, 0.1, "cube")
+    with pytest.raises(NoGraspFound, match="assembly pose is in collision"):
+        planner.plan_grasp(request(Tt, Tb, Tb))
+
+
+def test_block_wider_than_the_stroke_has_no_grasp() -> None:
+    bar = get_block("bar")
+    big = dataclasses.replace(bar, size=(0.20, 0.16, 0.03), primitives=(PrimBox(np.array([0.20, 0.16, 0.03]), np.eye(4)),))
+    Tt, Tb = on_table(0.55, -0.12, "cube"), on_table(0.6, 0.1, "cube")
+    scene = estimate_scene(request(Tt, Tb, Tb @ make_transform(t=[0, 0, 0.04])))
+    scene = dataclasses.replace(scene, target=big)
+    cands, why = candidates(scene, PinocchioConfig())
+    assert [c for c in cands if c.kind == "top"] == []
+    assert any("stroke" in w for w in why)
+
+
+def test_side_action_approach_points_at_the_base() -> None:
+    Tb = on_table(0.6, 0.0, "cube")
+    Ta = Tb @ make_transform(t=[0.0, -0.0403, 0.0])
+    scene = estimate_scene(request(on_table(0.5, -0.15, "cube"), Tb, Ta, action="right"))
+    assert np.allclose(scene.approach, [0, 1, 0], atol=1e-6)
+    assert scene.side
+
+
+def test_box_primitives() -> None:
+    a = Box(np.eye(4), np.full(3, 0.02))
+    assert boxes_overlap(a, Box(make_transform(t=[0.039, 0, 0]), np.full(3, 0.02)))
+    assert not boxes_overlap(a, Box(make_transform(rot_z(0.7), [0.05, 0, 0]), np.full(3, 0.02)))
+    round_ = Box(make_transform(t=[0.0, 0, 0]), np.array([0.02, 0.02, 0.02]), round=True)
+    corner = Box(make_transform(t=[0.0195, 0.0195, 0]), np.full(3, 0.001))
+    assert not boxes_overlap(corner, round_)  # the corner of the bounding box is outside the cylinder
+    plane = Plane(np.zeros(3), np.array([0, 0, 1.0]))
+    assert box_plane_distance(Box(make_transform(t=[0, 0, 0.03]), np.full(3, 0.02)), plane) == pytest.approx(0.01)
