@@ -1,0 +1,151 @@
+"""Client-side FRI session semantics (SDK step()) and the joint streamer, byte for byte without
+sockets: state dispatch, receive multiplier, counters, stale/duplicate/bad-id handling,
+rebasing, the per-cycle guard (1 rad jump blocked, arm holds) and quality/safety stops."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cell.core.errors import DriverFault, SafetyViolation
+from cell.core.robot.description import HOME_Q
+from cell.core.robot.limits import iiwa14_limits
+from cell.core.safety.guard import SafetyGuard
+from cell.plugins.hardware.iiwa import codec
+from cell.plugins.hardware.iiwa.client import JointStreamer, StreamJob
+from cell.plugins.hardware.iiwa.fri_schema import MONITOR_MESSAGE_ID, ClientCommandMode, SessionState
+from cell.plugins.hardware.iiwa.session import BadMessageId, FriSession
+
+CMD_Q = [0.01 * i for i in range(7)]
+IPO_Q = list(HOME_Q)
+
+
+def mon(seq, state, quality=3, multiplier=1, ipo=IPO_Q, mode=1, safety=0, ident=MONITOR_MESSAGE_ID):
+    m = {"header": {"messageIdentifier": ident, "sequenceCounter": seq, "reflectedSequenceCounter": 0},
+         "robotInfo": {"numberOfJoints": 7, "safetyState": safety},
+         "monitorData": {"measuredJointPosition": {"value": IPO_Q}, "commandedJointPosition": {"value": CMD_Q}},
+         "connectionInfo": {"sessionState": int(state), "quality": quality, "sendPeriod": 5,
+                            "receiveMultiplier": multiplier}}
+    if state in (SessionState.COMMANDING_WAIT, SessionState.COMMANDING_ACTIVE):
+        m["ipoData"] = {"jointPosition": {"value": list(ipo)}, "clientCommandMode": mode, "overlayType": 1}
+    return codec.encode_monitoring(m)
+
+
+def reply(b):
+    return codec.decode_command(b)
+
+
+def test_state_dispatch_counters_and_echo():
+    changes = []
+    s = FriSession()
+    s.client.on_state_change = lambda old, new, sess: changes.append((old, new))  # type: ignore[method-assign]
+    assert s.step(mon(10, SessionState.IDLE)) is None
+    r = reply(s.step(mon(11, SessionState.MONITORING_WAIT)))
+    assert r["header"] == {"messageIdentifier": 0x34001, "sequenceCounter": 0, "reflectedSequenceCounter": 11}
+    assert r["commandData"]["jointPosition"]["value"] == CMD_Q            # monitoring: commanded echoed
+    r = reply(s.step(mon(12, SessionState.COMMANDING_WAIT)))
+    assert r["header"]["sequenceCounter"] == 1 and r["commandData"]["jointPosition"]["value"] == IPO_Q
+    r = reply(s.step(mon(13, SessionState.COMMANDING_ACTIVE)))
+    assert r["commandData"]["jointPosition"]["value"] == IPO_Q
+    assert [n for _, n in changes] == [SessionState.MONITORING_WAIT, SessionState.COMMANDING_WAIT,
+                                       SessionState.COMMANDING_ACTIVE]
+
+
+def test_receive_multiplier_answers_every_third():
+    s = FriSession()
+    out = [s.step(mon(k, SessionState.MONITORING_READY, multiplier=3)) for k in range(1, 10)]
+    assert [o is not None for o in out] == [False, False, True] * 3
+    assert [reply(o)["header"]["reflectedSequenceCounter"] for o in out if o] == [3, 6, 9]
+    assert s.command_period == pytest.approx(0.015)
+
+
+def test_stale_duplicate_bad_id_and_garbage_are_dropped_and_counted():
+    s = FriSession()
+    assert s.step(mon(5, SessionState.MONITORING_WAIT)) is not None
+    assert s.step(mon(5, SessionState.MONITORING_WAIT)) is None   # duplicate
+    assert s.step(mon(4, SessionState.MONITORING_WAIT)) is None   # reordered, stale
+    with pytest.raises(BadMessageId):
+        s.step(mon(6, SessionState.MONITORING_WAIT, ident=0x123456))
+    with pytest.raises(codec.DecodeError):
+        s.step(mon(7, SessionState.MONITORING_WAIT)[:30])
+    assert s.step(mon(8, SessionState.MONITORING_WAIT)) is not None
+    c = s.counters
+    assert (c.received, c.stale, c.bad_id, c.decode_errors, c.replies) == (2, 2, 1, 1, 2)
+
+
+def test_torque_mode_sends_the_consistency_fields():
+    s = FriSession()
+    r = reply(s.step(mon(1, SessionState.COMMANDING_WAIT, mode=int(ClientCommandMode.TORQUE))))
+    assert r["commandData"]["jointTorque"]["value"] == [0.0] * 7
+    r = reply(s.step(mon(2, SessionState.COMMANDING_WAIT, mode=int(ClientCommandMode.WRENCH))))
+    assert r["commandData"]["cartesianWrenchFeedForward"]["element"] == [0.0] * 6
+
+
+def _streaming_session():
+    guard = SafetyGuard(iiwa14_limits())
+    st = JointStreamer(guard)
+    s = FriSession(st)
+    s.step(mon(1, SessionState.COMMANDING_WAIT))
+    return guard, st, s
+
+
+def _sent(b):
+    return np.array(reply(b)["commandData"]["jointPosition"]["value"])
+
+
+def test_stream_is_rebased_and_reaches_its_goal_exactly():
+    guard, st, s = _streaming_session()
+    off = np.full(7, 0.004)                       # planned from a slightly different measured q
+    m = 200
+    ramp = np.linspace(0, 1, m)[:, None]
+    stream = (np.asarray(IPO_Q) - off) + 0.2 * (3 * ramp ** 2 - 2 * ramp ** 3) * np.array([1, 0, 0, 0, 0, 0, 0])
+    job = StreamJob(stream)
+    st.submit(job)
+    sent = [_sent(s.step(mon(k, SessionState.COMMANDING_ACTIVE))) for k in range(2, 2 + m + 5)]
+    assert job.done.is_set() and job.error is None
+    steps = np.abs(np.diff(np.vstack([IPO_Q, sent]), axis=0))
+    assert np.all(steps <= guard.v_max * 0.005 + 1e-12)
+    assert np.allclose(sent[-1], stream[-1], atol=1e-12)      # goal exact after the faded offset
+
+
+def test_one_radian_jump_is_blocked_and_the_arm_holds():
+    guard, st, s = _streaming_session()
+    stream = np.vstack([np.tile(IPO_Q, (5, 1)), np.tile(np.asarray(IPO_Q) + [1.0, 0, 0, 0, 0, 0, 0], (5, 1))])
+    job = StreamJob(stream)
+    st.submit(job)
+    sent = [_sent(s.step(mon(k, SessionState.COMMANDING_ACTIVE))) for k in range(2, 14)]
+    assert isinstance(job.error, SafetyViolation) and job.error.quantity == "velocity"
+    assert job.error.joint == "iiwa_joint_1"
+    assert np.allclose(sent, IPO_Q)                          # never jumped, held the last good command
+    assert np.max(np.abs(np.diff(sent, axis=0))) == 0.0
+
+
+def test_quality_below_good_or_safety_stop_stops_streaming():
+    for kw in ({"quality": 1}, {"safety": 2}):
+        guard, st, s = _streaming_session()
+        stream = np.asarray(IPO_Q) + np.linspace(0, 0.05, 100)[:, None] * np.array([1, 0, 0, 0, 0, 0, 0])
+        job = StreamJob(stream)
+        st.submit(job)
+        a = _sent(s.step(mon(2, SessionState.COMMANDING_ACTIVE)))
+        b = _sent(s.step(mon(3, SessionState.COMMANDING_ACTIVE, **kw)))
+        c = _sent(s.step(mon(4, SessionState.COMMANDING_ACTIVE, **kw)))
+        assert isinstance(job.error, DriverFault) and "stopped streaming" in str(job.error)
+        assert np.array_equal(b, a) and np.array_equal(c, a)
+
+
+def test_start_offset_beyond_tolerance_is_refused():
+    guard, st, s = _streaming_session()
+    job = StreamJob(np.tile(np.asarray(IPO_Q) + 0.05, (10, 1)))
+    st.submit(job)
+    sent = _sent(s.step(mon(2, SessionState.COMMANDING_ACTIVE)))
+    assert isinstance(job.error, SafetyViolation) and job.error.quantity == "start"
+    assert np.allclose(sent, IPO_Q)
+
+
+def test_leaving_commanding_aborts_the_stream():
+    guard, st, s = _streaming_session()
+    job = StreamJob(np.asarray(IPO_Q) + np.linspace(0, 0.05, 100)[:, None] * np.ones(7))
+    st.submit(job)
+    s.step(mon(2, SessionState.COMMANDING_ACTIVE))
+    s.step(mon(3, SessionState.MONITORING_WAIT, quality=1))
+    assert isinstance(job.error, DriverFault) and "ended the overlay" in str(job.error)

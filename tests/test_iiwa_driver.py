@@ -1,0 +1,81 @@
+"""The ``iiwa`` driver against an in-process Sunrise emulator on loopback: a TOPP-RA move
+reaches its goal, no commanded step exceeds v_max·dt, a 1 rad jump is refused, the security
+rules (loopback unless real, explicit bind interface), devices and the oracle rule."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cell.core.data import GripperCommand, JointTrajectory
+from cell.core.errors import ConfigError, DriverFault, SafetyViolation
+from cell.core.robot.limits import JOINT_NAMES
+from cell.plugins.hardware.iiwa import plugin
+from cell.plugins.hardware.iiwa.driver import IiwaConfig, IiwaDriver
+from cell.plugins.hardware.iiwa.fri_schema import SessionState
+from cell.plugins.hardware.iiwa.timing import joint_move
+
+from iiwa_fixtures import RT_PRIORITY
+
+
+@pytest.fixture(scope="module")
+def driver():  # type: ignore[no-untyped-def]
+    d = IiwaDriver(IiwaConfig(emulate="kinematic", port=0, realtime_priority=RT_PRIORITY, receive_timeout=1.0))
+    d.setup()
+    # tolerant quality for a shared CI machine (30 % loss is still below GOOD)
+    from iiwa_fixtures import TEST_QUALITY
+    from cell.plugins.hardware.iiwa.emulator.quality import QualityMonitor
+    d.emulator.quality = QualityMonitor(TEST_QUALITY)
+    yield d
+    d.close()
+
+
+def test_toppra_move_reaches_goal_with_bounded_steps(driver):
+    assert driver.client.wait_for_state((SessionState.COMMANDING_ACTIVE,), 10)
+    q0 = driver.joint_state().q
+    goal = q0 + np.array([0.3, -0.2, 0.25, 0.2, -0.3, 0.2, 0.4])
+    traj = joint_move(q0, goal, driver.joint_limits, velocity_scale=0.8, acceleration_scale=0.8)
+    driver.execute(traj)
+    q1 = driver.joint_state().q
+    assert np.max(np.abs(q1 - goal)) < 1e-3
+    assert np.max(np.abs(driver.client.streamer.hold - goal)) < 1e-9
+    lim = driver.guard.v_max * driver.client.session.command_period
+    assert driver.last_job.max_step <= float(np.max(lim))
+    assert driver.client.streamer.max_step_seen <= float(np.max(lim))
+
+
+def test_one_radian_jump_is_refused_before_motion(driver):
+    q0 = driver.joint_state().q
+    q = np.vstack([q0, q0 + [1.0, 0, 0, 0, 0, 0, 0]])
+    traj = JointTrajectory(t=np.array([0.0, 0.005]), q=q, qd=np.zeros_like(q), qdd=np.zeros_like(q),
+                           joint_names=JOINT_NAMES)
+    hold = driver.client.streamer.hold.copy()
+    with pytest.raises(SafetyViolation) as ei:
+        driver.execute(traj)
+    assert ei.value.joint == "iiwa_joint_1" and ei.value.quantity == "velocity"
+    assert np.array_equal(driver.client.streamer.hold, hold)
+
+
+def test_devices_and_oracle_without_a_simulated_plant(driver):
+    with pytest.raises(DriverFault, match="emulate"):
+        driver.capture()
+    with pytest.raises(DriverFault, match="emulate"):
+        driver.gripper(GripperCommand(0.05))
+    assert plugin.cell_make_oracle(driver=driver) is None
+
+
+def test_security_rules():
+    with pytest.raises(ConfigError, match="real"):
+        IiwaDriver(IiwaConfig(host="192.170.10.2")).setup()
+    with pytest.raises(ConfigError, match="bind_host"):
+        IiwaDriver(IiwaConfig(host="192.170.10.2", real=True)).setup()
+    with pytest.raises(ConfigError, match="loopback"):
+        IiwaDriver(IiwaConfig(host="192.170.10.2", real=True, bind_host="192.170.10.1", emulate="kinematic")).setup()
+
+
+def test_cli_refuses_non_loopback_without_real(capsys):
+    from cell.core.cli.main import main
+    rc = main(["--plugins", "iiwa", "iiwa", "move", "--host", "10.1.2.3", "--to", "0,0,0,0,0,0,0"])
+    assert rc == 2 and "--real" in capsys.readouterr().err
+    rc = main(["--plugins", "iiwa", "iiwa", "status", "--host", "10.1.2.3", "--real"])
+    assert rc == 2 and "--bind" in capsys.readouterr().err
