@@ -71,7 +71,7 @@ def test_infeasible_plan_fails_at_grasp_without_motion() -> None:
         assert res.failure_stage == "grasp" and res.error_type == "NoGraspFound"
         assert "assembly pose is in collision" in (res.error or "")
         assert [r.step for r in res.stages][-1] == "grasp"  # nothing after grasp ran: no motion
-        assert np.allclose(driver.world.robot.commanded_q(), q_look, atol=1e-9)
+        assert np.allclose(driver.world.robot.commanded_q, q_look, atol=1e-9)
         assert np.linalg.norm(driver.world.robot.joint_state().qd) < 1e-6
     finally:
         orch.close()

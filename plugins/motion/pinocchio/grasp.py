@@ -248,7 +248,7 @@ class GraspEvaluator:
                     q_grasp_cache[ci] = f"grasp collision: {hit}"
                 else:
                     evaluated += 1
-                    q = self.ik.try_solve(T_wg)
+                    q = self.ik.try_solve(T_wg, thorough=False)
                     if q is None:
                         ik_fail_pose = T_wg
                         q_grasp_cache[ci] = "grasp pose unreachable (IK)"
@@ -264,7 +264,7 @@ class GraspEvaluator:
                 reasons[f"place collision: {hit}"] = reasons.get(f"place collision: {hit}", 0) + 1
                 continue
             evaluated += 1
-            qp = self.ik.try_solve(T_wp)
+            qp = self.ik.try_solve(T_wp, thorough=False)
             if qp is None:
                 ik_fail_pose = T_wp
                 reasons["place pose unreachable (IK)"] = reasons.get("place pose unreachable (IK)", 0) + 1

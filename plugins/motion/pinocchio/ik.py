@@ -102,8 +102,10 @@ class IKSolver:
         return q
 
     def try_solve(self, T_world_tcp: np.ndarray, q_seed: np.ndarray | None = None, *,
-                  q_posture: np.ndarray | None = None, max_iters: int | None = None) -> np.ndarray | None:
-        """Like :meth:`solve` but returns None instead of raising."""
+                  q_posture: np.ndarray | None = None, max_iters: int | None = None,
+                  thorough: bool = True) -> np.ndarray | None:
+        """Like :meth:`solve` but returns None instead of raising. ``thorough=False`` skips the
+        wrist / elbow restarts (fast rejection while screening grasp candidates)."""
         T = np.asarray(T_world_tcp, dtype=np.float64)
         post = posture_for(T) if q_posture is None else np.asarray(q_posture, dtype=np.float64)
         seed = post if q_seed is None else np.asarray(q_seed, dtype=np.float64)
@@ -112,7 +114,7 @@ class IKSolver:
             self.stats["pink"] += 1
             return q
         # restarts: the same elbow-up posture with the wrist (A7) and A5 turned, then DLS
-        for a7 in (1.6, -1.6, 2.8, -2.8):
+        for a7 in (1.6, -1.6, 2.8, -2.8) if thorough else ():
             for a5, a3 in ((0.0, 0.0), (1.2, 0.0), (-1.2, 0.0), (0.0, 0.9), (0.0, -0.9)):
                 s = post.copy()
                 s[6] = np.clip(post[6] + a7, self.lo[6], self.hi[6])
@@ -123,7 +125,7 @@ class IKSolver:
                     return q
         rng = np.random.default_rng(abs(hash(T[:3, 3].round(6).tobytes())) % (2 ** 32))
         seeds = [post] + ([seed] if q_seed is not None else []) + [np.clip(post + rng.normal(0.0, 0.35, post.shape), self.lo, self.hi)
-                                for _ in range(self.opt.restarts)]
+                                for _ in range(self.opt.restarts if thorough else 0)]
         for s in seeds:
             q = self._dls_solve(T, s, post)
             if q is not None and self.accept(q, T):

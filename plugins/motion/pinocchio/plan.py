@@ -71,7 +71,7 @@ class MotionBuilder:
             s = k / n
             T = np.array(T_end)
             T[:3, 3] = (1 - s) * T_start[:3, 3] + s * T_end[:3, 3]
-            q = self.ik.try_solve(T, qs[-1], q_posture=post, max_iters=60)
+            q = self.ik.try_solve(T, qs[-1], q_posture=post, max_iters=60, thorough=False)
             if q is None:
                 raise IKInfeasible(f"the straight {name} segment leaves the reachable workspace at "
                                    f"TCP {np.round(T[:3, 3], 4).tolist()} m", T_world_tcp=T)
