@@ -19,7 +19,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--images", type=int, default=1000, help="number of images (default 1000)")
     p.add_argument("--split", default="train", help="split name, e.g. train or val (default train)")
     p.add_argument("--seed", type=int, default=0, help="dataset seed; use different seeds for train and val")
-    p.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--workers", type=int, default=1, help="worker processes (default 1); CPUs of a local Ray")
+    p.add_argument("--executor", choices=["local", "ray"], default="local",
+                   help="local multiprocessing (default) or one Ray task per shard")
+    p.add_argument("--address", default=None, help="Ray cluster address (with --executor ray; default: local Ray)")
     p.add_argument("--shard-size", type=int, default=None, help="images per shard / BOP scene (default 100)")
     p.add_argument("--width", type=int, default=None, help="image width px (default 640; height scales 4:3)")
     p.add_argument("--force", action="store_true", help="write into an existing non-dataset folder")
@@ -65,6 +68,7 @@ def cmd_datagen(args: argparse.Namespace) -> int:
     if args.images < 1 or args.workers < 1:
         raise UsageError("--images and --workers must be ≥ 1")
     rep = generate_dataset(args.out, images=args.images, split=args.split, seed=args.seed, workers=args.workers,
+                           executor=args.executor, address=args.address,
                            config=cfg, force=args.force, progress=not args.no_progress, stream=sys.stderr)
     if args.json:
         from cell.core.cli.output import emit_json

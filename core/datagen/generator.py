@@ -160,6 +160,8 @@ def render_shard(root: Path, split: str, shard: int, n_images: int, dataset_seed
     fresh world into a temporary folder, then rename it into place. Returns its counts."""
     split_dir = root / split
     final = split_dir / bop.scene_name(shard)
+    if final.exists():  # finished by an earlier attempt (a retried task): nothing to redo
+        return bop.read_json(final / "shard_summary.json")["counts"]
     tmp = split_dir / f".tmp-{bop.scene_name(shard)}-{os.getpid()}"
     if tmp.exists():
         shutil.rmtree(tmp)
@@ -201,7 +203,12 @@ def render_shard(root: Path, split: str, shard: int, n_images: int, dataset_seed
     bop.write_json(tmp / "scene_grounding.json", {"images": images, "annotations": anns})
     summary = {k: dict(sorted(v.items())) for k, v in counts.items()}
     bop.write_json(tmp / "shard_summary.json", {"images": n_images, "counts": summary})
-    os.rename(tmp, final)
+    try:
+        os.rename(tmp, final)
+    except OSError:
+        if not final.exists():
+            raise
+        shutil.rmtree(tmp, ignore_errors=True)  # another attempt won the race; keep its copy
     return summary
 
 
@@ -224,6 +231,12 @@ def _shard_job(args: tuple) -> tuple[int, dict]:
     root, split, shard, n, seed, cfg_dict = args
     cfg = DatagenConfig.from_dict(cfg_dict)
     return shard, render_shard(Path(root), split, shard, n, seed, cfg, tick=_tick)
+
+
+def _shard_job_plain(args: tuple) -> tuple[int, dict]:
+    root, split, shard, n, seed, cfg_dict = args
+    cfg = DatagenConfig.from_dict(cfg_dict)
+    return shard, render_shard(Path(root), split, shard, n, seed, cfg)
 
 
 @dataclass(frozen=True)
@@ -291,9 +304,14 @@ def _check_space(root: Path, n_images: int) -> None:
 
 def generate_dataset(out: str | Path, *, images: int, split: str, seed: int, workers: int = 1,
                      config: DatagenConfig = DatagenConfig(), force: bool = False, progress: bool = True,
-                     stream: TextIO | None = None) -> GenerationReport:
+                     stream: TextIO | None = None, executor: str = "local",
+                     address: str | None = None) -> GenerationReport:
     """Render ``images`` annotated images of ``split`` into dataset folder ``out`` with
-    ``workers`` processes (see the module docstring for determinism and resumption)."""
+    ``workers`` processes, or one Ray task per shard with ``executor="ray"`` (on the cluster
+    at ``address``, or a local Ray with ``workers`` CPUs). See the module docstring for
+    determinism and resumption; the output folder must be shared storage on a cluster."""
+    if executor not in ("local", "ray"):
+        raise DatagenError(f"unknown executor {executor!r} (local or ray)")
     if images < 1:
         raise DatagenError("--images must be ≥ 1")
     if workers < 1:
@@ -322,7 +340,11 @@ def generate_dataset(out: str | Path, *, images: int, split: str, seed: int, wor
         from tqdm import tqdm
         bar = tqdm(total=todo_images, unit="img", desc=f"datagen {split}", file=stream, dynamic_ncols=True)
     try:
-        if len(jobs) <= 1:
+        if executor == "ray" and jobs:
+            from cell.core.distributed.ray_exec import run_on_ray
+            run_on_ray(_shard_job_plain, jobs, address=address, num_cpus=workers,
+                       on_result=lambda i, _r: bar.update(jobs[i][3]) if bar is not None else None)
+        elif len(jobs) <= 1:
             for j in jobs:
                 render_shard(Path(j[0]), j[1], j[2], j[3], j[4], config, tick=(bar.update if bar else None))
         elif jobs:
@@ -333,6 +355,8 @@ def generate_dataset(out: str | Path, *, images: int, split: str, seed: int, wor
         if bar is not None:
             bar.close()
     seconds = time.perf_counter() - t0
+    for stale in split_dir.glob(".tmp-*"):  # left by a worker that died mid-shard
+        shutil.rmtree(stale, ignore_errors=True)
     try:
         report = finalize_split(root, split, images)
     except OSError as exc:

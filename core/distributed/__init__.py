@@ -1,0 +1,1 @@
+"""Running cell's batch jobs (dataset shards, evaluation episodes) on a Ray cluster."""
