@@ -121,3 +121,11 @@ def test_log_json_lines_go_to_stderr(toy_plugins):
     json.loads(r.stdout)
     events = [json.loads(line) for line in r.stderr.splitlines() if line.strip()]
     assert any(e.get("event") == "step done" and e.get("step") == "pose" for e in events)
+
+
+def test_factory_that_raises_is_an_episode_failure_naming_plugin_and_stage(toy_plugins):
+    r = cell("run", "--plugins", TOY_SET + ",bad-factory", "--stage", "pose=bad-factory", "--json")
+    assert r.returncode == 1, r.stderr
+    res = json.loads(r.stdout)
+    assert res["failure_stage"] == "pose" and res["error_type"] == "PluginError"
+    assert "bad-factory" in res["error"] and "weights file missing" in res["error"]
