@@ -175,3 +175,24 @@ def test_table_one_with_pycocotools() -> None:
     assert m2["AP50"] > 0.99 and m2["AP"] < 0.8
     none = table_one(gts, [None] * 4, sizes)
     assert none["AP"] == 0.0 and none["p_at_1_target"] == 0.0
+
+
+def test_absent_variant_replaces_one_phrase_with_an_absent_colour() -> None:
+    from cell.plugins.grounding.mdetr.data import GroundingExample, absent_variant, make_target
+
+    cap = "Pick up the drum, then stack it on the white object!"
+    ex = GroundingExample(1, None, 640, 480, cap, "stack", None,  # type: ignore[arg-type]
+                          {"target": np.array([10, 10, 50, 50.0]), "base": np.array([60, 60, 120, 100.0])},
+                          {"target": (8, 16), "base": (35, 51)}, np.array([[10, 10, 50, 50.0], [60, 60, 120, 100.0]]),
+                          {"colors": ["red", "white", "orange"]})
+    for image_id in range(6):
+        ex.image_id = image_id
+        role, text, spans = absent_variant(ex)
+        phrase = text[spans[role][0]:spans[role][1]]
+        assert not any(c in phrase for c in ("red", "crimson", "white", "ivory", "orange"))
+        other = "base" if role == "target" else "target"
+        assert text[spans[other][0]:spans[other][1]] == cap[ex.spans[other][0]:ex.spans[other][1]]
+    offsets = np.array([[0, 0]] + [[i, i + 1] for i in range(len(text))])
+    t = make_target(ex, offsets, len(offsets), 60, spans=spans, absent=role)
+    assert t["boxes"].shape == (1, 4) and t["positive_map"].shape == (1, 61)
+    assert (t["roles"] == {"target": 1, "base": 2}[role]).sum() == spans[role][1] - spans[role][0]

@@ -56,6 +56,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--follow", action="store_true",
                    help="data still being generated: re-scan DIR (and --val-data) at every validation and add "
                         "finished shards (the run is then not bit-reproducible)")
+    t.add_argument("--p-negative", type=float, default=0.15,
+                   help="fraction of captions whose target or base phrase is replaced by an absent block")
     t.add_argument("--warmup", type=int, default=200, help="warm-up steps")
     t.add_argument("--resume", action="store_true", help="continue from OUT.state.safetensors")
     t.set_defaults(func=cmd_train_grounding)
@@ -81,7 +83,7 @@ def cmd_train_grounding(args: argparse.Namespace) -> int:
     cfg = TrainConfig(data=args.data, out=args.out, val_data=args.val_data, epochs=args.epochs,
                       max_minutes=args.max_minutes, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                       threads=args.threads, val_every=args.val_every, val_images=args.val_images,
-                      limit_images=args.limit, follow=args.follow, warmup_steps=args.warmup, text_model=args.text_model, resume=args.resume, model=model)
+                      limit_images=args.limit, follow=args.follow, p_negative=args.p_negative, warmup_steps=args.warmup, text_model=args.text_model, resume=args.resume, model=model)
     res = train(cfg)
     say(json.dumps(res, default=float))
     return 0

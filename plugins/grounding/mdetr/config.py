@@ -130,4 +130,5 @@ class TrainConfig:
     resume: bool = False
     limit_images: int = 0
     follow: bool = False
+    p_negative: float = 0.15
     model: MdetrModelConfig = field(default_factory=MdetrModelConfig)

@@ -97,7 +97,8 @@ def load_examples(root: str | Path, *, limit: int = 0) -> list[GroundingExample]
         out.append(GroundingExample(int(im["id"]), root / im["file_name"], int(im["width"]), int(im["height"]),
                                     im["caption"], im.get("action"), im.get("template_id"), boxes, spans, allb,
                                     {"target_block_id": im.get("target_block_id"),
-                                     "base_block_id": im.get("base_block_id"), "K": im.get("K")}))
+                                     "base_block_id": im.get("base_block_id"), "K": im.get("K"),
+                                     "colors": sorted({str(a.get("color")) for a in rows if a.get("color")})}))
         if limit and len(out) >= limit:
             break
     if skipped:
@@ -128,6 +129,7 @@ class GroundingData:
         self.encoder = encoder
         self.S = num_token_slots
         self.text: list[tuple[np.ndarray, np.ndarray]] = []
+        self.negatives: list[tuple[str, str, dict[str, tuple[int, int]], np.ndarray, np.ndarray]] = []
         self.extend(examples)
 
     def extend(self, examples: list[GroundingExample]) -> int:
@@ -143,6 +145,11 @@ class GroundingData:
             tf = self.encoder.encode([ex.caption])
             n = int(tf.mask[0].sum())
             self.text.append((tf.features[0, :n].numpy().astype(np.float16), tf.offsets[0, :n]))
+            role, caption, spans = absent_variant(ex)
+            tf = self.encoder.encode([caption])
+            n = int(tf.mask[0].sum())
+            self.negatives.append((role, caption, spans, tf.features[0, :n].numpy().astype(np.float16),
+                                   tf.offsets[0, :n]))
         self.images = np.concatenate([self.images, imgs]) if len(self.images) else imgs
         self.examples += new
         return len(new)
@@ -150,21 +157,29 @@ class GroundingData:
     def __len__(self) -> int:
         return len(self.examples)
 
-    def batch(self, idx: Sequence[int]) -> tuple[Any, Any, Any, list[dict[str, Any]]]:
-        """(images B×H×W×3 uint8 tensor, text features B×L×D, text mask B×L, targets)."""
+    def batch(self, idx: Sequence[int], negative: Sequence[bool] | None = None
+              ) -> tuple[Any, Any, Any, list[dict[str, Any]]]:
+        """(images B×H×W×3 uint8 tensor, text features B×L×D, text mask B×L, targets).
+        ``negative[k]``: use the absent-referent variant of row k (:func:`absent_variant`)."""
         import torch
 
-        L = min(max(self.text[i][0].shape[0] for i in idx), self.S)
-        D = self.text[idx[0]][0].shape[1]
+        neg = list(negative) if negative is not None else [False] * len(idx)
+        texts = [(self.negatives[i][3], self.negatives[i][4]) if g else self.text[i] for i, g in zip(idx, neg)]
+        L = min(max(t[0].shape[0] for t in texts), self.S)
+        D = texts[0][0].shape[1]
         feats = np.zeros((len(idx), L, D), np.float32)
         mask = np.zeros((len(idx), L), bool)
         targets = []
-        for k, i in enumerate(idx):
-            f, off = self.text[i]
+        for k, (i, g) in enumerate(zip(idx, neg)):
+            f, off = texts[k]
             n = min(f.shape[0], L)
             feats[k, :n] = f[:n]
             mask[k, :n] = True
-            targets.append(make_target(self.examples[i], off[:n], L, self.S))
+            if g:
+                role, _, spans, _, _ = self.negatives[i]
+                targets.append(make_target(self.examples[i], off[:n], L, self.S, spans=spans, absent=role))
+            else:
+                targets.append(make_target(self.examples[i], off[:n], L, self.S))
         images = torch.from_numpy(self.images[list(idx)])
         return images, torch.from_numpy(feats), torch.from_numpy(mask), targets
 
@@ -175,9 +190,36 @@ def span_tokens(offsets: np.ndarray, span: tuple[int, int]) -> np.ndarray:
     return span_token_mask(offsets, span)
 
 
-def make_target(ex: GroundingExample, offsets: np.ndarray, L: int, S: int) -> dict[str, Any]:
+def absent_variant(ex: GroundingExample) -> tuple[str, str, dict[str, tuple[int, int]]]:
+    """A negative caption: the target or base phrase replaced by "the <colour> <noun>" with a
+    colour no visible block has (deterministic per image). Returns (replaced role, caption,
+    spans of both phrases in the new caption)."""
+    from cell.core.blocks.vocabulary import COLOR_SYNONYMS, TYPE_NOUNS
+
+    rng = np.random.default_rng([ex.image_id, 7])
+    role = ("target", "base")[int(rng.integers(2))]
+    absent = [c for c in COLOR_SYNONYMS if c not in ex.extra.get("colors", [])] or ["purple"]
+    colour = COLOR_SYNONYMS[absent[int(rng.integers(len(absent)))]]
+    word = colour[int(rng.integers(len(colour)))]
+    nouns = [n for ns in TYPE_NOUNS.values() for n in ns]
+    s, e = ex.spans[role]
+    art = "The" if ex.caption[s:s + 3] == "The" else "the"
+    phrase = f"{art} {word} {nouns[int(rng.integers(len(nouns)))]}"
+    caption = ex.caption[:s] + phrase + ex.caption[e:]
+    shift = len(phrase) - (e - s)
+    spans = {role: (s, s + len(phrase))}
+    other = "base" if role == "target" else "target"
+    os_, oe = ex.spans[other]
+    spans[other] = (os_ + shift, oe + shift) if os_ >= e else (os_, oe)
+    return role, caption, spans
+
+
+def make_target(ex: GroundingExample, offsets: np.ndarray, L: int, S: int,
+                spans: dict[str, tuple[int, int]] | None = None, absent: str | None = None) -> dict[str, Any]:
     """Training target of one example: referred boxes (normalised cxcywh), positive maps over
-    S+1 slots, all visible boxes, and token role tags padded to L (−100 = padding)."""
+    S+1 slots, all visible boxes, and token role tags padded to L (−100 = padding). ``absent``:
+    the role whose phrase names no block in view (its tokens keep their role tag, but no box)."""
+    spans = spans or ex.spans
     import torch
 
     W, H = ex.width, ex.height
@@ -192,16 +234,18 @@ def make_target(ex: GroundingExample, offsets: np.ndarray, L: int, S: int) -> di
     roles = np.full(L, -100, np.int64)
     roles[: len(offsets)] = 0
     for role in ("target", "base"):
-        m = span_tokens(offsets, ex.spans[role])
+        m = span_tokens(offsets, spans[role])
+        roles[: len(m)][m] = ROLE_TAGS[role]
+        if role == absent:
+            continue
         pm = np.zeros(S + 1, np.float32)
         if m.any():
             pm[: len(m)][m] = 1.0 / m.sum()
         else:
             pm[S] = 1.0
-        roles[: len(m)][m] = ROLE_TAGS[role]
         boxes.append(cxcywh(ex.boxes[role]))
         pmaps.append(pm)
-    return {"boxes": torch.from_numpy(np.stack(boxes).astype(np.float32)),
-            "positive_map": torch.from_numpy(np.stack(pmaps)),
+    return {"boxes": torch.from_numpy(np.stack(boxes).astype(np.float32).reshape(-1, 4)),
+            "positive_map": torch.from_numpy(np.stack(pmaps).reshape(-1, S + 1)),
             "all_boxes": torch.from_numpy(cxcywh(ex.all_boxes).astype(np.float32)),
             "roles": torch.from_numpy(roles)}

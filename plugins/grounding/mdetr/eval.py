@@ -107,3 +107,33 @@ def evaluate_model(model: Any, data: Any, indices: Sequence[int] | None = None) 
     preds = predict_model(model, data, idx)
     exs = [data.examples[i] for i in idx]
     return table_one([e.boxes for e in exs], preds, [(e.width, e.height) for e in exs])
+
+
+def refusal_rates(model: Any, data: Any, indices: Sequence[int] | None = None, min_score: float = 0.3,
+                  batch_size: int = 32) -> dict[str, float]:
+    """How the ``min_score`` rule behaves: ``absent_refused`` — fraction of absent-referent captions
+    (:func:`~cell.plugins.grounding.mdetr.data.absent_variant`) whose replaced role scores below
+    ``min_score`` (→ NothingGrounded, correct); ``present_refused`` — fraction of the original
+    captions where a role scores below it (a false refusal)."""
+    import torch
+
+    from cell.plugins.grounding.mdetr.roles import predict_roles
+
+    idx = list(range(len(data))) if indices is None else list(indices)
+    model.eval()
+    absent_ok = present_bad = 0
+    with torch.no_grad():
+        for s in range(0, len(idx), batch_size):
+            chunk = idx[s:s + batch_size]
+            for neg in (True, False):
+                images, feats, mask, _ = data.batch(chunk, [neg] * len(chunk))
+                out = model(model.normalize_images(images), feats, mask)
+                for b, i in enumerate(chunk):
+                    off = data.negatives[i][4] if neg else data.text[i][1]
+                    dec = predict_roles(out, b, off)
+                    if neg:
+                        absent_ok += int(dec[data.negatives[i][0]].best.score < min_score)
+                    else:
+                        present_bad += int(min(dec[r].best.score for r in ROLES) < min_score)
+    n = max(len(idx), 1)
+    return {"absent_refused": absent_ok / n, "present_refused": present_bad / n}

@@ -271,7 +271,8 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
         perm = np.random.default_rng([cfg.seed, epoch]).permutation(N)
         k = step % steps_per_epoch
         idx = perm[k * cfg.batch_size:(k + 1) * cfg.batch_size].tolist()
-        images, feats, mask, targets = train_data.batch(idx)
+        neg = (np.random.default_rng([cfg.seed, step, 1]).random(len(idx)) < cfg.p_negative).tolist()
+        images, feats, mask, targets = train_data.batch(idx, neg)
         for g in opt.param_groups:
             g["lr"] = lr_at()
         outputs = model(model.normalize_images(images), feats, mask)
@@ -320,6 +321,8 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
         from cell.plugins.grounding.mdetr.checkpoint import load_weights
         best_model, _, _ = load_weights(out)
         final_metrics = evaluate_model(best_model, val_data)
+        from cell.plugins.grounding.mdetr.eval import refusal_rates
+        final_metrics.update(refusal_rates(best_model, val_data))
         out.with_name(out.stem + ".metrics.json").write_text(json.dumps(final_metrics, indent=1))
         log.info("final validation (all images)", **final_metrics)
     info = {"weights": out.name, "size_mb": out.stat().st_size / 1e6, "params": count_parameters(model),
