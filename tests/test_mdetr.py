@@ -193,6 +193,6 @@ def test_absent_variant_replaces_one_phrase_with_an_absent_colour() -> None:
         other = "base" if role == "target" else "target"
         assert text[spans[other][0]:spans[other][1]] == cap[ex.spans[other][0]:ex.spans[other][1]]
     offsets = np.array([[0, 0]] + [[i, i + 1] for i in range(len(text))])
-    t = make_target(ex, offsets, len(offsets), 60, spans=spans, absent=role)
-    assert t["boxes"].shape == (1, 4) and t["positive_map"].shape == (1, 61)
+    t = make_target(ex, offsets, len(offsets), 80, spans=spans, absent=role)
+    assert t["boxes"].shape == (1, 4) and t["positive_map"].shape == (1, 81)
     assert (t["roles"] == {"target": 1, "base": 2}[role]).sum() == spans[role][1] - spans[role][0]
