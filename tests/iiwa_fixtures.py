@@ -17,8 +17,9 @@ from cell.plugins.hardware.iiwa.client import FriClient, FriClientConfig
 from cell.plugins.hardware.iiwa.emulator import EmulatorConfig, KinematicPlant, QualityThresholds, SunriseEmulator
 from cell.plugins.hardware.iiwa.fri_schema import SessionState
 
-TEST_QUALITY = QualityThresholds(window=40, excellent_miss=0.025, excellent_latency=0.3, good_miss=0.2,
-                                 good_latency=3.0, fair_miss=0.5)
+from cell.plugins.hardware.iiwa.emulator.quality import TOLERANT
+
+TEST_QUALITY: QualityThresholds = TOLERANT
 """Tolerant of scheduler hiccups on a loaded CI machine; 30 % loss is still below GOOD."""
 RT_PRIORITY = 20
 

@@ -20,12 +20,9 @@ from iiwa_fixtures import RT_PRIORITY
 
 @pytest.fixture(scope="module")
 def driver():  # type: ignore[no-untyped-def]
-    d = IiwaDriver(IiwaConfig(emulate="kinematic", port=0, realtime_priority=RT_PRIORITY, receive_timeout=1.0))
+    d = IiwaDriver(IiwaConfig(emulate="kinematic", port=0, realtime_priority=RT_PRIORITY, receive_timeout=1.0,
+                              emulator_quality="tolerant"))
     d.setup()
-    # tolerant quality for a shared CI machine (30 % loss is still below GOOD)
-    from iiwa_fixtures import TEST_QUALITY
-    from cell.plugins.hardware.iiwa.emulator.quality import QualityMonitor
-    d.emulator.quality = QualityMonitor(TEST_QUALITY)
     yield d
     d.close()
 
@@ -79,3 +76,18 @@ def test_cli_refuses_non_loopback_without_real(capsys):
     assert rc == 2 and "--real" in capsys.readouterr().err
     rc = main(["--plugins", "iiwa", "iiwa", "status", "--host", "10.1.2.3", "--real"])
     assert rc == 2 and "--bind" in capsys.readouterr().err
+
+
+def test_end_to_end_episode_against_the_emulated_pybullet_cell(capsys):
+    """oracle-grounding + oracle-pose + pinocchio + iiwa (in-process emulator, PyBullet plant)."""
+    pytest.importorskip("cell.plugins.motion.pinocchio.plugin")
+    import json
+
+    from cell.core.cli.main import main
+    rc = main(["run", "--plugins", "oracle-grounding,oracle-pose,pinocchio,iiwa", "--seed", "4", "--json",
+               "--set", "iiwa.emulate=pybullet", "--set", f"iiwa.realtime_priority={RT_PRIORITY}",
+               "--set", "iiwa.emulator_quality=tolerant"])
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert res["plugins"]["driver"] == "iiwa"
+    assert rc == 0 and res["success"], res
+    assert res["assembly_error_mm"] < 5.0

@@ -34,7 +34,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import structlog
+from cell.plugins.hardware.iiwa._log import get_logger
 
 from cell.core.errors import DriverFault, NotConnected, SafetyViolation
 from cell.core.safety.guard import SafetyGuard
@@ -42,7 +42,7 @@ from cell.plugins.hardware.iiwa.codec import DecodeError
 from cell.plugins.hardware.iiwa.fri_schema import ConnectionQuality, SafetyState, SessionState
 from cell.plugins.hardware.iiwa.session import Command, FriSession
 
-log = structlog.get_logger(__name__)
+log = get_logger(__name__)
 
 
 def is_loopback(host: str) -> bool:

@@ -19,13 +19,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-import structlog
+from cell.plugins.hardware.iiwa._log import get_logger
 
 from cell.plugins.hardware.iiwa.codec import Codec, DecodeError, PositionCommandEncoder
 from cell.plugins.hardware.iiwa.fri_schema import FRI_1_15, ClientCommandMode, ConnectionQuality, SafetyState, \
     Schema, SessionState
 
-log = structlog.get_logger(__name__)
+log = get_logger(__name__)
 
 _U32 = 1 << 32
 

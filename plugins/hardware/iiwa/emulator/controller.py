@@ -32,7 +32,7 @@ from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
-import structlog
+from cell.plugins.hardware.iiwa._log import get_logger
 
 from cell.core.robot.limits import iiwa14_limits
 from cell.plugins.hardware.iiwa.codec import Codec, DecodeError
@@ -43,7 +43,7 @@ from cell.plugins.hardware.iiwa.emulator.quality import QualityMonitor, QualityT
 from cell.plugins.hardware.iiwa.fri_schema import FRI_1_15, ClientCommandMode, ConnectionQuality, ControlMode, \
     DriveState, OperationMode, OverlayType, SafetyState, Schema, SessionState
 
-log = structlog.get_logger(__name__)
+log = get_logger(__name__)
 
 
 class ErrorCode(enum.IntEnum):
@@ -594,8 +594,9 @@ class SunriseEmulator:
                     seq = self._seq
                     self._seq = (self._seq + 1) % (1 << 32)
                     data = self.codec.encode("FRIMonitoringMessage", self._monitoring_message(seq))
-                    self._sent_at[seq] = t_next
-                    self._send_with_faults(data, t_next)
+                    t_send = time.monotonic()  # ≥ t_next: the emulator's own lateness is not the client's
+                    self._sent_at[seq] = t_send
+                    self._send_with_faults(data, t_send)
                     self.stats.sent += 1
                     if self.state != SessionState.IDLE:
                         since_expect += 1

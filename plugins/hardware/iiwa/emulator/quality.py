@@ -74,3 +74,9 @@ class QualityMonitor:
         if miss <= t.good_miss and p95 <= t.good_latency:
             return ConnectionQuality.GOOD
         return ConnectionQuality.FAIR
+
+
+TOLERANT = QualityThresholds(window=40, excellent_miss=0.025, excellent_latency=0.3, good_miss=0.2,
+                             good_latency=3.0, fair_miss=0.5)
+"""Thresholds for emulation on a loaded, shared machine (CI, a laptop running training):
+scheduler stalls of tens of ms are tolerated, 30 % loss is still below GOOD. Not Sunrise."""
