@@ -120,3 +120,17 @@ class PyBulletOracle(SimOracle):
             best = max(boxes.items(), key=lambda kv: _iou(b, kv[1]), default=None)
             out[f"{role}_id"] = best[0] if best is not None and _iou(b, best[1]) >= 0.5 else None
         return out
+
+    # --- hand-eye calibration in simulation (set-up and truth; see core/calibration) ---------
+    def place_calibration_board(self, spec, height: float = 0.10) -> np.ndarray:  # type: ignore[no-untyped-def]
+        """Put a ChArUco board (``spec``: :class:`cell.core.calibration.charuco.CharucoBoardSpec`)
+        flat on a stand ``height`` m high where the camera currently looks, as a person would
+        before a calibration; returns its true ``T_world_board``."""
+        from cell.plugins.hardware.pybullet.calib_board import board_pose_in_view, place_board
+        T = board_pose_in_view(self.world.robot.camera_pose(), spec, height)
+        place_board(self.world.client, spec, T, stand_height=height)
+        return T
+
+    def true_T_flange_cam(self) -> np.ndarray:
+        """The simulator's true hand-eye transform (4×4, m), for reporting calibration errors."""
+        return np.array(self.world.robot.T_flange_cam)
