@@ -67,3 +67,13 @@ def sunrise():  # type: ignore[no-untyped-def]
     yield emu, sock
     emu.close()
     sock.close()
+
+
+@pytest.fixture()
+def restore_logging():  # type: ignore[no-untyped-def]
+    """Restore structlog's configuration after a test that runs ``cell`` in-process (its
+    logging set-up binds the test's captured stderr, which is closed afterwards)."""
+    import structlog
+    old = structlog.get_config()
+    yield
+    structlog.configure(**old)

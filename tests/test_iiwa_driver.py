@@ -15,7 +15,7 @@ from cell.plugins.hardware.iiwa.driver import IiwaConfig, IiwaDriver
 from cell.plugins.hardware.iiwa.fri_schema import SessionState
 from cell.plugins.hardware.iiwa.timing import joint_move
 
-from iiwa_fixtures import RT_PRIORITY
+from iiwa_fixtures import RT_PRIORITY, restore_logging  # noqa: F401
 
 
 @pytest.fixture(scope="module")
@@ -70,7 +70,7 @@ def test_security_rules():
         IiwaDriver(IiwaConfig(host="192.170.10.2", real=True, bind_host="192.170.10.1", emulate="kinematic")).setup()
 
 
-def test_cli_refuses_non_loopback_without_real(capsys):
+def test_cli_refuses_non_loopback_without_real(capsys, restore_logging):
     from cell.core.cli.main import main
     rc = main(["--plugins", "iiwa", "iiwa", "move", "--host", "10.1.2.3", "--to", "0,0,0,0,0,0,0"])
     assert rc == 2 and "--real" in capsys.readouterr().err
@@ -78,7 +78,7 @@ def test_cli_refuses_non_loopback_without_real(capsys):
     assert rc == 2 and "--bind" in capsys.readouterr().err
 
 
-def test_end_to_end_episode_against_the_emulated_pybullet_cell(capsys):
+def test_end_to_end_episode_against_the_emulated_pybullet_cell(capsys, restore_logging):
     """oracle-grounding + oracle-pose + pinocchio + iiwa (in-process emulator, PyBullet plant)."""
     pytest.importorskip("cell.plugins.motion.pinocchio.plugin")
     import json
@@ -86,7 +86,7 @@ def test_end_to_end_episode_against_the_emulated_pybullet_cell(capsys):
     from cell.core.cli.main import main
     rc = main(["run", "--plugins", "oracle-grounding,oracle-pose,pinocchio,iiwa", "--seed", "4", "--json",
                "--set", "iiwa.emulate=pybullet", "--set", f"iiwa.realtime_priority={RT_PRIORITY}",
-               "--set", "iiwa.emulator_quality=tolerant"])
+               "--set", "iiwa.emulator_quality=simulation"])
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert res["plugins"]["driver"] == "iiwa"
     assert rc == 0 and res["success"], res

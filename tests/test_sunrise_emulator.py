@@ -15,7 +15,7 @@ from cell.plugins.hardware.iiwa import codec
 from cell.plugins.hardware.iiwa.emulator import EmulatorConfig, ErrorCode, FaultConfig, parse_faults
 from cell.plugins.hardware.iiwa.fri_schema import COMMAND_MESSAGE_ID, ConnectionQuality, SessionState
 
-from iiwa_fixtures import commanding, fri_pair, make_pair, sunrise  # noqa: F401
+from iiwa_fixtures import commanding, fri_pair, make_pair, restore_logging, sunrise  # noqa: F401
 
 
 def _states(emu):
@@ -69,17 +69,25 @@ def test_thirty_percent_loss_degrades_and_aborts_with_the_arm_holding(commanding
     assert job.max_step <= float(np.max(client.streamer.guard.v_max)) * 0.005
 
 
-def test_safety_stop_and_sudden_idle(commanding):
-    client, emu = commanding
-    q0 = np.array(client.session.ipo_q)
-    job = client.submit(q0 + np.linspace(0, 1, 1000)[:, None] * np.array([0, 0, 0, 0, 0.2, 0, 0]))
-    time.sleep(0.2)
-    emu.safety_stop()
-    assert job.wait(3.0) and isinstance(job.error, DriverFault)
-    assert emu.last_error == ErrorCode.SAFETY_STOP
-    emu.safety_stop(False)
-    emu.close_session()
-    assert client.wait_for_state((SessionState.IDLE,), 3.0)
+def test_safety_stop_and_sudden_idle():
+    from cell.plugins.hardware.iiwa.emulator.quality import SIMULATION
+    client, emu = make_pair(quality=SIMULATION)  # timing barely judged: only the safety stop aborts
+    try:
+        assert emu.wait_for_state(SessionState.MONITORING_READY, 5.0)
+        emu.start_overlay()
+        assert client.wait_for_state((SessionState.COMMANDING_ACTIVE,), 5.0)
+        q0 = np.array(client.session.ipo_q)
+        job = client.submit(q0 + np.linspace(0, 1, 1000)[:, None] * np.array([0, 0, 0, 0, 0.2, 0, 0]))
+        time.sleep(0.2)
+        emu.safety_stop()
+        assert job.wait(3.0) and isinstance(job.error, DriverFault)
+        assert emu.last_error == ErrorCode.SAFETY_STOP
+        emu.safety_stop(False)
+        emu.close_session()
+        assert client.wait_for_state((SessionState.IDLE,), 3.0)
+    finally:
+        emu.close()
+        client.stop()
 
 
 def test_time_triggered_faults():
@@ -193,3 +201,37 @@ def test_loopback_only_and_fault_spec_errors():
     with pytest.raises(UsageError):
         parse_faults("explode=1")
     assert parse_faults("drop=0.3, delay=0.002") == FaultConfig(drop=0.3, delay=0.002)
+
+
+def _free_port():
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def test_cli_status_and_move_against_the_emulator(capsys, restore_logging):
+    import json
+
+    from cell.core.cli.main import main
+    from cell.plugins.hardware.iiwa.emulator import SunriseEmulator
+    from iiwa_fixtures import RT_PRIORITY, TEST_QUALITY
+    port = _free_port()
+    emu = SunriseEmulator(EmulatorConfig(client_port=port, quality=TEST_QUALITY, auto_overlay=True,
+                                         restart_overlay=True, realtime_priority=RT_PRIORITY)).start()
+    try:
+        assert main(["--plugins", "iiwa", "iiwa", "status", "--host", "127.0.0.1", "--port", str(port),
+                     "--seconds", "0.5", "--json"]) == 0
+        st = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+        assert st["connected"] and st["session_state"] != "IDLE" and len(st["measured_q"]) == 7
+        goal = emu.plant.measured_q() + np.array([0.1, 0, 0, 0, 0, 0, -0.1])
+        rc = main(["--plugins", "iiwa", "iiwa", "move", "--host", "127.0.0.1", "--port", str(port), "--to",
+                   ",".join(f"{v:.6f}" for v in goal), "--velocity-scale", "0.5", "--acceleration-scale", "0.5",
+                   "--rt-priority", str(RT_PRIORITY), "--receive-timeout", "1", "--json"])
+        out = capsys.readouterr()
+        assert rc == 0, out.err
+        res = json.loads(out.out.strip().splitlines()[-1])
+        assert res["goal_error_rad"] < 1e-3
+    finally:
+        emu.close()

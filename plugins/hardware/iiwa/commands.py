@@ -121,7 +121,8 @@ def cmd_move(args: argparse.Namespace) -> int:
         raise UsageError("--velocity-scale and --acceleration-scale must be in (0, 1]")
     cfg = IiwaConfig(host=host, port=args.port, bind_host=args.bind, real=args.real, gripper="none", camera="none",
                      velocity_scale=args.velocity_scale, acceleration_scale=args.acceleration_scale,
-                     overlay_timeout=args.overlay_timeout, realtime_priority=args.rt_priority)
+                     overlay_timeout=args.overlay_timeout, realtime_priority=args.rt_priority,
+                     receive_timeout=args.receive_timeout)
     drv = IiwaDriver(cfg)
     try:
         with drv:

@@ -79,8 +79,8 @@ class IiwaConfig:
     host, required otherwise. ``controller_port``: also require this source port.
     ``real``: allow a non-loopback controller (the arm moves!). ``emulate``: run a Sunrise
     emulator in this process (``kinematic`` or ``pybullet``); ``faults``: its fault spec;
-    ``emulator_quality``: its quality thresholds, ``strict`` (our Sunrise assumptions) or
-    ``tolerant`` (for a loaded, shared machine).
+    ``emulator_quality``: its quality thresholds, ``strict`` (our Sunrise assumptions),
+    ``tolerant`` (a loaded, shared machine) or ``simulation`` (timing barely judged).
     ``gripper`` / ``camera``: ``emulator`` or ``none``. ``velocity_scale`` /
     ``acceleration_scale`` / ``position_margin``: guard settings (use ≤ 0.2 for first runs in
     T1). ``connect_timeout`` / ``overlay_timeout`` (s): waits for the first datagram and for
@@ -99,7 +99,7 @@ class IiwaConfig:
     real: bool = False
     emulate: Literal["none", "kinematic", "pybullet"] = "none"
     faults: str = ""
-    emulator_quality: Literal["strict", "tolerant"] = "strict"
+    emulator_quality: Literal["strict", "tolerant", "simulation"] = "strict"
     gripper: Literal["emulator", "none"] = "emulator"
     camera: Literal["emulator", "none"] = "emulator"
     velocity_scale: float = 1.0
@@ -202,10 +202,11 @@ class IiwaDriver(Driver):
         cfg = self.config
         plant = (PyBulletPlant(split=cfg.split, settle_time=cfg.settle_time, success_threshold_mm=cfg.success_threshold_mm)
                  if cfg.emulate == "pybullet" else KinematicPlant())
-        from cell.plugins.hardware.iiwa.emulator.quality import TOLERANT, QualityThresholds
+        from cell.plugins.hardware.iiwa.emulator.quality import SIMULATION, TOLERANT, QualityThresholds
         ecfg = EmulatorConfig(client_port=self.client.address[1], auto_overlay=True, restart_overlay=True,
                               faults=parse_faults(cfg.faults), realtime_priority=cfg.realtime_priority or None,
-                              quality=TOLERANT if cfg.emulator_quality == "tolerant" else QualityThresholds())
+                              quality={"tolerant": TOLERANT, "simulation": SIMULATION}.get(cfg.emulator_quality,
+                                                                             QualityThresholds()))
         self.emulator = SunriseEmulator(ecfg, plant).start()
         self._owns_emulator = True
 

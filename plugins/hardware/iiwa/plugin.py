@@ -67,4 +67,6 @@ def cell_add_commands(subparsers):  # type: ignore[no-untyped-def]
             q.add_argument("--velocity-scale", type=float, default=0.1, help="fraction of the joint speed limits")
             q.add_argument("--acceleration-scale", type=float, default=0.1, help="fraction of the acceleration limits")
             q.add_argument("--overlay-timeout", type=float, default=30.0, help="s to wait for COMMANDING_ACTIVE")
+            q.add_argument("--receive-timeout", type=float, default=0.0,
+                           help="s of silence = connection lost (0: max(10 ms, 5 × send period))")
         q.set_defaults(func=fn)

@@ -80,3 +80,8 @@ TOLERANT = QualityThresholds(window=40, excellent_miss=0.025, excellent_latency=
                              good_latency=3.0, fair_miss=0.5)
 """Thresholds for emulation on a loaded, shared machine (CI, a laptop running training):
 scheduler stalls of tens of ms are tolerated, 30 % loss is still below GOOD. Not Sunrise."""
+
+SIMULATION = QualityThresholds(window=40, excellent_miss=0.025, excellent_latency=0.3, good_miss=0.45,
+                               good_latency=20.0, fair_miss=0.7)
+"""For end-to-end simulation runs on a heavily loaded machine: timing is barely judged (only
+sustained loss above 45 % aborts). Never a statement about Sunrise."""
