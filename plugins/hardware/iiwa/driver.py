@@ -81,7 +81,11 @@ class IiwaConfig:
     emulator in this process (``kinematic`` or ``pybullet``); ``faults``: its fault spec;
     ``emulator_quality``: its quality thresholds, ``strict`` (our Sunrise assumptions),
     ``tolerant`` (a loaded, shared machine) or ``simulation`` (timing barely judged).
-    ``gripper`` / ``camera``: ``emulator`` or ``none``. ``velocity_scale`` /
+    ``gripper`` / ``camera``: ``emulator`` or ``none``, or the real devices (issue 9,
+    :mod:`cell.plugins.hardware.devices`): ``robotiq`` on ``robotiq_port`` (slave
+    ``robotiq_id``), ``realsense`` (``realsense_serial``, "" = the only one) or ``replay``
+    (``replay_path``), ``frame_timeout`` (s); ``hand_eye``: T_flange_cam, 16 row-major numbers
+    (m), written by ``cell calibrate hand-eye``. ``velocity_scale`` /
     ``acceleration_scale`` / ``position_margin``: guard settings (use ≤ 0.2 for first runs in
     T1). ``connect_timeout`` / ``overlay_timeout`` (s): waits for the first datagram and for
     COMMANDING_ACTIVE. ``receive_timeout`` (s): silence after which the connection is lost
@@ -100,8 +104,14 @@ class IiwaConfig:
     emulate: Literal["none", "kinematic", "pybullet"] = "none"
     faults: str = ""
     emulator_quality: Literal["strict", "tolerant", "simulation"] = "strict"
-    gripper: Literal["emulator", "none"] = "emulator"
-    camera: Literal["emulator", "none"] = "emulator"
+    gripper: Literal["emulator", "none", "robotiq"] = "emulator"
+    camera: Literal["emulator", "none", "realsense", "replay"] = "emulator"
+    robotiq_port: str = "/dev/ttyUSB0"
+    robotiq_id: int = 9
+    realsense_serial: str = ""
+    replay_path: str = ""
+    frame_timeout: float = 1.0
+    hand_eye: tuple[float, ...] | None = None
     velocity_scale: float = 1.0
     acceleration_scale: float = 1.0
     position_margin: float = 0.035
@@ -163,6 +173,7 @@ class IiwaDriver(Driver):
         self._owns_emulator = False
         self.holding = False
         self.last_job = None
+        self.devices = None  # CellDevices: real gripper/camera + hand-eye (issue 9)
 
     # --- lifecycle ----------------------------------------------------------------------------
 
@@ -190,6 +201,9 @@ class IiwaDriver(Driver):
                     log.info("iiwa: no in-process simulated plant; gripper/camera 'emulator' unavailable",
                              emulate=cfg.emulate)
                     break
+            from cell.plugins.hardware.devices import devices_from_config
+            self.devices = devices_from_config(cfg, "[iiwa]")
+            self.devices.open()
             log.info("iiwa driver connected", host=cfg.host, state=self.client.session.state.name,
                      quality=self.client.session.quality.name)
         except BaseException:
@@ -211,6 +225,9 @@ class IiwaDriver(Driver):
         self._owns_emulator = True
 
     def _close(self) -> None:
+        if self.devices is not None:
+            self.devices.close()
+            self.devices = None
         if self.client is not None:
             self.client.streamer.cancel("driver closed")
             self.client.stop()
@@ -296,6 +313,9 @@ class IiwaDriver(Driver):
         """Move the fingers (``emulator`` gripper: the simulated 2F-140); True when an object is
         held afterwards."""
         self._link()
+        if self.devices is not None and self.devices.gripper is not None:
+            self.holding = self.devices.grip(command)
+            return self.holding
         plant = self._device_plant("gripper", self.config.gripper)
 
         def move(p):  # type: ignore[no-untyped-def]
@@ -313,6 +333,10 @@ class IiwaDriver(Driver):
     def capture(self) -> Observation:
         """One RGB-D capture (``emulator`` camera: rendered at the simulated arm's pose)."""
         self._link()
+        if self.devices is not None and self.devices.camera is not None:
+            from cell.plugins.hardware.devices import flange_pose
+            frame = self.devices.capture_image()
+            return self.devices.observation(frame, flange_pose(self.joint_state().q))
         plant = self._device_plant("camera", self.config.camera)
 
         def render(p):  # type: ignore[no-untyped-def]
@@ -322,6 +346,20 @@ class IiwaDriver(Driver):
         rgbd, pose, t = plant.call(render)
         cam = Camera(plant.config.intrinsics(), pose)
         return Observation(rgb=rgbd.rgb, camera=cam, timestamp=t, depth=rgbd.depth)
+
+    def capture_image(self):  # type: ignore[no-untyped-def]
+        """The real camera's next frame without a pose (needs no hand-eye; calibration uses it)."""
+        self._link()
+        if self.devices is None or self.devices.camera is None:
+            from cell.core.devices import CameraFrame
+            obs = self.capture()
+            return CameraFrame(obs.rgb, obs.camera.intrinsics, obs.timestamp, obs.depth)
+        return self.devices.capture_image()
+
+    def doctor(self) -> list:
+        """``cell doctor``: arm, gripper, camera and calibration checks; nothing moves."""
+        from cell.plugins.hardware.devices import arm_driver_checks
+        return arm_driver_checks(type(self), self.config, "[iiwa]")
 
     def _device_plant(self, what: str, kind: str):  # type: ignore[no-untyped-def]
         if kind == "none":
