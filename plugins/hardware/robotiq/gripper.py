@@ -220,7 +220,8 @@ class RobotiqGripper(GripperDevice):
             return self._state(s)
         self._write(reg.Request(act=False))
         self._write(reg.Request(act=True))
-        deadline = time.monotonic() + (self.config.activation_timeout if timeout is None else timeout)
+        limit = self.config.activation_timeout if timeout is None else timeout
+        deadline = time.monotonic() + limit
         while True:
             s = self._read_status()
             if s.gflt and s.gflt not in (0x05,):
@@ -230,7 +231,7 @@ class RobotiqGripper(GripperDevice):
                 return self._state(s)
             if time.monotonic() > deadline:
                 raise GripperNotActivated(f"Robotiq gripper did not finish activation within "
-                                          f"{deadline - time.monotonic() + (timeout or self.config.activation_timeout):.1f} s "
+                                          f"{limit:.1f} s "
                                           f"(gSTA={s.gsta}): check that nothing blocks the fingers and the supply "
                                           f"gives 24 V")
             time.sleep(self.config.poll_period)
@@ -269,7 +270,7 @@ class RobotiqGripper(GripperDevice):
     def stop(self) -> None:
         """Clear ``rGTO``: the fingers stop where they are."""
         r = self._last_request
-        self._write(reg.Request(act=r.act or True, gto=False, position=r.position, speed=r.speed, force=r.force))
+        self._write(reg.Request(act=True, gto=False, position=r.position, speed=r.speed, force=r.force))
 
     def checks(self) -> list[DeviceCheck]:
         """Reachable (a status reply), activated, no fault (read-only)."""
