@@ -81,3 +81,21 @@ def test_infeasible_plan_fails_at_grasp_without_motion() -> None:
 def test_eval_cli_help(cmd: list[str]) -> None:
     out = subprocess.run([sys.executable, "-m", "cell.core.cli.main", *cmd], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0 and "--episodes" in out.stdout
+
+
+@pytest.mark.parametrize("seed", [40, 58])
+def test_formerly_failing_seeds_succeed(seed: int) -> None:
+    """40: release after a turned carry (stale pad contacts); 58: a cylinder whose only
+    reachable grasps are tilted about the closing axis (A4 at its limit when straight down)."""
+    from cell.core.blocks.vocabulary import BLOCK_TYPES
+    from cell.core.session import open_session
+
+    session = open_session(plugins=PLUGINS)
+    orch = Orchestrator(session.pipeline())
+    try:
+        orch.setup(seed=seed)
+        orch.p.oracle.target_type = BLOCK_TYPES[seed % len(BLOCK_TYPES)]  # type: ignore[union-attr]
+        res = orch.run_episode(seed=seed)
+    finally:
+        orch.close()
+    assert res.success, (res.failure_stage, res.error, res.assembly_error_mm)

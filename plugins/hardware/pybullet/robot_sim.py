@@ -264,6 +264,24 @@ class RobotSim:
                                     force=float(force), maxVelocity=float(speed) / 2.0, positionGain=0.5,
                                     velocityGain=1.0, physicsClientId=self.client)
 
+    def refresh_pad_contacts(self) -> None:
+        """Drop the fingers' cached contact points so the next step detects them afresh.
+
+        The pads use friction anchors (``frictionAnchor=1``: no creep in a held grasp). Bullet
+        keeps an anchored contact point, *with the world-frame normal it had when found*, for as
+        long as its friction stays inside the Coulomb cone — i.e. for the whole time a block is
+        held. Carrying the block turns it (a yaw of > 90° between grasp and place is common)
+        while those normals stay fixed in the world, so at the place pose they can point *into*
+        the block: opening then reads as deeper penetration and the contact solver holds the
+        pads shut at any force (measured: stuck at the block's width with 40 and 125 N, the
+        retreat then drags the block away). Re-registering each finger collider with its
+        default filter (group 1, mask all, what PyBullet gives a dynamic URDF link) removes it
+        from the broadphase and drops its cached manifolds; no physics step passes meanwhile,
+        and the same contacts are found again, with true normals, by the next step."""
+        for j in self.finger_joints:
+            p.setCollisionFilterGroupMask(self.body, j, 1, 0, physicsClientId=self.client)
+            p.setCollisionFilterGroupMask(self.body, j, 1, -1, physicsClientId=self.client)
+
     def move_gripper(self, width: float, speed: float = 0.1, force: float = 20.0, *,
                      timeout: float | None = None, width_tolerance: float = 1e-3) -> GripperResult:
         """Move the pads to an opening of ``width`` (m) at ``speed`` (m/s, pads relative to each
@@ -272,6 +290,7 @@ class RobotSim:
         at the width (within ``width_tolerance`` m) or blocked (``object_detected``). The force
         stays applied afterwards, like the real gripper."""
         width = float(np.clip(width, 0.0, grip.STROKE))
+        self.refresh_pad_contacts()
         speed = float(np.clip(speed, grip.SPEED_MIN, grip.SPEED_MAX))
         force = float(np.clip(force, grip.FORCE_MIN, grip.FORCE_MAX))
         self._finger_target = grip.finger_position(width)

@@ -43,6 +43,8 @@ class Candidate:
     kind: str
     T_block_tcp: np.ndarray
     extent: float
+    tilt: float = 0.0
+    """Rotation (rad) of a top grasp about its closing axis away from straight down."""
 
 
 @dataclass(frozen=True)
@@ -133,7 +135,14 @@ def candidates(scene: SceneEstimate, cfg: PinocchioConfig) -> tuple[list[Candida
             for s in (1.0, -1.0):
                 y = s * a
                 z = -ez
-                out.append(Candidate("top", _frame(np.cross(y, z), y, z, np.array([0.0, 0.0, z_tcp])), e))
+                x = np.cross(y, z)
+                out.append(Candidate("top", _frame(x, y, z, np.array([0.0, 0.0, z_tcp])), e))
+                # tilted about the closing axis (the pads stay flat on the same faces): moves
+                # the wrist in or out for poses at the edge of the reach (elbow at its limit)
+                for tilt in TILTS:
+                    zt = np.cos(tilt) * z + np.sin(tilt) * x
+                    out.append(Candidate("top", _frame(np.cross(y, zt), y, zt, np.array([0.0, 0.0, z_tcp])), e,
+                                         tilt=float(tilt)))
     # side
     if cfg.side_grasps:
         h_tcp = BODY_HALF_X + cfg.tip_clearance
@@ -149,6 +158,9 @@ def candidates(scene: SceneEstimate, cfg: PinocchioConfig) -> tuple[list[Candida
                 out.append(Candidate("side", _frame(x, y, u, np.array([0.0, 0.0, z_c])), e))
     return out, why
 
+
+TILTS: tuple[float, ...] = (np.deg2rad(20.0), -np.deg2rad(20.0))
+"""Tilts of the top-down grasps about the closing axis, tried after the straight ones."""
 
 STANDOFFS: tuple[float, ...] = (0.0, 0.0015, 0.003, 0.004)
 """Release points short of the assembly pose (m, against the approach) tried when the pads
@@ -229,16 +241,17 @@ class GraspEvaluator:
                     continue
                 if c.kind == "side" and (abs(T_wp[:3, 2] @ scene.up) > 0.2 or T_wp[:3, 0] @ scene.up < 0.8):
                     continue
-                prior = float(-T_wg[:3, 0] @ radial_g) + float(-T_wp[:3, 0] @ radial_p) - (1.5 if c.kind == "side" else 0.0)
+                prior = float(-T_wg[:3, 0] @ radial_g) + float(-T_wp[:3, 0] @ radial_p) - (1.5 if c.kind == "side" else 0.0) \
+                    - (4.5 if c.tilt else 0.0)
                 pairs.append((prior, ci, S, T_wg, T_wp, T_t_tcp))
         pairs.sort(key=lambda x: -x[0])
-        q_grasp_cache: dict[int, np.ndarray | str] = {}
+        q_grasp_cache: dict = {}
         found: list[PlannedGrasp] = []
         reasons: dict[str, int] = {}
         ik_fail_pose: np.ndarray | None = None
         evaluated = 0
         for prior, ci, S, T_wg, T_wp, T_t_tcp in pairs:
-            if len(found) >= cfg.max_candidates or evaluated >= 60:
+            if len(found) >= cfg.max_candidates or evaluated >= (60 if found else 120):
                 break
             c = cands[ci]
             if ci not in q_grasp_cache:
@@ -259,7 +272,7 @@ class GraspEvaluator:
             if isinstance(qg, str):
                 reasons[qg] = reasons.get(qg, 0) + 1
                 continue
-            hit, _ = place_clearance(chk, T_wp, c.extent, min(c.extent + cfg.open_margin, g.STROKE), scene)
+            hit, standoff = place_clearance(chk, T_wp, c.extent, min(c.extent + cfg.open_margin, g.STROKE), scene)
             if hit:
                 reasons[f"place collision: {hit}"] = reasons.get(f"place collision: {hit}", 0) + 1
                 continue
@@ -273,10 +286,19 @@ class GraspEvaluator:
             if hit:
                 reasons[f"arm collision at place: {hit}"] = reasons.get(f"arm collision at place: {hit}", 0) + 1
                 continue
+            if ("pre", ci) not in q_grasp_cache:  # the straight approach starts here: reachable too
+                T_pg = T_wg.copy()
+                T_pg[:3, 3] -= T_wg[:3, 2] * cfg.pregrasp_offset
+                evaluated += 1
+                q_grasp_cache[("pre", ci)] = self.ik.try_solve(T_pg, qg, thorough=False) is not None
+            if not q_grasp_cache[("pre", ci)]:
+                reasons["pre-grasp pose unreachable (IK)"] = reasons.get("pre-grasp pose unreachable (IK)", 0) + 1
+                continue
             lim = min(self.robot.limit_distance(qg), self.robot.limit_distance(qp)) / 0.5
             man = min(self.robot.manipulability(qg), self.robot.manipulability(qp)) / 0.12
             score = float(np.clip(0.45 * min(lim, 1.0) + 0.45 * min(man, 1.0) + 0.05 * (prior + 2) / 4
-                                  + (0.05 if c.kind == "top" else 0.0), 0.0, 1.0))
+                                  + (0.05 if c.kind == "top" else 0.0) - (0.05 if c.tilt else 0.0)
+                                  - 0.1 * standoff / max(STANDOFFS), 0.0, 1.0))
             grasp = Grasp(T_world_tcp_grasp=T_wg, T_target_tcp=S @ T_t_tcp, T_world_tcp_place=T_wp,
                           width=min(c.extent + cfg.open_margin, g.STROKE), force=cfg.grip_force, score=score)
             found.append(PlannedGrasp(grasp, qg, qp, c.kind, score))
