@@ -49,14 +49,14 @@ def _xywh_to_xyxy(b: Sequence[float]) -> np.ndarray:
 
 
 def find_grounding_file(root: Path) -> list[Path]:
-    """The merged grounding file(s) of ``root``, else the shard files present."""
+    """The per-shard ``scene_grounding.json`` files of ``root`` (the source of truth while a
+    split is being generated or resumed), else its merged ``grounding_<split>.json``."""
+    shards = sorted(root.glob("*/*/scene_grounding.json"))
+    if shards:
+        return shards
     merged = sorted(root.glob("grounding_*.json"))
     if merged:
         return merged
-    shards = sorted(root.glob("*/*/scene_grounding.json"))
-    if shards:
-        log.warning("no merged grounding file; using shard files present", root=str(root), shards=len(shards))
-        return shards
     raise UsageError(f"{root} has no grounding_<split>.json nor shard scene_grounding.json files "
                      f"(make one with `cell datagen`)")
 
