@@ -23,6 +23,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", metavar="DIR", type=Path, help="write result.json and the resolved config.json here")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--gui", action="store_true", help="open the simulator window (same as --set pybullet.gui=true)")
+    p.add_argument("--record", metavar="FILE.mp4", type=Path,
+                   help="write a video: eye-in-hand and third-person views side by side, instruction and stage "
+                        "overlaid (third-person and frames during execution need the pybullet driver)")
     p.set_defaults(func=cmd_run)
 
 
@@ -55,6 +58,9 @@ def cmd_run(args: argparse.Namespace) -> int:
                             error=str(exc), error_type=type(exc).__name__, seed=args.seed)
     else:
         orch = Orchestrator(pipeline)
+        if args.record:
+            from cell.plugins.hardware.pybullet.record import EpisodeRecorder
+            EpisodeRecorder(args.record).attach(pipeline)
         try:
             orch.setup(seed=args.seed)
             res = orch.run_episode(seed=args.seed, instruction=args.instruction,

@@ -92,6 +92,12 @@ class PyBulletDriver(Driver):
                                  acceleration_scale=self.config.acceleration_scale)
         self._stopped = False
         self.holding = False
+        self.step_listeners: list = []
+        """Callables ``fn(driver)`` run after every control cycle of :meth:`execute` and after
+        each gripper motion (observers such as the episode recorder; they must not move the
+        robot)."""
+        self.current_step: str | None = None
+        """Label of the plan step :meth:`run_plan` is executing (None outside a plan)."""
 
     def _setup(self, context: StageContext) -> None:
         from cell.plugins.hardware.pybullet.world import PyBulletWorld
@@ -142,6 +148,8 @@ class PyBulletDriver(Driver):
             self.guard.check_command(row, prev, period)
             robot.step_position_targets(row, n_substeps=n_sub)
             prev = row
+            for fn in self.step_listeners:
+                fn(self)
         robot.hold()
         robot.step(n_sub * 4)
 
@@ -150,9 +158,23 @@ class PyBulletDriver(Driver):
         self.require_ready()
         res = self.world.robot.move_gripper(command.width, command.speed, command.force)
         self.holding = bool(res.object_detected)
+        for fn in self.step_listeners:
+            fn(self)
         if command.width < self.world.robot.gripper_width() - 0.02 and res.status == "timeout":
             raise DriverFault(f"gripper did not reach {command.width * 1000:.0f} mm (status {res.status})")
         return self.holding
+
+    def run_plan(self, plan) -> None:  # type: ignore[no-untyped-def]
+        """:meth:`Driver.run_plan`, keeping :attr:`current_step` on the step being executed."""
+        try:
+            for step in plan.steps:
+                self.current_step = step.label
+                if step.trajectory is not None:
+                    self.execute(step.trajectory)
+                elif step.gripper is not None:
+                    self.gripper(step.gripper)
+        finally:
+            self.current_step = None
 
     def stop(self) -> None:
         """Stop streaming and hold the last command."""
