@@ -113,7 +113,7 @@ def evaluate_stage(stage: Any, data_dir: str, limit: int = 0) -> dict[str, Any]:
             cfg = stage.config
             for r in ("target", "base"):
                 d = dec[r]
-                if d.best.score < cfg.min_score or any(a.score >= cfg.min_score and
+                if d.best.score < stage.min_score or any(a.score >= stage.min_score and
                                                        a.score >= cfg.ambiguity_ratio * d.best.score
                                                        for a in d.alternatives):
                     refused += 1

@@ -91,7 +91,8 @@ class MdetrConfig:
     ``weights``: safetensors file ("" → the shipped ``weights/mdetr_tiny.safetensors``);
     ``text_model``: the language model (``"minilm"`` or a local HF folder) — must match the one
     the weights were trained with; ``min_score``: below this role score a reference counts as
-    not in view (:class:`NothingGrounded`); ``ambiguity_ratio``: a second, non-overlapping
+    not in view (:class:`NothingGrounded`); None → the threshold calibrated on validation data
+    and stored in the weights' metadata (``min_score``), else 0.3; ``ambiguity_ratio``: a second, non-overlapping
     candidate scoring at least this fraction of the best one (and ≥ ``min_score``) makes the
     reference ambiguous; ``num_threads``: torch intra-op threads (0 = leave torch's default);
     ``resize``: resize images of another size with the same aspect ratio (else refuse).
@@ -99,7 +100,7 @@ class MdetrConfig:
 
     weights: str = ""
     text_model: str = "minilm"
-    min_score: float = 0.3
+    min_score: float | None = None
     ambiguity_ratio: float = 0.6
     num_threads: int = 0
     resize: bool = True

@@ -64,7 +64,9 @@ class MdetrGrounder(Grounder):
                               f"but text_model is {text_model!r}")
         self.encoder = TextEncoder(TextEncoderConfig(model=text_model, max_tokens=self.model_cfg.num_token_slots)).load()
         self._torch = torch
-        log.info("mdetr grounder ready", weights=str(path), image_size=self.model_cfg.image_size)
+        ms = self.config.min_score
+        self.min_score = float(ms) if ms is not None else float(self.meta.get("min_score", 0.3))
+        log.info("mdetr grounder ready", min_score=self.min_score, weights=str(path), image_size=self.model_cfg.image_size)
 
     # -- input -----------------------------------------------------------------------------------
     def prepare_image(self, rgb: np.ndarray) -> np.ndarray:
@@ -112,11 +114,11 @@ class MdetrGrounder(Grounder):
         for role in ROLES:
             d = decisions[role]
             phrase = instruction[d.span[0]:d.span[1]] if d.span else ""
-            if d.best.score < self.config.min_score:
+            if d.best.score < self.min_score:
                 raise NothingGrounded(f"no block in view matches the {role} phrase {phrase!r} "
-                                      f"(best score {d.best.score:.2f} < {self.config.min_score})")
+                                      f"(best score {d.best.score:.2f} < {self.min_score:.2f})")
             rivals = [a for a in d.alternatives
-                      if a.score >= self.config.min_score and a.score >= self.config.ambiguity_ratio * d.best.score]
+                      if a.score >= self.min_score and a.score >= self.config.ambiguity_ratio * d.best.score]
             if rivals:
                 cands = [(tuple(float(v) for v in (c.box_xyxy * scale)), float(c.score)) for c in [d.best] + rivals]
                 raise AmbiguousReference(f"the {role} phrase {phrase!r} fits {len(cands)} blocks "
