@@ -31,6 +31,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--seed", type=int, default=0, help="first seed")
     e.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
+    e.add_argument("--executor", choices=["local", "ray"], default="local",
+                   help="local: one process, episodes in order (default); ray: one Ray task per episode")
+    e.add_argument("--address", default=None, help="Ray cluster address (with --executor ray; default: a local Ray)")
+    e.add_argument("--workers", type=int, default=None,
+                   help="CPUs of the local Ray started with --executor ray and no --address (default: all)")
     e.set_defaults(func=cmd_eval_episodes)
     p.set_defaults(func=lambda args: (err("use: cell eval episodes …"), 2)[1])
 
@@ -112,17 +117,10 @@ def run_episodes(plugins: str | None, n: int, seed: int, *, stages: list[str] | 
             from tqdm import tqdm
             bar = tqdm(total=n, desc="episodes", unit="ep")
         for i in it:
-            ttype = BLOCK_TYPES[i % len(BLOCK_TYPES)]
-            if orch.p.oracle is not None and hasattr(orch.p.oracle, "target_type"):
-                orch.p.oracle.target_type = ttype  # type: ignore[attr-defined]
-            t0 = time.perf_counter()
-            res = orch.run_episode(seed=seed + i)
-            tt, bt = _task_types(orch)
-            row = episode_row(res, tt or ttype, bt)
-            row["wall_s"] = round(time.perf_counter() - t0, 3)
+            row = run_one_episode(plugins, i, seed, orch=orch)
             rows.append(row)
             if fh:
-                fh.write(json.dumps(config_to_jsonable(row)) + "\n")
+                fh.write(json.dumps(row) + "\n")
                 fh.flush()
             if bar is not None:
                 bar.update(1)
@@ -136,15 +134,106 @@ def run_episodes(plugins: str | None, n: int, seed: int, *, stages: list[str] | 
     return rows
 
 
+_WORKER_CACHE: dict[tuple, Orchestrator] = {}
+"""Per-process orchestrators of the Ray episode tasks, by (plugins, stages, sets, config)."""
+
+
+def run_one_episode(plugins: str | None, index: int, seed: int, *, stages: list[str] | None = None,
+                    sets: list[str] | None = None, config: str | None = None,
+                    orch: Orchestrator | None = None) -> dict[str, Any]:
+    """Episode ``index`` of an evaluation starting at ``seed``: seed ``seed + index``, target
+    type ``BLOCK_TYPES[index mod 7]``; its JSONL row. A pure function of its arguments (the
+    scene, instruction and everything after follow from the seed), so a retried or remote
+    run gives the same row as the local one, wall times aside."""
+    own = orch is None
+    if orch is None:
+        session = open_session(plugins=plugins, stages=stages or [], sets=sets or [], config_path=config)
+        orch = Orchestrator(session.pipeline())
+        orch.setup(seed=seed)
+    try:
+        ttype = BLOCK_TYPES[index % len(BLOCK_TYPES)]
+        if orch.p.oracle is not None and hasattr(orch.p.oracle, "target_type"):
+            orch.p.oracle.target_type = ttype  # type: ignore[attr-defined]
+        t0 = time.perf_counter()
+        res = orch.run_episode(seed=seed + index)
+        tt, bt = _task_types(orch)
+        row = episode_row(res, tt or ttype, bt)
+        row["wall_s"] = round(time.perf_counter() - t0, 3)
+        return config_to_jsonable(row)
+    finally:
+        if own:
+            orch.close()
+
+
+def _ray_episode_job(job: tuple) -> dict[str, Any]:
+    """One Ray task: an episode, on an orchestrator kept for the life of the worker process."""
+    plugins, stages, sets, config, seed, index = job
+    key = (plugins, tuple(stages or ()), tuple(sets or ()), config, seed)
+    orch = _WORKER_CACHE.get(key)
+    if orch is None:
+        session = open_session(plugins=plugins, stages=stages or [], sets=sets or [], config_path=config)
+        orch = Orchestrator(session.pipeline())
+        orch.setup(seed=seed)
+        _WORKER_CACHE[key] = orch
+    return run_one_episode(plugins, index, seed, orch=orch)
+
+
+def run_episodes_ray(plugins: str | None, n: int, seed: int, *, stages: list[str] | None = None,
+                     sets: list[str] | None = None, config: str | None = None, progress: bool = True,
+                     jsonl: Path | None = None, address: str | None = None, workers: int | None = None,
+                     max_retries: int = 3) -> list[dict[str, Any]]:
+    """:func:`run_episodes` with one Ray task per episode (``address``: a cluster, else a local
+    Ray with ``workers`` CPUs). A task whose worker dies is retried (episodes are pure
+    functions of their seed: nothing is lost or duplicated). Rows come back in episode order;
+    ``jsonl`` gets each row as it finishes and is rewritten in order at the end."""
+    from cell.core.distributed.ray_exec import run_on_ray
+
+    # fail fast on a bad plugin list / config here, not in every task
+    open_session(plugins=plugins, stages=stages or [], sets=sets or [], config_path=config)
+    jobs = [(plugins, list(stages or []), list(sets or []), config, int(seed), i) for i in range(n)]
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=n, desc="episodes (ray)", unit="ep")
+    fh = jsonl.open("w") if jsonl else None
+    done: list[dict[str, Any]] = []
+
+    def on_result(_i: int, row: dict[str, Any]) -> None:
+        done.append(row)
+        if fh:
+            fh.write(json.dumps(row) + "\n")
+            fh.flush()
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(success=f"{sum(r['success'] for r in done) / len(done):.3f}")
+
+    try:
+        rows = run_on_ray(_ray_episode_job, jobs, address=address, num_cpus=workers, max_retries=max_retries,
+                          on_result=on_result)
+    finally:
+        if bar is not None:
+            bar.close()
+        if fh:
+            fh.close()
+    if jsonl:
+        jsonl.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    return rows
+
+
 def cmd_eval_episodes(args: argparse.Namespace) -> int:
     """Run the evaluation and write its files."""
     if args.episodes < 1:
         raise UsageError("--episodes must be ≥ 1")
     args.out.mkdir(parents=True, exist_ok=True)
+    plugins = args.plugins or getattr(args, "global_plugins", None)
     try:
-        rows = run_episodes(args.plugins or getattr(args, "global_plugins", None), args.episodes, args.seed,
-                            stages=args.stage, sets=args.sets, config=args.config, progress=not args.no_progress,
-                            jsonl=args.out / "episodes.jsonl")
+        if args.executor == "ray":
+            rows = run_episodes_ray(plugins, args.episodes, args.seed, stages=args.stage, sets=args.sets,
+                                    config=args.config, progress=not args.no_progress,
+                                    jsonl=args.out / "episodes.jsonl", address=args.address, workers=args.workers)
+        else:
+            rows = run_episodes(plugins, args.episodes, args.seed, stages=args.stage, sets=args.sets,
+                                config=args.config, progress=not args.no_progress, jsonl=args.out / "episodes.jsonl")
     except CellError as exc:
         err(str(exc))
         return 2
