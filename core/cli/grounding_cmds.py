@@ -68,6 +68,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                     "precision@1 per role of the grounding stage of --plugins on DIR.")
     e.add_argument("--data", required=True, metavar="DIR", help="data folder (cell datagen)")
     e.add_argument("--limit", type=int, default=0, help="first N images only")
+    e.add_argument("--skip", type=int, default=0, help="leave out the first N images")
+    e.add_argument("--absent", action="store_true",
+                   help="also measure refusals of absent-referent captions (absent_refused)")
     e.add_argument("--json", action="store_true", help="print one JSON object")
     e.add_argument("--out", default=None, metavar="FILE", help="also write the JSON to FILE")
     e.set_defaults(func=cmd_eval_grounding)
@@ -89,10 +92,13 @@ def cmd_train_grounding(args: argparse.Namespace) -> int:
     return 0
 
 
-def evaluate_stage(stage: Any, data_dir: str, limit: int = 0) -> dict[str, Any]:
+def evaluate_stage(stage: Any, data_dir: str, limit: int = 0, absent: bool = False, skip: int = 0) -> dict[str, Any]:
     """Table I of a set-up grounding ``stage`` on ``data_dir``. A stage with ``infer`` (mdetr)
     is scored on its best box per role (``refused`` counts the images its ``ground`` would
-    refuse); other stages through ``ground`` (a refused image counts as a miss)."""
+    refuse); other stages through ``ground`` (a refused image counts as a miss). ``absent``:
+    also ground each image's absent-referent caption (one phrase names a colour no visible block
+    has) and report ``absent_refused``, the fraction answered with :class:`NothingGrounded`.
+    ``skip``: leave out the first N images (e.g. those a threshold was calibrated on)."""
     import numpy as np
 
     from cell.core.data import Camera, CameraIntrinsics, Observation
@@ -100,12 +106,25 @@ def evaluate_stage(stage: Any, data_dir: str, limit: int = 0) -> dict[str, Any]:
     from cell.plugins.grounding.mdetr.data import load_examples, read_resized
     from cell.plugins.grounding.mdetr.eval import table_one
 
-    exs = load_examples(data_dir, limit=limit)
+    from cell.core.errors import NothingGrounded
+    from cell.plugins.grounding.mdetr.data import absent_variant
+
+    exs = load_examples(data_dir, limit=limit + skip if limit else 0)[skip:]
     preds: list[Any] = []
     refused = 0
+    absent_refused = 0
     t0 = time.perf_counter()
     for ex in exs:
         rgb = read_resized(ex.path, (ex.width, ex.height))
+        K = np.asarray(ex.extra.get("K") or [[ex.width, 0, ex.width / 2], [0, ex.width, ex.height / 2], [0, 0, 1]])
+        obs = Observation(rgb=rgb, camera=Camera(CameraIntrinsics.from_K(K, ex.width, ex.height), np.eye(4)))
+        if absent:
+            try:
+                stage.ground(obs, absent_variant(ex)[1])
+            except NothingGrounded:
+                absent_refused += 1
+            except GroundingError:
+                pass
         if hasattr(stage, "infer"):
             dec, _ = stage.infer(rgb, ex.caption)
             scale = np.array([ex.width, ex.height, ex.width, ex.height], float)
@@ -119,8 +138,6 @@ def evaluate_stage(stage: Any, data_dir: str, limit: int = 0) -> dict[str, Any]:
                     refused += 1
                     break
             continue
-        K = np.asarray(ex.extra.get("K") or [[ex.width, 0, ex.width / 2], [0, ex.width, ex.height / 2], [0, 0, 1]])
-        obs = Observation(rgb=rgb, camera=Camera(CameraIntrinsics.from_K(K, ex.width, ex.height), np.eye(4)))
         try:
             g = stage.ground(obs, ex.caption)
             preds.append({"target": (g.target.box_xyxy, g.target.score), "base": (g.base.box_xyxy, g.base.score)})
@@ -129,6 +146,8 @@ def evaluate_stage(stage: Any, data_dir: str, limit: int = 0) -> dict[str, Any]:
             preds.append(None)
     m = table_one([e.boxes for e in exs], preds, [(e.width, e.height) for e in exs])
     m["refused"] = refused
+    if absent:
+        m["absent_refused"] = absent_refused / max(len(exs), 1)
     m["seconds_per_image"] = (time.perf_counter() - t0) / max(len(exs), 1)
     return m
 
@@ -144,7 +163,7 @@ def cmd_eval_grounding(args: argparse.Namespace) -> int:
     stage = entry.create(session.stage_configs.get("grounding"))
     stage.setup(StageContext(plugin=entry.plugin))
     try:
-        m = evaluate_stage(stage, args.data, args.limit)
+        m = evaluate_stage(stage, args.data, args.limit, absent=args.absent, skip=args.skip)
     finally:
         stage.close()
     m["plugin"] = entry.plugin
