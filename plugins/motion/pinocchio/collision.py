@@ -140,6 +140,7 @@ ARM_SPHERES: tuple[tuple[str, float], ...] = (
     ("iiwa_link_7", 0.065),
 )
 """(frame, radius m) spheres bounding the arm links near the table."""
+_ARM_RADII = np.array([r for _, r in ARM_SPHERES])
 
 
 class CollisionChecker:
@@ -192,14 +193,21 @@ class CollisionChecker:
         or an obstacle at joints ``q`` (rad), or None."""
         rm = self.robot
         rm.fk_all(q)
-        for frame, r in ARM_SPHERES:
-            c = rm.placement(frame)[:3, 3]
-            if min(float(pl.height(c)) for pl in self.planes) - r < self.plane_margin:
-                return f"{frame} vs support plane"
-            for o in self.obstacles:
-                if sphere_box_distance(c, r, o) < self.block_margin:
-                    return f"{frame} vs {o.name}"
-        return None
+        C = np.array([rm.data.oMf[rm.frame_id(f)].translation for f, _ in ARM_SPHERES])   # S×3
+        # (sphere, test) clearance table, tests in the scalar version's order: planes first, then boxes
+        H = np.min(np.stack([(C - pl.point) @ pl.normal for pl in self.planes]), axis=0) - _ARM_RADII
+        bad = np.zeros((len(ARM_SPHERES), 1 + len(self.obstacles)), dtype=bool)
+        bad[:, 0] = H < self.plane_margin
+        for k, o in enumerate(self.obstacles):
+            P = (C - o.T[:3, 3]) @ o.T[:3, :3]                      # sphere centres in the box frame
+            Q = np.abs(P) - o.half
+            d = np.linalg.norm(np.maximum(Q, 0.0), axis=1) + np.minimum(Q.max(axis=1), 0.0) - _ARM_RADII
+            bad[:, 1 + k] = d < self.block_margin
+        if not bad.any():
+            return None
+        i, j = np.argwhere(bad)[0]                                 # first sphere, then first test
+        frame = ARM_SPHERES[int(i)][0]
+        return f"{frame} vs support plane" if j == 0 else f"{frame} vs {self.obstacles[int(j) - 1].name}"
 
     def config_collision(self, q: np.ndarray, width: float, held: list[Box] | None = None,
                          T_tcp_held: list[np.ndarray] | None = None) -> str | None:

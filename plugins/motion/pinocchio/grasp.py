@@ -159,6 +159,20 @@ def candidates(scene: SceneEstimate, cfg: PinocchioConfig) -> tuple[list[Candida
     return out, why
 
 
+SHORT_CONTACT = 0.015
+"""Pad contact length along the approach (m) below which a grasp counts as short."""
+
+
+def pad_contact(scene: SceneEstimate, c: "Candidate") -> float:
+    """Length (m) along the tool axis over which the pads touch the block (top grasps: from
+    the finger tips up to the block's top; side grasps: the pad width within the block)."""
+    h = scene.target.half_extents
+    if c.kind == "top":
+        z = float(c.T_block_tcp[2, 3])
+        return max(0.0, min(z + PAD_HALF_LEN, h[2]) - (z - PAD_HALF_LEN))
+    return 2.0 * PAD_HALF_WIDTH
+
+
 TILTS: tuple[float, ...] = (np.deg2rad(20.0), -np.deg2rad(20.0))
 """Tilts of the top-down grasps about the closing axis, tried after the straight ones."""
 
@@ -242,7 +256,7 @@ class GraspEvaluator:
                 if c.kind == "side" and (abs(T_wp[:3, 2] @ scene.up) > 0.2 or T_wp[:3, 0] @ scene.up < 0.8):
                     continue
                 prior = float(-T_wg[:3, 0] @ radial_g) + float(-T_wp[:3, 0] @ radial_p) - (1.5 if c.kind == "side" else 0.0) \
-                    - (4.5 if c.tilt else 0.0)
+                    - (4.5 if c.tilt else 0.0) - 2.0 * max(0.0, 1.0 - pad_contact(scene, c) / SHORT_CONTACT)
                 pairs.append((prior, ci, S, T_wg, T_wp, T_t_tcp))
         pairs.sort(key=lambda x: -x[0])
         q_grasp_cache: dict = {}
@@ -299,6 +313,11 @@ class GraspEvaluator:
             score = float(np.clip(0.45 * min(lim, 1.0) + 0.45 * min(man, 1.0) + 0.05 * (prior + 2) / 4
                                   + (0.05 if c.kind == "top" else 0.0) - (0.05 if c.tilt else 0.0)
                                   - 0.1 * standoff / max(STANDOFFS), 0.0, 1.0))
+            # a short pad contact (the high grasp above a tall base) resists the block turning
+            # in the hand only by friction over a small patch (measured: a peg held by its top
+            # 6.5 mm tilts in transport and falls over at release; squeezing harder only makes
+            # the pads sink in): worse than a release a few mm short
+            score -= 0.2 * max(0.0, 1.0 - pad_contact(scene, c) / SHORT_CONTACT)
             grasp = Grasp(T_world_tcp_grasp=T_wg, T_target_tcp=S @ T_t_tcp, T_world_tcp_place=T_wp,
                           width=min(c.extent + cfg.open_margin, g.STROKE), force=cfg.grip_force, score=score)
             found.append(PlannedGrasp(grasp, qg, qp, c.kind, score))

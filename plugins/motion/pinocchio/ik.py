@@ -134,6 +134,30 @@ class IKSolver:
         self.stats["fail"] += 1
         return None
 
+    def track(self, T_world_tcp: np.ndarray, q_seed: np.ndarray, iters: int = 8) -> np.ndarray | None:
+        """Joints (rad) for a pose a small step (≈ 1 cm) from where ``q_seed`` puts the TCP:
+        full damped Newton steps from ``q_seed`` (no posture pull, so the solution stays on the
+        seed's branch), accepted like :meth:`try_solve`; None when it does not converge. Used
+        along straight segments, where pink's QP per iteration costs ~10× more."""
+        rm = self.robot
+        model, data, fid = rm.model, rm.data, rm.tcp_id
+        oMdes = pin.SE3(np.asarray(T_world_tcp[:3, :3], dtype=np.float64).copy(),
+                        np.asarray(T_world_tcp[:3, 3], dtype=np.float64).copy())
+        q = np.asarray(q_seed, dtype=np.float64).copy()
+        for _ in range(iters):
+            pin.forwardKinematics(model, data, q)
+            pin.updateFramePlacement(model, data, fid)
+            iMd = data.oMf[fid].actInv(oMdes)
+            err = pin.log(iMd).vector
+            if np.linalg.norm(err[:3]) < 1e-6 and np.linalg.norm(err[3:]) < 1e-5:
+                break
+            J = -pin.Jlog6(iMd.inverse()) @ pin.computeFrameJacobian(model, data, q, fid, pin.ReferenceFrame.LOCAL)
+            q = q - J.T @ np.linalg.solve(J @ J.T + 1e-8 * np.eye(6), err)
+        if self.accept(q, T_world_tcp):
+            self.stats["track"] = self.stats.get("track", 0) + 1
+            return q
+        return None
+
     def _close(self, q: np.ndarray, T: np.ndarray, tol: float) -> bool:
         dp, _ = pose_error(self.robot.fk(q), T)
         return dp < tol

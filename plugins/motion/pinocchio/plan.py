@@ -32,6 +32,10 @@ from cell.plugins.motion.pinocchio.timing import TimingOptions, densify, time_pa
 log = structlog.get_logger(__name__)
 
 
+SET_DOWN_GAP = 0.0005
+"""Height (m) above the support plane at which side actions open the gripper."""
+
+
 def translated(T: np.ndarray, d: np.ndarray) -> np.ndarray:
     """``T`` moved by ``d`` (3,) m in the world frame."""
     M = np.array(T, dtype=np.float64)
@@ -71,7 +75,9 @@ class MotionBuilder:
             s = k / n
             T = np.array(T_end)
             T[:3, 3] = (1 - s) * T_start[:3, 3] + s * T_end[:3, 3]
-            q = self.ik.try_solve(T, qs[-1], q_posture=post, max_iters=60, thorough=False)
+            q = self.ik.track(T, qs[-1])
+            if q is None:
+                q = self.ik.try_solve(T, qs[-1], q_posture=post, max_iters=60, thorough=False)
             if q is None:
                 raise IKInfeasible(f"the straight {name} segment leaves the reachable workspace at "
                                    f"TCP {np.round(T[:3, 3], 4).tolist()} m", T_world_tcp=T)
@@ -161,6 +167,14 @@ class MotionBuilder:
             descend = self.straight(final[0], T_pp, T_ppp, "pre-assembly descent")[::-1]
             final = np.vstack([descend, final[1:]])
             slow_from = descend.shape[0] - 1
+            # the slide ends release_height above the plane; set the block down before opening
+            # (a block let go above a sloped plane can land on an edge and topple: tall pegs)
+            drop = max(cfg.release_height - SET_DOWN_GAP, 0.0)
+            if drop > 0.0:
+                T_set = translated(T_rel, -up * drop)
+                set_down = self.straight(q_rel, T_rel, T_set, "set-down")
+                final = np.vstack([final, set_down[1:]])
+                q_rel, T_rel = set_down[-1], T_set
         else:
             T_pp = translated(T_rel, -scene.approach * cfg.preplace_offset)
             final = self.straight(q_rel, T_rel, T_pp, "final approach")[::-1]

@@ -59,15 +59,33 @@ def _stationary(q: np.ndarray, dt: float, names: tuple[str, ...]) -> JointTrajec
     return JointTrajectory(t=np.array([0.0, dt]), q=q2, qd=np.zeros_like(q2), qdd=np.zeros_like(q2), joint_names=names)
 
 
+def sample(traj: object, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(q, qd, qdd) of a TOPP-RA ``ParametrizeConstAccel`` trajectory at times ``t`` (s).
+
+    The same formulas as ``traj(t, order)`` (constant path acceleration on each grid interval,
+    s(t) = s_i + v_i·dt + u_i·dt²/2, then the path's derivatives), vectorised: toppra 0.6
+    evaluates s(t) in a Python loop per sample and per order, ~1 ms per call here, three calls
+    per sampling. Falls back to ``traj(t, order)`` if the parametrizer's fields differ."""
+    try:
+        ts, ss, vel, us, path = traj._ts, traj._ss, traj._velocities, traj._us, traj._path  # type: ignore[attr-defined]
+    except AttributeError:
+        return np.asarray(traj(t)), np.asarray(traj(t, 1)), np.asarray(traj(t, 2))  # type: ignore[operator]
+    idx = np.minimum(np.searchsorted(ts, t, side="right") - 1, len(us) - 1)
+    dt = t - ts[idx]
+    u = us[idx]
+    v = vel[idx] + dt * u
+    s = ss[idx] + dt * vel[idx] + 0.5 * dt * dt * u
+    d1 = np.asarray(path(s, 1))
+    return np.asarray(path(s)), d1 * v[:, None], np.asarray(path(s, 2)) * (v * v)[:, None] + d1 * u[:, None]
+
+
 def _sample_spline_time(traj: object, T: float, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     n = int(np.ceil(T / dt - 1e-9))
     t = np.minimum(np.arange(n + 1) * dt, T)
     if n >= 1 and t[-1] - t[-2] < 1e-6:
         t = t[:-1]
         t[-1] = T
-    q = np.asarray(traj(t))  # type: ignore[operator]
-    qd = np.asarray(traj(t, 1))  # type: ignore[operator]
-    qdd = np.asarray(traj(t, 2))  # type: ignore[operator]
+    q, qd, qdd = sample(traj, t)
     return t, q, qd, qdd
 
 
@@ -127,9 +145,9 @@ def time_parameterize(waypoints: np.ndarray, limits: JointLimits, options: Timin
             # time-scale the original parameterisation: q(t') = q_orig(t' / k)
             k = T / float(traj.duration)
             tu = np.minimum(ts / k, float(traj.duration))
-            q = np.asarray(traj(tu))
-            qd = np.asarray(traj(tu, 1)) / k
-            qdd = np.asarray(traj(tu, 2)) / (k * k)
+            q, qd, qdd = sample(traj, tu)
+            qd = qd / k
+            qdd = qdd / (k * k)
             q[0], q[-1] = W[0], W[-1]
             qd[0] = qd[-1] = 0.0
             t = ts
