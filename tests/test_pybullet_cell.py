@@ -189,3 +189,30 @@ def test_cell_scene_writes_rgb_overlay_and_json(tmp_path):
     assert np.asarray(rec["T_cam_assembly"]).shape == (4, 4) and np.asarray(rec["K"]).shape == (3, 3)
     assert {b["id"] for b in rec["blocks"]} >= {rec["target_id"], rec["base_id"]}
     assert (tmp_path / "rgb.png").stat().st_size > 10000 and (tmp_path / "overlay.png").exists()
+
+
+def test_rendering_follows_opencv_pixel_convention():
+    """A point that K projects to (u, v) is drawn in pixel (round(u), round(v)): the mean
+    offset of many small squares' pixel centroids from their projections is ~0."""
+    import pybullet as p
+
+    from cell.core.geometry import rot_x
+    from cell.plugins.hardware.pybullet.camera import D435I_COLOR_640x480 as K
+    from cell.plugins.hardware.pybullet.camera import render_rgbd
+    c = p.connect(p.DIRECT)
+    try:
+        marks = []
+        for x in np.linspace(-0.18, 0.18, 7):
+            for y in np.linspace(-0.12, 0.12, 5):
+                vis = p.createVisualShape(p.GEOM_BOX, halfExtents=[0.008, 0.008, 0.001], physicsClientId=c)
+                marks.append((p.createMultiBody(0, -1, vis, [x, y, 0.0], physicsClientId=c), x, y))
+        T = make_transform(rot_x(np.pi), [0.0, 0.0, 0.5])
+        r = render_rgbd(c, T)
+        off = []
+        for body, x, y in marks:
+            ys, xs = np.nonzero(r.segmentation == body)
+            uv = K.project((invert(T) @ np.array([x, y, 0.001, 1.0]))[None, :3])[0]
+            off.append([xs.mean() - uv[0], ys.mean() - uv[1]])
+        assert np.abs(np.mean(off, axis=0)).max() < 0.1
+    finally:
+        p.disconnect(c)

@@ -3,7 +3,9 @@
 The camera frame is OpenCV's (x right, y down, z forward, metres); ``T_world_cam`` maps camera
 points into the world. PyBullet's view and projection matrices are built from the pose and the
 intrinsics so that a camera-frame point (x, y, z) lands at pixel (fx·x/z + cx, fy·y/z + cy)
-(pixel origin at the top-left pixel's corner, so pixel (i, j)'s centre is (i + ½, j + ½)).
+in OpenCV's pixel convention: pixel (i, j) (column i, row j) has its centre at (i, j), so a
+point that projects to (u, v) lands in pixel (round(u), round(v)) — the convention of the
+intrinsics a RealSense reports and of every OpenCV routine (solvePnP, calibrateHandEye).
 The OpenGL depth buffer is converted to metric depth along the camera z axis; pixels that see
 nothing (or lie outside [near, far]) get depth 0, as a RealSense reports no measurement.
 
@@ -53,7 +55,8 @@ def projection_matrix(intrinsics: CameraIntrinsics, near: float, far: float) -> 
     fx, fy, cx, cy = intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy
     return np.array([
         [2 * fx / W, 0.0, (W - 2 * cx) / W, 0.0],
-        [0.0, 2 * fy / H, (2 * cy - H) / H, 0.0],
+        # +2/H: TinyRenderer's row flip puts GL's pixel grid one row above OpenCV's (measured)
+        [0.0, 2 * fy / H, (2 * cy - H + 2.0) / H, 0.0],
         [0.0, 0.0, (far + near) / (near - far), 2 * far * near / (near - far)],
         [0.0, 0.0, -1.0, 0.0],
     ])
