@@ -43,6 +43,8 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
+    from cell.core.logs import configure_logging
+    configure_logging(level="warning")  # no debug lines (their printing is timed too)
     rm = load_robot_model()
     ik = IKSolver(rm)
     poses = sample_poses(rm, args.n, np.random.default_rng(args.seed))

@@ -37,6 +37,8 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=140)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
+    from cell.core.logs import configure_logging
+    configure_logging(level="warning")  # no debug lines (their printing is timed too)
     L = iiwa14_limits()
     drv = PyBulletDriver()
     drv.setup()
@@ -45,7 +47,7 @@ def main() -> None:
     gp.setup()
     mp.setup()
     guard_1ms = SafetyGuard(L, position_margin=0.0, velocity_tolerance=0.0, acceleration_tolerance=0.0)
-    plan_t, n_traj, viol, failed = [], 0, 0, 0
+    plan_t, plan_cpu, n_traj, viol, failed = [], [], 0, 0, 0
     vmax_ratio, amax_ratio = 0.0, 0.0
     t_toppra, t_trap = 0.0, 0.0
     for i in range(args.episodes):
@@ -53,7 +55,7 @@ def main() -> None:
         oracle.reset(args.seed + i)
         obs = drv.capture()
         req = GraspRequest(obs, oracle.true_grounding((obs.width, obs.height)), oracle.true_poses())
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             grasp = gp.plan_grasp(req)
             plan = mp.plan_motion(MotionRequest(drv.joint_state(), grasp, req))
@@ -61,6 +63,7 @@ def main() -> None:
             failed += 1
             continue
         plan_t.append(time.perf_counter() - t0)
+        plan_cpu.append(time.process_time() - c0)
         wps = mp.planning.motion.last_waypoints
         for (name, W), tr in zip(wps, plan.trajectories):
             n_traj += 1
@@ -78,9 +81,11 @@ def main() -> None:
             t_toppra += tr.duration
     drv.close()
     pt = np.array(plan_t) * 1000
+    pc = np.array(plan_cpu) * 1000
     print(f"motion benchmark: {args.episodes} scenes (seed {args.seed}), {failed} without a plan, {n_traj} trajectories")
     print(f"planning per episode (grasp + motion): median {np.median(pt):.1f} ms, p90 {np.percentile(pt, 90):.1f} ms, "
-          f"max {pt.max():.1f} ms")
+          f"max {pt.max():.1f} ms (wall); CPU time of this process: median {np.median(pc):.1f} ms, "
+          f"p90 {np.percentile(pc, 90):.1f} ms (less sensitive to other processes' load)")
     print(f"1 ms resampling: trajectories exceeding a full limit: {viol}; max |v|/v_max {vmax_ratio:.3f}, "
           f"max |a|/a_max (TOPP-RA samples) {amax_ratio:.3f} (planned at {mp.config.velocity_scale:.0%} / "
           f"{mp.config.acceleration_scale:.0%})")

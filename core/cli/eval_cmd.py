@@ -31,6 +31,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--seed", type=int, default=0, help="first seed")
     e.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
+    e.add_argument("--record-dir", type=Path, default=None, metavar="DIR",
+                   help="write one video per episode, DIR/episode_SEED.mp4 (see cell run --record)")
     e.add_argument("--executor", choices=["local", "ray"], default="local",
                    help="local: one process, episodes in order (default); ray: one Ray task per episode")
     e.add_argument("--address", default=None, help="Ray cluster address (with --executor ray; default: a local Ray)")
@@ -101,12 +103,21 @@ def table_lines(summary: dict[str, Any]) -> list[str]:
     return [head, trials, grd, suc, f"failures by stage: {fails}"]
 
 
+def _recorder(orch: Orchestrator, record_dir: Path | str | None):  # type: ignore[no-untyped-def]
+    if record_dir is None:
+        return None
+    from cell.plugins.hardware.pybullet.record import EpisodeRecorder
+    return EpisodeRecorder(Path(record_dir) / "episode.mp4").attach(orch.p)
+
+
 def run_episodes(plugins: str | None, n: int, seed: int, *, stages: list[str] | None = None, sets: list[str] | None = None,
-                 config: str | None = None, progress: bool = True, jsonl: Path | None = None) -> list[dict[str, Any]]:
+                 config: str | None = None, progress: bool = True, jsonl: Path | None = None,
+                 record_dir: Path | None = None) -> list[dict[str, Any]]:
     """Run ``n`` balanced episodes (seeds ``seed`` …) and return their rows; each row is also
-    appended to ``jsonl`` as it finishes."""
+    appended to ``jsonl`` as it finishes. ``record_dir``: one video per episode."""
     session = open_session(plugins=plugins, stages=stages or [], sets=sets or [], config_path=config)
     orch = Orchestrator(session.pipeline())
+    rec = _recorder(orch, record_dir)
     rows: list[dict[str, Any]] = []
     fh = jsonl.open("w") if jsonl else None
     try:
@@ -117,7 +128,7 @@ def run_episodes(plugins: str | None, n: int, seed: int, *, stages: list[str] | 
             from tqdm import tqdm
             bar = tqdm(total=n, desc="episodes", unit="ep")
         for i in it:
-            row = run_one_episode(plugins, i, seed, orch=orch)
+            row = run_one_episode(plugins, i, seed, orch=orch, recorder=rec)
             rows.append(row)
             if fh:
                 fh.write(json.dumps(row) + "\n")
@@ -134,13 +145,13 @@ def run_episodes(plugins: str | None, n: int, seed: int, *, stages: list[str] | 
     return rows
 
 
-_WORKER_CACHE: dict[tuple, Orchestrator] = {}
+_WORKER_CACHE: dict[tuple, tuple[Orchestrator, Any]] = {}
 """Per-process orchestrators of the Ray episode tasks, by (plugins, stages, sets, config)."""
 
 
 def run_one_episode(plugins: str | None, index: int, seed: int, *, stages: list[str] | None = None,
                     sets: list[str] | None = None, config: str | None = None,
-                    orch: Orchestrator | None = None) -> dict[str, Any]:
+                    orch: Orchestrator | None = None, recorder: Any = None) -> dict[str, Any]:
     """Episode ``index`` of an evaluation starting at ``seed``: seed ``seed + index``, target
     type ``BLOCK_TYPES[index mod 7]``; its JSONL row. A pure function of its arguments (the
     scene, instruction and everything after follow from the seed), so a retried or remote
@@ -154,6 +165,8 @@ def run_one_episode(plugins: str | None, index: int, seed: int, *, stages: list[
         ttype = BLOCK_TYPES[index % len(BLOCK_TYPES)]
         if orch.p.oracle is not None and hasattr(orch.p.oracle, "target_type"):
             orch.p.oracle.target_type = ttype  # type: ignore[attr-defined]
+        if recorder is not None:
+            recorder.path = recorder.path.with_name(f"episode_{seed + index:05d}.mp4")
         t0 = time.perf_counter()
         res = orch.run_episode(seed=seed + index)
         tt, bt = _task_types(orch)
@@ -167,21 +180,22 @@ def run_one_episode(plugins: str | None, index: int, seed: int, *, stages: list[
 
 def _ray_episode_job(job: tuple) -> dict[str, Any]:
     """One Ray task: an episode, on an orchestrator kept for the life of the worker process."""
-    plugins, stages, sets, config, seed, index = job
-    key = (plugins, tuple(stages or ()), tuple(sets or ()), config, seed)
-    orch = _WORKER_CACHE.get(key)
-    if orch is None:
+    plugins, stages, sets, config, seed, index = job[:6]
+    record_dir = job[6] if len(job) > 6 else None
+    key = (plugins, tuple(stages or ()), tuple(sets or ()), config, seed, record_dir)
+    cached = _WORKER_CACHE.get(key)
+    if cached is None:
         session = open_session(plugins=plugins, stages=stages or [], sets=sets or [], config_path=config)
         orch = Orchestrator(session.pipeline())
         orch.setup(seed=seed)
-        _WORKER_CACHE[key] = orch
-    return run_one_episode(plugins, index, seed, orch=orch)
+        cached = _WORKER_CACHE[key] = (orch, _recorder(orch, record_dir))
+    return run_one_episode(plugins, index, seed, orch=cached[0], recorder=cached[1])
 
 
 def run_episodes_ray(plugins: str | None, n: int, seed: int, *, stages: list[str] | None = None,
                      sets: list[str] | None = None, config: str | None = None, progress: bool = True,
                      jsonl: Path | None = None, address: str | None = None, workers: int | None = None,
-                     max_retries: int = 3) -> list[dict[str, Any]]:
+                     max_retries: int = 3, record_dir: Path | None = None) -> list[dict[str, Any]]:
     """:func:`run_episodes` with one Ray task per episode (``address``: a cluster, else a local
     Ray with ``workers`` CPUs). A task whose worker dies is retried (episodes are pure
     functions of their seed: nothing is lost or duplicated). Rows come back in episode order;
@@ -190,7 +204,8 @@ def run_episodes_ray(plugins: str | None, n: int, seed: int, *, stages: list[str
 
     # fail fast on a bad plugin list / config here, not in every task
     open_session(plugins=plugins, stages=stages or [], sets=sets or [], config_path=config)
-    jobs = [(plugins, list(stages or []), list(sets or []), config, int(seed), i) for i in range(n)]
+    rd = str(Path(record_dir).resolve()) if record_dir is not None else None   # shared storage on a cluster
+    jobs = [(plugins, list(stages or []), list(sets or []), config, int(seed), i, rd) for i in range(n)]
     bar = None
     if progress:
         from tqdm import tqdm
@@ -230,10 +245,12 @@ def cmd_eval_episodes(args: argparse.Namespace) -> int:
         if args.executor == "ray":
             rows = run_episodes_ray(plugins, args.episodes, args.seed, stages=args.stage, sets=args.sets,
                                     config=args.config, progress=not args.no_progress,
-                                    jsonl=args.out / "episodes.jsonl", address=args.address, workers=args.workers)
+                                    jsonl=args.out / "episodes.jsonl", address=args.address, workers=args.workers,
+                                    record_dir=args.record_dir)
         else:
             rows = run_episodes(plugins, args.episodes, args.seed, stages=args.stage, sets=args.sets,
-                                config=args.config, progress=not args.no_progress, jsonl=args.out / "episodes.jsonl")
+                                config=args.config, progress=not args.no_progress, jsonl=args.out / "episodes.jsonl",
+                                record_dir=args.record_dir)
     except CellError as exc:
         err(str(exc))
         return 2
