@@ -18,6 +18,8 @@ class Grasp:
     the target block's frame, i.e. how the block is held. ``T_world_tcp_place``: TCP pose at
     the assembly pose, ``T_world_assembly @ T_target_tcp``. ``width``: finger opening before
     closing (m); ``force``: closing force (N); ``score`` in [0, 1], higher is better.
+    For a symmetric block ``T_target_tcp`` may be expressed in any symmetric copy of the
+    block's frame: ``T_world_tcp_grasp = T_world_target · S · T_target_tcp`` for a symmetry S.
     """
 
     T_world_tcp_grasp: np.ndarray

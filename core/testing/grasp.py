@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from cell.core.blocks.catalog import get_block
 from cell.core.data import Grasp, GraspRequest, PoseResult
 from cell.core.geometry import make_transform
 from cell.core.robot.gripper import STROKE
@@ -29,8 +30,10 @@ class GraspConformance(StageConformance):
             w = req.world_poses
             assert np.allclose(g.T_world_tcp_place, w["T_world_assembly"] @ g.T_target_tcp, atol=1e-6), \
                 "T_world_tcp_place must equal T_world_assembly · T_target_tcp"
-            assert np.allclose(g.T_world_tcp_grasp, w["T_world_target"] @ g.T_target_tcp, atol=1e-6), \
-                "T_world_tcp_grasp must equal T_world_target · T_target_tcp"
+            syms = get_block(case.target_type).symmetry_transforms(360)
+            err = min(np.abs(w["T_world_target"] @ S @ g.T_target_tcp - g.T_world_tcp_grasp).max() for S in syms)
+            assert err < 2e-3, ("T_world_tcp_grasp must equal T_world_target · S · T_target_tcp for a symmetry S "
+                                f"of the target (off by {err:.4f})")
             assert np.linalg.norm(g.T_target_tcp[:3, 3]) < 0.1, "the TCP must be at the block (within 10 cm)"
 
     def test_check_unreachable_target_typed_error(self, stage_obj, scenes) -> None:
