@@ -56,6 +56,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="ablation: image–text fusion of the language branch")
     t.add_argument("--assembly-param", default="absolute", choices=["absolute", "relative"],
                    help="ablation: absolute P_assembly (camera frame) or relative ΔP to the base")
+    t.add_argument("--refresh-every", type=int, default=0,
+                   help="re-scan --data every N steps and add new scene folders (a dataset still being generated)")
     t.add_argument("--resume", action="store_true", help="continue from FILE.ckpt/")
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.set_defaults(func=cmd_train_pose)
@@ -86,7 +88,8 @@ def cmd_train_pose(args: argparse.Namespace) -> int:
         tcfg = TrainConfig(stage1_minutes=args.stage1_minutes, stage2_minutes=args.stage2_minutes,
                            stage1_steps=args.stage1_steps, stage2_steps=args.stage2_steps, batch=args.batch, lr=args.lr,
                            variants=args.variants, val_every=args.val_every, val_images=args.val_images,
-                           threads=args.threads, seed=args.seed, max_images=args.max_images)
+                           threads=args.threads, seed=args.seed, max_images=args.max_images,
+                           refresh_every=args.refresh_every)
         stages = tuple(int(s) for s in args.stages.split(",") if s.strip())
         command = "cell " + " ".join(shlex.quote(a) for a in sys.argv[1:])
         summary = train(args.data, args.out, mcfg=mcfg, tcfg=tcfg, cache_dir=args.cache, text_model=args.text_model,

@@ -109,6 +109,7 @@ class TrainConfig:
     max_images: int = 0
     min_visib_fract: float = 0.3
     pm_points: int = 200
+    refresh_every: int = 0
     zoom: ZoomConfig = field(default_factory=ZoomConfig)
 
 

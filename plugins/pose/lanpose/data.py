@@ -63,10 +63,11 @@ def find_split_dirs(root: Path) -> list[Path]:
     return scenes
 
 
-def read_records(root: Path, max_images: int = 0) -> list[ImageRecord]:
-    """All image records of a dataset folder, in (scene, im_id) order."""
+def read_records(root: Path, max_images: int = 0, scenes: list[Path] | None = None) -> list[ImageRecord]:
+    """All image records of a dataset folder (or of the given scene folders), in (scene, im_id)
+    order."""
     out: list[ImageRecord] = []
-    for sd in find_split_dirs(root):
+    for sd in (scenes if scenes is not None else find_split_dirs(root)):
         gts = json.loads((sd / "scene_gt.json").read_text())
         infos = json.loads((sd / "scene_gt_info.json").read_text())
         cams = json.loads((sd / "scene_camera.json").read_text())
@@ -154,10 +155,12 @@ def geo_targets(depth: np.ndarray, mask: np.ndarray, K: np.ndarray, T: np.ndarra
 
 def build_cache(root: Path, out: Path, *, res: int = 64, G: int = 32, n_regions: int = 16, variants: int = 3,
                 zoom: ZoomConfig = ZoomConfig(), min_visib_fract: float = 0.3, seed: int = 0, max_images: int = 0,
-                plain_first: bool = False, progress: bool = True) -> dict[str, np.ndarray]:
-    """Crop and annotate every usable instance of the dataset at ``root`` and save the arrays to
-    ``out`` (.npz). ``plain_first``: variant 0 is the undisturbed GT-box ROI (evaluation)."""
-    recs = read_records(root, max_images)
+                plain_first: bool = False, progress: bool = True, scenes: list[Path] | None = None
+                ) -> dict[str, np.ndarray]:
+    """Crop and annotate every usable instance of the dataset at ``root`` (or of ``scenes``) and
+    save the arrays to ``out`` (.npz). ``plain_first``: variant 0 is the undisturbed GT-box ROI
+    (evaluation)."""
+    recs = read_records(root, max_images, scenes)
     rng = np.random.default_rng(seed)
     A: dict[str, list] = {k: [] for k in ("rgb", "mask", "xyz", "region", "roi", "R_allo", "R", "t", "site", "type",
                                           "image", "role", "variant")}
@@ -227,9 +230,37 @@ def build_cache(root: Path, out: Path, *, res: int = 64, G: int = 32, n_regions:
     arrays["img_instruction"] = np.array(I["instruction"], dtype=np.str_)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    np.savez(out, **arrays)
+    tmp = out.with_name(out.stem + ".tmp.npz")
+    np.savez(tmp, **arrays)
+    tmp.replace(out)  # atomic: a concurrent reader never sees a half-written cache
     log.info("lanpose cache written", path=str(out), instances=len(A["rgb"]), images=len(I["K"]))
     return arrays
+
+
+def concat_caches(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """Concatenate per-scene caches, offsetting the image and instance indices."""
+    out: dict[str, list[np.ndarray]] = {k: [] for k in parts[0]}
+    n_img = n_inst = 0
+    for A in parts:
+        for k, v in A.items():
+            if k == "image":
+                v = v + n_img
+            elif k in ("img_target_inst", "img_base_inst"):
+                v = v + n_inst
+            out[k].append(v)
+        n_img += len(A["img_K"])
+        n_inst += len(A["rgb"])
+    return {k: np.concatenate(v) for k, v in out.items()}
+
+
+def scene_cache(sd: Path, cache_dir: Path, **params: object) -> dict[str, np.ndarray]:
+    """The cache of one finished scene folder (built on first use; seeded per scene)."""
+    key = json.dumps({"scene": str(Path(sd).resolve()), **{k: str(v) for k, v in params.items()}}, sort_keys=True)
+    p = Path(cache_dir) / f"scene-{hashlib.sha1(key.encode()).hexdigest()[:16]}.npz"
+    if p.exists():
+        return load_cache(p)
+    seed = int(params.pop("seed", 0)) * 100003 + int(Path(sd).name)  # type: ignore[call-overload]
+    return build_cache(Path(sd).parent.parent, p, seed=seed, scenes=[Path(sd)], progress=False, **params)  # type: ignore[arg-type]
 
 
 def cache_path(root: Path, cache_dir: Path, **params: object) -> Path:

@@ -27,6 +27,7 @@ log = structlog.get_logger(__name__)
 
 METRICS = ("add_0.02d", "add_0.05d", "add_0.1d", "deg2cm2", "deg5cm5")
 N_EVAL_POINTS = 500
+N_DENSE_POINTS = 6000
 
 
 def add_error(R: np.ndarray, t: np.ndarray, R_gt: np.ndarray, t_gt: np.ndarray, pts: np.ndarray) -> float:
@@ -34,12 +35,15 @@ def add_error(R: np.ndarray, t: np.ndarray, R_gt: np.ndarray, t_gt: np.ndarray, 
     return float(np.linalg.norm((pts @ R.T + t) - (pts @ R_gt.T + t_gt), axis=1).mean())
 
 
-def adi_error(R: np.ndarray, t: np.ndarray, R_gt: np.ndarray, t_gt: np.ndarray, pts: np.ndarray) -> float:
-    """ADI / ADD-S (m): nearest-neighbour distance, averaged over GT-transformed points."""
-    e = pts @ R.T + t
+def adi_error(R: np.ndarray, t: np.ndarray, R_gt: np.ndarray, t_gt: np.ndarray, pts: np.ndarray,
+              dense: np.ndarray | None = None) -> float:
+    """ADI / ADD-S (m): for each GT-transformed point of ``pts`` the distance to the nearest
+    estimated-transformed point of ``dense`` (default ``pts``; a denser surface sample keeps
+    the nearest-neighbour sampling error well below a millimetre)."""
+    e = (pts if dense is None else dense) @ R.T + t
     g = pts @ R_gt.T + t_gt
-    d = ((g[:, None, :] - e[None]) ** 2).sum(-1)
-    return float(np.sqrt(d.min(1)).mean())
+    d = (g * g).sum(1)[:, None] - 2 * g @ e.T + (e * e).sum(1)[None]
+    return float(np.sqrt(np.clip(d.min(1), 0, None)).mean())
 
 
 def add_s_error(R: np.ndarray, t: np.ndarray, R_gt: np.ndarray, t_gt: np.ndarray, block_type: str) -> float:
@@ -47,8 +51,10 @@ def add_s_error(R: np.ndarray, t: np.ndarray, R_gt: np.ndarray, t_gt: np.ndarray
     if np.linalg.norm(np.asarray(t) - np.asarray(t_gt)) >= get_block(block_type).diameter:
         return float("inf")
     pts = surface_points(block_type, N_EVAL_POINTS)
-    f = adi_error if is_symmetric(block_type) else add_error
-    return f(np.asarray(R, float), np.asarray(t, float), np.asarray(R_gt, float), np.asarray(t_gt, float), pts)
+    args = (np.asarray(R, float), np.asarray(t, float), np.asarray(R_gt, float), np.asarray(t_gt, float), pts)
+    if is_symmetric(block_type):
+        return adi_error(*args, dense=surface_points(block_type, N_DENSE_POINTS, 2))
+    return add_error(*args)
 
 
 def sym_rotation_error_deg(R: np.ndarray, R_gt: np.ndarray, block_type: str) -> float:

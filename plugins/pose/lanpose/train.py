@@ -68,26 +68,45 @@ def encode_instructions(texts: list[str], model: str = "minilm", batch: int = 64
 
 
 def prepare_data(root: Path, cache_dir: Path, mcfg: ModelConfig, tcfg: TrainConfig, *, variants: int,
-                 plain_first: bool, text_model: str, max_images: int = 0, seed: int = 0) -> TrainData:
-    """Build (or reuse) the ROI cache and the instruction encodings of a dataset folder."""
+                 plain_first: bool, text_model: str, max_images: int = 0, seed: int = 0, progress: bool = True) -> TrainData:
+    """Build (or reuse) the per-scene ROI caches and instruction encodings of a dataset folder
+    (incremental: a grown dataset only processes its new scene folders)."""
     from safetensors.torch import load_file, save_file
+    from cell.plugins.pose.lanpose.data import concat_caches, find_split_dirs, scene_cache
+    import hashlib
     params = dict(res=mcfg.input_res, G=mcfg.geo_res, n_regions=mcfg.n_regions, variants=variants,
-                  zoom=tcfg.zoom, min_visib_fract=tcfg.min_visib_fract, seed=seed, max_images=max_images,
-                  plain_first=plain_first)
-    p = cache_path(root, cache_dir, **params)
-    if p.exists():
-        A = load_cache(p)
-        log.info("lanpose cache reused", path=str(p), instances=len(A["rgb"]))
-    else:
-        A = build_cache(root, p, **params)
-    tp = p.with_name(p.stem + f"-text-{Path(text_model).name}.safetensors")
-    if tp.exists():
-        t = load_file(str(tp))
-        text, mask = t["text"], t["mask"]
-    else:
-        text, mask = encode_instructions([str(s) for s in A["img_instruction"]], text_model)
-        save_file({"text": text.contiguous(), "mask": mask.contiguous()}, str(tp))
-    return TrainData(A, text, mask)
+                  zoom=tcfg.zoom, min_visib_fract=tcfg.min_visib_fract, plain_first=plain_first)
+    scenes = find_split_dirs(Path(root))
+    parts, texts = [], []
+    n = 0
+    it = scenes
+    if progress:
+        from tqdm import tqdm
+        it = tqdm(scenes, desc="lanpose cache", unit="scene", file=sys.stderr, mininterval=10)
+    for sd in it:
+        A = scene_cache(sd, Path(cache_dir), seed=seed, **params)
+        if not len(A["img_K"]):
+            continue
+        tkey = hashlib.sha1(f"{Path(sd).resolve()}|{text_model}|{len(A['img_K'])}".encode()).hexdigest()[:16]
+        tp = Path(cache_dir) / f"text-{tkey}.safetensors"
+        if tp.exists():
+            t = load_file(str(tp))
+        else:
+            f, m = encode_instructions([str(s) for s in A["img_instruction"]], text_model)
+            t = {"text": f.contiguous(), "mask": m.contiguous()}
+            save_file(t, str(tp))
+        parts.append(A)
+        texts.append(t)
+        n += len(A["img_K"])
+        if max_images and n >= max_images:
+            break
+    if not parts:
+        raise ValueError(f"{root} holds no usable images (each needs an annotated target and base)")
+    L = max(t["text"].shape[1] for t in texts)
+    text = torch.cat([torch.nn.functional.pad(t["text"], (0, 0, 0, L - t["text"].shape[1])) for t in texts])
+    mask = torch.cat([torch.nn.functional.pad(t["mask"], (0, L - t["mask"].shape[1])) for t in texts])
+    log.info("lanpose data", scenes=len(parts), images=n)
+    return TrainData(concat_caches(parts), text, mask)
 
 
 def lr_at(step: int, total: int, cfg: TrainConfig) -> float:
@@ -219,6 +238,8 @@ def quick_val(model: LanPose, batcher: Batcher, data_idx: np.ndarray, stage: int
     from cell.plugins.pose.lanpose.eval import add_s_error
     from cell.plugins.pose.lanpose.inference import decode_assembly, decode_direct
     from cell.core.blocks.catalog import get_block
+    if len(data_idx) > 400:  # keep validation cheap on a shared CPU
+        data_idx = data_idx[np.linspace(0, len(data_idx) - 1, 400).astype(int)]
     model.eval()
     losses, ok = [], []
     with torch.no_grad():
@@ -269,20 +290,22 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
     cache_dir = Path(cache_dir) if cache_dir else out.parent / ".lanpose-cache"
     ck = Path(str(out) + ".ckpt")
     ck.mkdir(parents=True, exist_ok=True)
-    data = prepare_data(Path(data_dir), cache_dir, mcfg, tcfg, variants=tcfg.variants, plain_first=False,
-                        text_model=text_model, max_images=tcfg.max_images, seed=tcfg.seed)
-    A = data.A
-    n_img = len(A["img_K"])
-    if n_img < 2:
-        raise ValueError(f"{data_dir} yields only {n_img} usable images; need ≥ 2")
+    def load() -> tuple[TrainData, Batcher, dict[str, np.ndarray]]:
+        d = prepare_data(Path(data_dir), cache_dir, mcfg, tcfg, variants=tcfg.variants, plain_first=False,
+                         text_model=text_model, max_images=tcfg.max_images, seed=tcfg.seed, progress=progress)
+        n = len(d.A["img_K"])
+        if n < 2:
+            raise ValueError(f"{data_dir} yields only {n} usable images; need ≥ 2")
+        n_val = min(tcfg.val_images, max(1, n // 10))
+        is_tr = d.A["image"] < n - n_val
+        split = {"val_imgs": np.arange(n - n_val, n), "train_imgs": np.arange(0, n - n_val),
+                 "train_inst": np.nonzero(is_tr)[0], "val_inst": np.nonzero((~is_tr) & (d.A["variant"] == 0))[0]}
+        return d, Batcher(d, mcfg, tcfg.pm_points), split
+
+    from cell.plugins.pose.lanpose.data import find_split_dirs
+    data, batcher, split = load()
+    n_scenes = len(find_split_dirs(Path(data_dir)))
     rng = np.random.default_rng(tcfg.seed)
-    n_val = min(tcfg.val_images, max(1, n_img // 10))
-    val_imgs = np.arange(n_img - n_val, n_img)
-    train_imgs = np.arange(0, n_img - n_val)
-    is_train_inst = A["image"] < n_img - n_val
-    train_inst = np.nonzero(is_train_inst)[0]
-    val_inst = np.nonzero((~is_train_inst) & (A["variant"] == 0))[0]
-    batcher = Batcher(data, mcfg, tcfg.pm_points)
     model = LanPose(mcfg)
     if init is not None:
         from safetensors.torch import load_file
@@ -320,24 +343,30 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
             load_optimizer(opt, ck / "opt.safetensors")
             step, elapsed = int(state["step"]), float(state["elapsed"])
             rng = np.random.default_rng(tcfg.seed + 1000 * stage + step)
-        # step budget: fixed, or estimated from the measured speed and the wall-time budget
-        total = steps_fixed if steps_fixed > 0 else int(state.get(f"total{stage}", 0)) or 10 ** 9
+        # budget: a fixed step count, or wall time (the cosine schedule's length is re-estimated
+        # from the measured speed every 50 steps)
+        budget_s = budget_min * 60.0
+        total = steps_fixed if steps_fixed > 0 else int(state.get(f"total{stage}", 0)) or 10 ** 6
         bar = None
         if progress:
             from tqdm import tqdm
-            bar = tqdm(total=total if total < 10 ** 9 else None, initial=step, desc=f"lanpose stage {stage}",
-                       unit="step", mininterval=10, file=sys.stderr)
+            bar = tqdm(total=total, initial=step, desc=f"lanpose stage {stage}", unit="step", mininterval=10,
+                       file=sys.stderr)
         run_loss, run_n = 0.0, 0
         t0 = time.time() - elapsed
-        while step < total:
-            lr = lr_at(step, total if total < 10 ** 9 else 10 ** 6, tcfg)
+        t_seg, step0 = time.time(), step
+        def done() -> bool:
+            return step >= total if steps_fixed > 0 else (time.time() - t0) >= budget_s
+
+        while not done():
+            lr = lr_at(step, total, tcfg)
             for g in opt.param_groups:
                 g["lr"] = lr
             if stage == 1:
-                b = batcher.instances(rng.choice(train_inst, tcfg.batch))
+                b = batcher.instances(rng.choice(split["train_inst"], tcfg.batch))
                 L = direct_losses(model, b)
             else:
-                b = batcher.images(rng.choice(train_imgs, tcfg.batch), rng)
+                b = batcher.images(rng.choice(split["train_imgs"], tcfg.batch), rng)
                 L = assembly_losses(model, b)
             loss = sum(L.values())
             opt.zero_grad(set_to_none=True)
@@ -350,18 +379,22 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
             if bar is not None:
                 bar.update(1)
                 if step % 20 == 0:
-                    bar.set_postfix({k: f"{float(v):.3f}" for k, v in L.items()})
-            if total >= 10 ** 9 and step == 50:
-                # fix the step budget from the measured speed (wall-time budget)
-                rate = step / (time.time() - t0)
-                total = max(100, int(rate * budget_min * 60 * 0.97))
+                    bar.set_postfix({k: f"{v.item():.3f}" for k, v in L.items()})
+            if steps_fixed <= 0 and step % 50 == 0:
+                rate = (step - step0) / max(1e-6, time.time() - t_seg)
+                total = max(step + 1, step + int(rate * (budget_s - (time.time() - t0))))
                 state[f"total{stage}"] = total
                 if bar is not None:
                     bar.total = total
-                    bar.refresh()
-                log.info("step budget", stage=stage, steps=total, steps_per_s=round(rate, 2))
-            if step % tcfg.val_every == 0 or step == total:
-                v = quick_val(model, batcher, val_inst if stage == 1 else val_imgs, stage)
+            if tcfg.refresh_every > 0 and step % tcfg.refresh_every == 0:
+                n_now = len(find_split_dirs(Path(data_dir)))
+                if n_now > n_scenes:
+                    data, batcher, split = load()
+                    log.info("dataset grew", scenes=n_now, images=len(data.A["img_K"]))
+                    n_scenes = n_now
+            last = done()
+            if step % tcfg.val_every == 0 or last:
+                v = quick_val(model, batcher, split["val_inst"] if stage == 1 else split["val_imgs"], stage)
                 elapsed = time.time() - t0
                 wr.writerow([stage, step, f"{lr:.3g}", f"{run_loss / max(1, run_n):.5f}", f"{v['val_loss']:.5f}",
                              f"{v['val_add_0.1d']:.2f}", f"{elapsed:.0f}"])
@@ -384,7 +417,8 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
         state.update({"stage": stage + 1, "step": 0, "elapsed": 0.0})
         (ck / "state.json").write_text(json.dumps(state))
     fcsv.close()
-    summary.update({"images": n_img, "val_images": int(n_val), "train_instances": int(len(train_inst)),
+    summary.update({"images": int(len(data.A["img_K"])), "val_images": int(len(split["val_imgs"])),
+                    "train_instances": int(len(split["train_inst"])),
                     "wall_minutes": round((time.time() - t_start) / 60, 1)})
     meta = {"data": str(data_dir), "seed": tcfg.seed, "command": command, "commit": git_commit(),
             "train_config": json.dumps(dataclasses.asdict(tcfg)), "summary": json.dumps(summary)}

@@ -1,0 +1,140 @@
+"""LanPose end to end on a tiny generated dataset: two-stage training of a tiny model (loss goes
+down, checkpoint + resume), the PoseEstimator contract on a real `cell scene` image with typed
+errors for bad input, and `cell eval pose --json`."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cell.plugins.pose.lanpose.config import ModelConfig, TrainConfig
+
+TINY = ModelConfig(width=16, pnp_dim=32, lang_dim=32)
+
+
+@pytest.fixture(scope="module")
+def tiny_data(tmp_path_factory) -> Path:
+    from cell.core.datagen.config import DatagenConfig
+    from cell.core.datagen.generator import generate_dataset
+    root = tmp_path_factory.mktemp("lanpose_data")
+    generate_dataset(root, images=8, split="train", seed=11, config=DatagenConfig(shard_size=4), progress=False)
+    return root
+
+
+@pytest.fixture(scope="module")
+def tiny_weights(tiny_data, tmp_path_factory) -> tuple[Path, Path]:
+    import torch
+    from cell.plugins.pose.lanpose.train import train
+    torch.manual_seed(0)
+    out = tmp_path_factory.mktemp("lanpose_run") / "tiny.safetensors"
+    tcfg = TrainConfig(stage1_steps=80, stage2_steps=20, batch=8, lr=2e-3, warmup=5, val_every=20, val_images=2,
+                       variants=2, threads=1)
+    train(tiny_data, out, mcfg=TINY, tcfg=tcfg, cache_dir=out.parent / "cache", progress=False)
+    return out, out.parent / "cache"
+
+
+def test_training_loss_goes_down_and_artifacts(tiny_weights) -> None:
+    out, _ = tiny_weights
+    rows = list(csv.DictReader(out.with_suffix(".csv").open()))
+    s1 = [float(r["train_loss"]) for r in rows if r["stage"] == "1"]
+    s2 = [float(r["train_loss"]) for r in rows if r["stage"] == "2"]
+    assert len(s1) == 4 and len(s2) == 1
+    assert s1[-1] < s1[0] and (s1[-1] + s1[-2]) / 2 < 0.9 * s1[0], s1
+    assert out.exists() and out.with_suffix(".png").exists()
+    ck = Path(str(out) + ".ckpt")
+    assert (ck / "model.safetensors").exists() and (ck / "opt.safetensors").exists() and (ck / "state.json").exists()
+    assert not list(ck.glob("*.pt")) and not list(ck.glob("*.pkl"))
+
+
+def test_resume_continues_from_checkpoint(tiny_data, tiny_weights, tmp_path) -> None:
+    import shutil
+    from cell.plugins.pose.lanpose.train import train
+    out, cache = tiny_weights
+    dst = tmp_path / "tiny.safetensors"
+    shutil.copytree(str(out) + ".ckpt", str(dst) + ".ckpt")
+    shutil.copy(out.with_suffix(".csv"), dst.with_suffix(".csv"))
+    state = json.loads((Path(str(dst) + ".ckpt") / "state.json").read_text())
+    state.update({"stage": 2, "step": 20})  # pretend stage 2 was interrupted after its checkpoint
+    (Path(str(dst) + ".ckpt") / "state.json").write_text(json.dumps(state))
+    tcfg = TrainConfig(stage1_steps=80, stage2_steps=30, batch=8, warmup=5, val_every=10, val_images=2, variants=2)
+    s = train(tiny_data, dst, mcfg=TINY, tcfg=tcfg, cache_dir=cache, resume=True, progress=False)
+    assert s["stage2_steps"] == 30 and "stage1_steps" not in s
+    rows = [r for r in csv.DictReader(dst.with_suffix(".csv").open()) if r["stage"] == "2"]
+    assert [int(r["step"]) for r in rows] == [20, 30]
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory) -> tuple[np.ndarray, dict]:
+    import cv2
+    d = tmp_path_factory.mktemp("scene")
+    subprocess.run([sys.executable, "-m", "cell.core.cli.main", "scene", "--seed", "3", "--out", str(d)], check=True,
+                   capture_output=True, timeout=120)
+    rgb = cv2.cvtColor(cv2.imread(str(d / "rgb.png")), cv2.COLOR_BGR2RGB)
+    return rgb, json.loads((d / "scene.json").read_text())
+
+
+def _grounding(rgb: np.ndarray, rec: dict):  # type: ignore[no-untyped-def]
+    from cell.core.datagen.annotate import silhouette
+    from cell.core.data import GroundedPhrase, GroundingResult
+    K = np.array(rec["K"])
+    T_cw = np.linalg.inv(np.array(rec["T_world_cam"]))
+    by_id = {b["id"]: b for b in rec["blocks"]}
+    boxes = {}
+    for role in ("target", "base"):
+        b = by_id[rec[f"{role}_id"]]
+        _, (x, y, w, h) = silhouette(b["type"], T_cw @ np.array(b["T_world_block"]), K, rgb.shape[1], rgb.shape[0])
+        boxes[role] = np.clip([x, y, x + w, y + h], 0, [rgb.shape[1], rgb.shape[0]] * 2).astype(float)
+    return GroundingResult(GroundedPhrase(boxes["target"], 1.0), GroundedPhrase(boxes["base"], 1.0),
+                           image_size=(rgb.shape[1], rgb.shape[0]), instruction=rec["instruction"])
+
+
+def test_estimator_contract_on_cell_scene(tiny_weights, scene) -> None:
+    from cell.core.data import Camera, CameraIntrinsics, GroundedPhrase, GroundingResult, Observation, PoseResult
+    from cell.core.errors import InstructionError, ValidationError
+    from cell.plugins.pose.lanpose.config import LanPoseConfig
+    from cell.plugins.pose.lanpose.estimator import LanPoseEstimator
+    from cell.plugins.pose.lanpose.weights import WeightsError
+    rgb, rec = scene
+    W, H = rec["image_size"]
+    obs = Observation(rgb=rgb, camera=Camera(CameraIntrinsics.from_K(np.array(rec["K"]), W, H), np.array(rec["T_world_cam"])))
+    g = _grounding(rgb, rec)
+    est = LanPoseEstimator(LanPoseConfig(weights=str(tiny_weights[0]), threads=1))
+    with est:
+        res = est.estimate(obs, g, rec["instruction"])
+        assert isinstance(res, PoseResult)
+        for T in (res.T_cam_target, res.T_cam_base, res.T_cam_assembly):
+            assert T.shape == (4, 4) and np.all(np.isfinite(T)) and T[2, 3] > 0
+        assert 0 <= res.target_score <= 1
+        with pytest.raises(InstructionError, match="empty"):
+            est.estimate(obs, g, "   ")
+        tiny_box = GroundingResult(GroundedPhrase(np.array([10.0, 10, 11.5, 11.5]), 1.0), g.base, image_size=(W, H))
+        with pytest.raises(ValidationError, match="target box .* degenerate"):
+            est.estimate(obs, tiny_box, rec["instruction"])
+        outside = GroundingResult(g.target, GroundedPhrase(np.array([W - 20.0, 10, W + 40, 60]), 1.0), image_size=(W + 100, H))
+        with pytest.raises(ValidationError, match="base box .* outside"):
+            est.estimate(obs, outside, rec["instruction"])
+    bad = tiny_weights[0].parent / "bad.safetensors"
+    bad.write_bytes(b"not a safetensors file at all")
+    with pytest.raises(WeightsError, match="bad.safetensors"):
+        LanPoseEstimator(LanPoseConfig(weights=str(bad))).setup()
+
+
+def test_cli_eval_pose_json(tiny_data, tiny_weights, capsys, tmp_path) -> None:
+    from cell.core.cli.main import main
+    rc = main(["eval", "pose", "--plugins", "lanpose", "--data", str(tiny_data), "--json", "--no-progress",
+               "--weights", str(tiny_weights[0]), "--plots", str(tmp_path / "plots")])
+    assert rc == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    keys = {"add_0.02d", "add_0.05d", "add_0.1d", "deg2cm2", "deg5cm5"}
+    for part in ("object", "assembly"):
+        assert set(res[part]) >= {"mean", "per_block"}
+        assert set(res[part]["mean"]) == keys
+        for v in res[part]["per_block"].values():
+            assert set(v) == keys and all(0 <= x <= 100 for x in v.values())
+    assert (tmp_path / "plots" / "accuracy_object.png").exists() and (tmp_path / "plots" / "overlay_0.png").exists()
