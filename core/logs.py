@@ -11,6 +11,17 @@ import sys
 import structlog
 
 
+class _StderrNow:
+    """Writes to whatever ``sys.stderr`` is at the time of writing (tests and embedding
+    programs swap it; a stream bound at configure time may be closed later)."""
+
+    def write(self, text: str) -> int:
+        return sys.stderr.write(text)
+
+    def flush(self) -> None:
+        sys.stderr.flush()
+
+
 def configure_logging(*, json_lines: bool = False, level: str = "warning") -> None:
     """Configure structlog for the CLI. ``level``: debug, info, warning or error."""
     lvl = getattr(logging, level.upper(), logging.WARNING)
@@ -26,6 +37,6 @@ def configure_logging(*, json_lines: bool = False, level: str = "warning") -> No
     structlog.configure(
         processors=processors,
         wrapper_class=structlog.make_filtering_bound_logger(lvl),
-        logger_factory=structlog.PrintLoggerFactory(file=sys.stderr),
+        logger_factory=structlog.PrintLoggerFactory(file=_StderrNow()),
         cache_logger_on_first_use=False,
     )
