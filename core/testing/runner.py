@@ -1,7 +1,9 @@
 """Running the conformance suites of an installed plugin (``cell plugins check --conformance``).
 
 A plugin may tune its suites with a module-level ``CELL_CONFORMANCE`` mapping: stage →
-{suite attribute: value}, e.g. ``{"grounding": {"min_iou": 0.7, "expected_failures": {...}}}``.
+{suite attribute: value}, e.g. ``{"grounding": {"min_iou": 0.7, "expected_failures": {...}}}``;
+the key ``config`` holds config values for the instance under test (e.g. a driver pointed at
+its loopback emulator).
 """
 
 from __future__ import annotations
@@ -48,14 +50,25 @@ def stage_factory_for(plugin: str, stage: str) -> Callable[[], Stage]:
     entries = [e for e in cp.registry if e.stage == stage and e.plugin == plugin]
     if not entries:
         raise LookupError(f"plugin {plugin!r} registers no {stage} stage")
-    return entries[0].create
+    e = entries[0]
+    values = _declared(cp, plugin, stage).get("config")
+    if values:
+        from cell.core.config import build_config
+        cfg = build_config(e.config_cls, dict(values), plugin)
+        return lambda: e.create(cfg)
+    return e.create
+
+
+def _declared(cp: CellPlugins, plugin: str, stage: str) -> dict[str, Any]:
+    decl = getattr(cp.loaded[plugin], "CELL_CONFORMANCE", {}) or {}
+    return dict(decl.get(stage, {}))
 
 
 def overrides_for(plugin: str, stage: str) -> dict[str, Any]:
-    """The plugin's ``CELL_CONFORMANCE[stage]`` settings (empty when it declares none)."""
-    cp = _load(plugin)
-    decl = getattr(cp.loaded[plugin], "CELL_CONFORMANCE", {}) or {}
-    return dict(decl.get(stage, {}))
+    """The plugin's ``CELL_CONFORMANCE[stage]`` suite attributes (``config`` excluded)."""
+    d = _declared(_load(plugin), plugin, stage)
+    d.pop("config", None)
+    return d
 
 
 def run_conformance(plugin: str, *, extra_args: list[str] | None = None) -> tuple[list[dict[str, Any]], int, str]:
