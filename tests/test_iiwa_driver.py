@@ -21,7 +21,7 @@ from iiwa_fixtures import RT_PRIORITY, restore_logging  # noqa: F401
 @pytest.fixture(scope="module")
 def driver():  # type: ignore[no-untyped-def]
     d = IiwaDriver(IiwaConfig(emulate="kinematic", port=0, realtime_priority=RT_PRIORITY, receive_timeout=1.0,
-                              emulator_quality="tolerant"))
+                              emulator_quality="simulation"))  # function, not timing
     d.setup()
     yield d
     d.close()
@@ -84,10 +84,17 @@ def test_end_to_end_episode_against_the_emulated_pybullet_cell(capsys, restore_l
     import json
 
     from cell.core.cli.main import main
-    rc = main(["run", "--plugins", "oracle-grounding,oracle-pose,pinocchio,iiwa", "--seed", "4", "--json",
-               "--set", "iiwa.emulate=pybullet", "--set", f"iiwa.realtime_priority={RT_PRIORITY}",
-               "--set", "iiwa.emulator_quality=simulation"])
-    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    # On a loaded 2-core machine a scheduler stall can make the emulated controller end the
+    # overlay (the documented, correct reaction: the arm holds). That is a timing outcome, not a
+    # functional one, so such an abort is retried twice; any other failure fails at once. The
+    # timing itself is measured by benchmarks/bench_fri.py.
+    for _attempt in range(3):
+        rc = main(["run", "--plugins", "oracle-grounding,oracle-pose,pinocchio,iiwa", "--seed", "4", "--json",
+                   "--set", "iiwa.emulate=pybullet", "--set", f"iiwa.realtime_priority={RT_PRIORITY}",
+                   "--set", "iiwa.emulator_quality=simulation"])
+        res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+        if rc == 0 or "the controller ended the overlay" not in (res.get("error") or ""):
+            break
     assert res["plugins"]["driver"] == "iiwa"
     assert rc == 0 and res["success"], res
     assert res["assembly_error_mm"] < 5.0

@@ -218,7 +218,10 @@ def test_cli_status_and_move_against_the_emulator(capsys, restore_logging):
     from cell.plugins.hardware.iiwa.emulator import SunriseEmulator
     from iiwa_fixtures import RT_PRIORITY, TEST_QUALITY
     port = _free_port()
-    emu = SunriseEmulator(EmulatorConfig(client_port=port, quality=TEST_QUALITY, auto_overlay=True,
+    from cell.plugins.hardware.iiwa.emulator.quality import SIMULATION
+    # this test is about the CLI, not quality handling: scheduler stalls on a busy machine must
+    # not end the overlay mid-move (the loss tests keep the tolerant thresholds)
+    emu = SunriseEmulator(EmulatorConfig(client_port=port, quality=SIMULATION, auto_overlay=True,
                                          restart_overlay=True, realtime_priority=RT_PRIORITY)).start()
     try:
         assert main(["--plugins", "iiwa", "iiwa", "status", "--host", "127.0.0.1", "--port", str(port),

@@ -37,7 +37,10 @@ def joint_move(q0: np.ndarray, q1: np.ndarray, limits: JointLimits, *, velocity_
     k = max(int(np.ceil(d / max_step)), 1) + 1
     s = np.linspace(0.0, 1.0, k)
     W = q0 + s[:, None] * (q1 - q0)
-    path = ta.SplineInterpolator(s, W, bc_type="clamped")
+    # evenly spaced collinear knots with not-a-knot ends: the spline is exactly the straight line
+    # at constant path speed ("clamped" ends zero dq/ds there and made TOPP-RA fail as
+    # uncontrollable on some starts)
+    path = ta.SplineInterpolator(s, W)
     vlim = np.asarray(limits.velocity) * velocity_scale
     alim = np.asarray(limits.acceleration) * acceleration_scale
     cons = [constraint.JointVelocityConstraint(vlim),
