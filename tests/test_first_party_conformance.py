@@ -39,3 +39,19 @@ class TestIiwaEmulatedDriverConformance(DriverConformance):
         cfg = IiwaConfig(port=0, emulate="pybullet", emulator_quality="simulation", receive_timeout=1.0,
                          realtime_priority=20)
         return _factory("iiwa", "driver", cfg)
+
+
+from cell.core.testing import PoseConformance  # noqa: E402
+from cell.plugins.pose.lanpose.plugin import CELL_CONFORMANCE as _LANPOSE  # noqa: E402
+
+
+class TestLanPoseShippedConformance(PoseConformance):
+    """lanpose with its shipped weights and the expectations its plugin module declares."""
+
+    max_add_s = _LANPOSE["pose"]["max_add_s"]
+    min_pass_rate = _LANPOSE["pose"]["min_pass_rate"]
+    expected_failures = _LANPOSE["pose"]["expected_failures"]
+
+    @pytest.fixture
+    def stage_factory(self):
+        return _factory("lanpose", "pose")
