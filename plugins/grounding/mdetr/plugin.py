@@ -8,6 +8,16 @@ from __future__ import annotations
 from cell.core.hookspecs import hookimpl
 
 
+CELL_CONFORMANCE = {"grounding": {
+    # the shipped weights are weak: the ambiguity rule would refuse many true instructions
+    # (weights/MODEL_CARD.md), so the suite runs with it relaxed, as tests/test_mdetr_conformance.py
+    "config": {"ambiguity_ratio": 2.0},
+    "min_iou": 0.5,
+    "max_init_seconds": 2.0,
+}}
+"""What the shipped weights promise to ``cell plugins check mdetr --conformance``."""
+
+
 @hookimpl
 def cell_register_stages(registry):  # type: ignore[no-untyped-def]
     """Register ``mdetr`` as a grounding stage."""
