@@ -102,10 +102,12 @@ def test_ambiguous_reference_reports_candidates(scene, random_weights, monkeypat
 @pytest.mark.skipif(not DEFAULT_WEIGHTS.exists(), reason="no shipped weights")
 def test_shipped_weights_ground_the_scene_task(scene) -> None:
     g = _grounder(DEFAULT_WEIGHTS)
+    # the contract allows a typed refusal; anything else (a bare exception, a malformed result) fails
     try:
         res = g.ground(_obs(scene["rgb"]), scene["instruction"])
-    except (NothingGrounded, AmbiguousReference):
-        pytest.skip("shipped weights refused this scene")
+    except (NothingGrounded, AmbiguousReference) as exc:
+        assert str(exc)
+        return
     assert isinstance(res, GroundingResult)
 
 

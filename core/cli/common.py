@@ -17,3 +17,18 @@ def plugin_options() -> argparse.ArgumentParser:
                    help="override a config value (repeatable); VALUE is read as TOML, else as text")
     g.add_argument("--config", metavar="FILE", help="config file (default: ./cell.toml or [tool.cell] in ./pyproject.toml)")
     return p
+
+
+def verb_subparsers(sub: argparse._SubParsersAction, name: str, help_text: str) -> argparse._SubParsersAction:
+    """The sub-verb collection of the top-level verb ``name`` (``cell train …``, ``cell eval …``),
+    creating the verb if no module has yet; several modules add sub-verbs to the same verb."""
+    parser = sub.choices.get(name)
+    if parser is None:
+        from cell.core.cli.output import err
+
+        parser = sub.add_parser(name, help=help_text)
+        parser.set_defaults(func=lambda args: (err(f"use: cell {name} VERB …"), 2)[1])
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            return action
+    return parser.add_subparsers(dest=f"{name}_verb", metavar="VERB")

@@ -14,20 +14,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from cell.core.cli.common import plugin_options
+from cell.core.cli.common import plugin_options, verb_subparsers
 from cell.core.cli.output import emit_json, err, say
-
-
-def verb_subparsers(sub: argparse._SubParsersAction, name: str, help_text: str) -> argparse._SubParsersAction:
-    """The sub-verb action of the top-level verb ``name``, creating the verb if needed."""
-    parser = sub.choices.get(name)
-    if parser is None:
-        parser = sub.add_parser(name, help=help_text)
-        parser.set_defaults(func=lambda args: (err(f"use: cell {name} VERB …"), 2)[1])
-    for action in parser._actions:
-        if isinstance(action, argparse._SubParsersAction):
-            return action
-    return parser.add_subparsers(dest=f"{name}_verb", metavar="VERB")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

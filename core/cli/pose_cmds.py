@@ -10,26 +10,14 @@ import shlex
 import sys
 from pathlib import Path
 
-from cell.core.cli.common import plugin_options
+from cell.core.cli.common import plugin_options, verb_subparsers
 from cell.core.cli.output import emit_json, emit_table, err, say
 from cell.core.errors import CellError
 
 
-def _verbs(sub: argparse._SubParsersAction, name: str, help_: str, dest: str) -> argparse._SubParsersAction:
-    """The nested sub-command action of top-level verb ``name``, creating the verb if needed."""
-    parser = sub.choices.get(name)
-    if parser is None:
-        parser = sub.add_parser(name, help=help_)
-        parser.set_defaults(func=lambda args: (err(f"use: cell {name} VERB …"), 2)[1])
-    for action in parser._actions:
-        if isinstance(action, argparse._SubParsersAction):
-            return action
-    return parser.add_subparsers(dest=dest, metavar="VERB")
-
-
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     """Add ``train pose`` and ``eval pose``."""
-    t = _verbs(sub, "train", "train a model", "train_verb").add_parser(
+    t = verb_subparsers(sub, "train", "train a model").add_parser(
         "pose", help="train the LanPose pose network (two stages) on a datagen folder",
         description="Stage 1 trains the direct 6D pose branch, stage 2 the language-integrated assembly branch "
                     "(direct branch frozen). Writes FILE (safetensors), FILE.md (model card), FILE.csv/.png "
@@ -62,7 +50,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.set_defaults(func=cmd_train_pose)
 
-    e = _verbs(sub, "eval", "evaluate", "eval_verb").add_parser(
+    e = verb_subparsers(sub, "eval", "evaluate").add_parser(
         "pose", parents=[plugin_options()], help="Table II: ADD(-S) and n°n cm of object and assembly poses",
         description="Run the pose plugin on every image of a datagen folder with ground-truth boxes (or a grounding "
                     "plugin's) and report ADD(-S) at 0.02d/0.05d/0.1d, 2°2cm and 5°5cm (percent) per block type "

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -78,7 +79,8 @@ def main() -> int:
     meta["min_score_calibration"] = json.dumps({"data": str(args.data), "images": len(data), "absent_refused": a,
                                                 "present_refused": p})
     save_file(load_file(args.weights), str(Path(args.weights)), metadata=meta)
-    print(json.dumps({"min_score": round(t, 3), "absent_refused": a, "present_refused": p, "images": len(data)}))
+    sys.stdout.write(json.dumps({"min_score": round(t, 3), "absent_refused": a, "present_refused": p,
+                                 "images": len(data)}) + "\n")
     return 0
 
 

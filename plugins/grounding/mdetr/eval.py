@@ -115,25 +115,10 @@ def refusal_rates(model: Any, data: Any, indices: Sequence[int] | None = None, m
     (:func:`~cell.plugins.grounding.mdetr.data.absent_variant`) whose replaced role scores below
     ``min_score`` (→ NothingGrounded, correct); ``present_refused`` — fraction of the original
     captions where a role scores below it (a false refusal)."""
-    import torch
-
-    from cell.plugins.grounding.mdetr.roles import predict_roles
+    from cell.plugins.grounding.mdetr.calibrate import collect_scores
 
     idx = list(range(len(data))) if indices is None else list(indices)
-    model.eval()
-    absent_ok = present_bad = 0
-    with torch.no_grad():
-        for s in range(0, len(idx), batch_size):
-            chunk = idx[s:s + batch_size]
-            for neg in (True, False):
-                images, feats, mask, _ = data.batch(chunk, [neg] * len(chunk))
-                out = model(model.normalize_images(images), feats, mask)
-                for b, i in enumerate(chunk):
-                    off = data.negatives[i][4] if neg else data.text[i][1]
-                    dec = predict_roles(out, b, off)
-                    if neg:
-                        absent_ok += int(dec[data.negatives[i][0]].best.score < min_score)
-                    else:
-                        present_bad += int(min(dec[r].best.score for r in ROLES) < min_score)
+    absent, present = collect_scores(model, data, idx, batch_size)
     n = max(len(idx), 1)
-    return {"absent_refused": absent_ok / n, "present_refused": present_bad / n}
+    return {"absent_refused": float((absent < min_score).sum()) / n,
+            "present_refused": float((present < min_score).sum()) / n}

@@ -13,6 +13,7 @@ over with :meth:`Plant.call`, which the emulator runs between two cycles.
 from __future__ import annotations
 
 import queue
+from abc import ABC, abstractmethod
 import threading
 from concurrent.futures import Future
 from typing import Any, Callable
@@ -22,7 +23,7 @@ import numpy as np
 from cell.core.robot.description import HOME_Q
 
 
-class Plant:
+class Plant(ABC):
     """Interface of an emulated arm; joint values in rad, torques in N·m."""
 
     n = 7
@@ -33,15 +34,17 @@ class Plant:
         self._jobs: "queue.SimpleQueue[tuple[Callable[[Any], Any], Future]]" = queue.SimpleQueue()
         self.thread_id: int | None = None
 
+    @abstractmethod
     def reset(self, q: np.ndarray) -> None:
-        raise NotImplementedError
+        """Put the arm at ``q`` (rad) at rest."""
 
+    @abstractmethod
     def step(self, q_cmd: np.ndarray, dt: float) -> None:
         """Advance ``dt`` s towards the commanded positions ``q_cmd`` (rad)."""
-        raise NotImplementedError
 
+    @abstractmethod
     def measured_q(self) -> np.ndarray:
-        raise NotImplementedError
+        """Measured joint positions (rad)."""
 
     def measured_torque(self) -> np.ndarray:
         return np.zeros(self.n)
