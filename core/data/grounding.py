@@ -73,3 +73,12 @@ class GroundingResult:
             from cell.core.data.actions import ACTIONS
             if self.action not in ACTIONS:
                 raise ValidationError(f"unknown action {self.action!r}; known: {', '.join(ACTIONS)}", field="action")
+
+
+def box_iou(a: np.ndarray, b: np.ndarray) -> float:
+    """Intersection over union of two xyxy boxes (pixels)."""
+    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = ix * iy
+    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
+    return float(inter / union) if union > 0 else 0.0

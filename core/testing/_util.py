@@ -10,15 +10,7 @@ from typing import Any, Callable
 import numpy as np
 
 from cell.core.data import Observation
-
-
-def iou(a: np.ndarray, b: np.ndarray) -> float:
-    """Intersection over union of two xyxy boxes (pixels)."""
-    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
-    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
-    inter = ix * iy
-    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
-    return float(inter / union) if union > 0 else 0.0
+from cell.core.data.grounding import box_iou as iou  # noqa: F401 - re-exported for the suites
 
 
 def add_s(T_est: np.ndarray, T_true: np.ndarray, points: np.ndarray, symmetries: list[np.ndarray]) -> float:

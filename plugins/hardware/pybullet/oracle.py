@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from cell.core.data import GroundedPhrase, GroundingResult, PoseResult, Verification
+from cell.core.data.grounding import box_iou
 from cell.core.errors import VerificationError
 from cell.core.geometry import invert, rotation_distance
 from cell.core.oracle import SimOracle, Task
@@ -17,14 +18,6 @@ def _box_of(mask: np.ndarray) -> np.ndarray | None:
     if xs.size == 0:
         return None
     return np.array([xs.min(), ys.min(), xs.max() + 1, ys.max() + 1], dtype=np.float64)
-
-
-def _iou(a: np.ndarray, b: np.ndarray) -> float:
-    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
-    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
-    inter = ix * iy
-    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
-    return inter / union if union > 0 else 0.0
 
 
 def symmetric_rotation_error(R_est: np.ndarray, R_true: np.ndarray, symmetries: list[np.ndarray]) -> float:
@@ -117,8 +110,8 @@ class PyBulletOracle(SimOracle):
         out: dict[str, int | None] = {}
         for role in ("target", "base"):
             b = getattr(grounding, role).box_xyxy
-            best = max(boxes.items(), key=lambda kv: _iou(b, kv[1]), default=None)
-            out[f"{role}_id"] = best[0] if best is not None and _iou(b, best[1]) >= 0.5 else None
+            best = max(boxes.items(), key=lambda kv: box_iou(b, kv[1]), default=None)
+            out[f"{role}_id"] = best[0] if best is not None and box_iou(b, best[1]) >= 0.5 else None
         return out
 
     # --- hand-eye calibration in simulation (set-up and truth; see core/calibration) ---------
