@@ -25,6 +25,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--address", default=None, help="Ray cluster address (with --executor ray; default: local Ray)")
     p.add_argument("--shard-size", type=int, default=None, help="images per shard / BOP scene (default 100)")
     p.add_argument("--width", type=int, default=None, help="image width px (default 640; height scales 4:3)")
+    p.add_argument("--language-split", choices=["train", "held_out"], default=None,
+                   help="instruction templates: the training phrasings (default) or the held-out ones")
     p.add_argument("--force", action="store_true", help="write into an existing non-dataset folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
@@ -65,6 +67,8 @@ def cmd_datagen(args: argparse.Namespace) -> int:
         cfg = dataclasses.replace(cfg, shard_size=args.shard_size)
     if args.width is not None:
         cfg = dataclasses.replace(cfg, width=args.width, height=args.width * 3 // 4)
+    if args.language_split is not None:
+        cfg = dataclasses.replace(cfg, language_split=args.language_split)
     if args.images < 1 or args.workers < 1:
         raise UsageError("--images and --workers must be ≥ 1")
     rep = generate_dataset(args.out, images=args.images, split=args.split, seed=args.seed, workers=args.workers,

@@ -62,6 +62,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--weights", type=Path, default=None, metavar="FILE", help="LanPose weights (= --set lanpose.weights=FILE)")
     e.add_argument("--max-images", type=int, default=0, help="evaluate only the first N images")
     e.add_argument("--threads", type=int, default=0, help="torch threads (0 = default)")
+    e.add_argument("--refine", default=None, choices=["none", "translation", "rigid"],
+                   help="lanpose depth refinement (= --set lanpose.refine=…; 'none' = RGB only, as the paper)")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
     e.set_defaults(func=cmd_eval_pose)
 
@@ -103,13 +105,18 @@ def cmd_eval_pose(args: argparse.Namespace) -> int:
             err(f"none of the plugins {names} provides a pose stage")
             return 2
         entry = plugins.registry.get("pose", pose_names[0])
+        import dataclasses
+        overrides = {"weights": None if args.weights is None else str(args.weights),
+                     "threads": args.threads or None, "refine": args.refine}
         cfg = None
-        if args.weights is not None:
-            import dataclasses
-            cfg = dataclasses.replace(entry.config_cls(), weights=str(args.weights))
-        if args.threads and cfg is not None and hasattr(cfg, "threads"):
-            import dataclasses
-            cfg = dataclasses.replace(cfg, threads=args.threads)
+        for key, value in overrides.items():
+            if value is None:
+                continue
+            cfg = cfg if cfg is not None else entry.config_cls()
+            if not hasattr(cfg, key):
+                err(f"pose plugin {pose_names[0]!r} has no setting {key!r}")
+                return 2
+            cfg = dataclasses.replace(cfg, **{key: value})
         est = entry.create(cfg)
         est.setup()
         grounder = None

@@ -119,10 +119,19 @@ class LanPoseConfig:
 
     ``weights``: safetensors file ("" → the shipped weights); ``text_model``: the text encoder
     (``"minilm"`` or a local Hugging Face folder); ``threads``: torch threads at inference
-    (0 → leave torch's default); ``pad_scale``: ROI side = max(box w, h) · pad_scale.
+    (0 → leave torch's default); ``pad_scale``: ROI side = max(box w, h) · pad_scale;
+    ``refine``: depth refinement of the target and base poses when the observation carries a
+    depth image — ``"translation"`` (default: the network's rotation, the translation from the
+    predicted object coordinates and the measured depth), ``"rigid"`` (a trimmed Kabsch fit of
+    both) or ``"none"`` (RGB only, as the paper); see :mod:`cell.plugins.pose.lanpose.refine`.
     """
 
     weights: str = ""
     text_model: str = "minilm"
     threads: int = 0
     pad_scale: float = 1.5
+    refine: str = "translation"
+
+    def __post_init__(self) -> None:
+        if self.refine not in ("none", "translation", "rigid"):
+            raise ConfigError(f"lanpose.refine must be 'none', 'translation' or 'rigid', got {self.refine!r}")

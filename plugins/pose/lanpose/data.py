@@ -89,7 +89,7 @@ def read_records(root: Path, max_images: int = 0, scenes: list[Path] | None = No
                     continue
                 insts.append({"gt_id": a["gt_id"], "type": BLOCK_TYPES[g["obj_id"] - 1], "role": a["role"],
                               "box_xyxy": np.array([x, y, x + w, y + h], float), "T": T,
-                              "visib_fract": float(a["visib_fract"])})
+                              "visib_fract": float(a["visib_fract"]), "phrase": str(a.get("phrase") or "")})
             rgbs = list((sd / "rgb").glob(f"{img['im_id']:06d}.*"))
             out.append(ImageRecord(index=int(img["id"]), rgb_path=rgbs[0], depth_path=sd / "depth" / f"{img['im_id']:06d}.png",
                                    mask_dir=sd / "mask_visib", im_id=int(img["im_id"]),

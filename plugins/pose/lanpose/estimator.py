@@ -33,6 +33,19 @@ def check_box(box: np.ndarray, role: str, width: int, height: int) -> np.ndarray
     return b
 
 
+def phrase_block_type(phrase: str) -> str | None:
+    """The block type a grounded phrase names ("the yellow peg" → ``"peg"``), or None when the
+    phrase is empty, generic or not parseable (depth refinement then needs no symmetries)."""
+    from cell.core.errors import CellError
+    from cell.core.language.parsing import parse_expression
+    if not phrase:
+        return None
+    try:
+        return parse_expression(phrase).type
+    except CellError:
+        return None
+
+
 class LanPoseEstimator(PoseEstimator):
     """Target pose from the direct branch on the target ROI; base pose and assembly pose from
     both branches on the base ROI + instruction (OpenCV camera frame, metres)."""
@@ -85,7 +98,18 @@ class LanPoseEstimator(PoseEstimator):
             T[:3, 3] = t_
             return T
 
+        Rs, ts = [p["R"][0], p["R"][1]], [p["t"][0], p["t"][1]]
+        if self.config.refine != "none" and observation.depth is not None:
+            from cell.plugins.pose.lanpose.geometry import symmetry_transforms
+            from cell.plugins.pose.lanpose.refine import refine_pose
+            types = [phrase_block_type(grounding.target.phrase), phrase_block_type(grounding.base.phrase)]
+            for i in range(2):
+                r = refine_pose(Rs[i].double().numpy(), ts[i].double().numpy(), p["mask_prob"][i].numpy(),
+                                p["xyz"][i].numpy(), rois[i].double().numpy(), observation.camera.intrinsics.K,
+                                observation.depth, self.config.refine,
+                                symmetries=symmetry_transforms(types[i]) if types[i] else None)
+                Rs[i], ts[i] = torch.from_numpy(r.R), torch.from_numpy(r.t)
         scores = [float(np.clip(v, 0.0, 1.0)) for v in p["mask_mean"].tolist()]
-        return PoseResult(T_cam_target=pose(p["R"][0], p["t"][0], "target"), T_cam_base=pose(p["R"][1], p["t"][1], "base"),
+        return PoseResult(T_cam_target=pose(Rs[0], ts[0], "target"), T_cam_base=pose(Rs[1], ts[1], "base"),
                           T_cam_assembly=pose(p["R_asm"][0], p["t_asm"][0], "assembly"),
                           target_score=scores[0], base_score=scores[1], assembly_score=scores[1])

@@ -116,13 +116,16 @@ def evaluate(data_dir: Path, estimator: Any, *, grounder: Any = None, plots: Pat
             continue
         tt, bt = roles["target"]["type"], roles["base"]["type"]
         rgb = cv2.cvtColor(cv2.imread(str(rec.rgb_path), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
-        obs = Observation(rgb=rgb, camera=Camera(CameraIntrinsics.from_K(rec.K, rec.width, rec.height), np.eye(4)))
+        raw = cv2.imread(str(rec.depth_path), cv2.IMREAD_UNCHANGED) if rec.depth_path.exists() else None
+        depth = None if raw is None else raw.astype(np.float32) * np.float32(getattr(rec, "_depth_scale") / 1000.0)
+        obs = Observation(rgb=rgb, camera=Camera(CameraIntrinsics.from_K(rec.K, rec.width, rec.height), np.eye(4)),
+                          depth=depth)
         try:
             if grounder is not None:
                 g = grounder.ground(obs, rec.instruction)
             else:
-                g = GroundingResult(target=GroundedPhrase(roles["target"]["box_xyxy"], 1.0),
-                                    base=GroundedPhrase(roles["base"]["box_xyxy"], 1.0),
+                g = GroundingResult(target=GroundedPhrase(roles["target"]["box_xyxy"], 1.0, roles["target"].get("phrase", "")),
+                                    base=GroundedPhrase(roles["base"]["box_xyxy"], 1.0, roles["base"].get("phrase", "")),
                                     image_size=(rec.width, rec.height), instruction=rec.instruction)
             p = estimator.estimate(obs, g, rec.instruction)
         except CellError as exc:

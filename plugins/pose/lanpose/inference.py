@@ -54,10 +54,13 @@ def predict(model: LanPose, roi_imgs: torch.Tensor, rois: torch.Tensor, K: torch
             ) -> dict[str, torch.Tensor]:
     """Run the direct branch on every ROI (B) and, when ``text`` is given, the language branch on
     ROI ``base_index``. Returns R (B×3×3), t (B×3) and, with text, R_asm (1×3×3), t_asm (1×3),
-    plus ``mask_mean`` (B,) the mean visible-mask probability (a confidence proxy)."""
+    plus ``mask_mean`` (B,) the peak visible-mask probability (a confidence proxy), ``mask_prob``
+    (B×G×G) and ``xyz`` (B×3×G×G normalised object coordinates) for depth refinement."""
     out = model.direct(roi_imgs, rois, image_size)
     R, t = decode_direct(out.rot6d, out.site, K, rois, model.cfg.input_res)
-    res: dict[str, torch.Tensor] = {"R": R, "t": t, "mask_mean": torch.sigmoid(out.mask).flatten(1).amax(1)}
+    prob = torch.sigmoid(out.mask)
+    res: dict[str, torch.Tensor] = {"R": R, "t": t, "mask_mean": prob.flatten(1).amax(1), "mask_prob": prob[:, 0],
+                                    "xyz": out.xyz}
     if text is not None and base_index is not None:
         b = slice(base_index, base_index + 1)
         r6, o3 = model.assembly(out.geo[b], text, text_mask)

@@ -1,0 +1,109 @@
+"""Depth refinement of LanPose's direct-branch poses: with the exact object coordinates (the
+training targets computed from a rendered image) a perturbed pose is pulled back onto the
+ground truth, symmetric equivalents included; with too little evidence the pose is unchanged."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from cell.core.geometry import rot_axis_angle, rotation_distance
+from cell.plugins.pose.lanpose.data import allo_rotation, geo_targets, read_records
+from cell.plugins.pose.lanpose.geometry import symmetry_transforms
+from cell.plugins.pose.lanpose.refine import refine_pose
+from cell.plugins.pose.lanpose.translation import roi_from_box
+
+
+@pytest.fixture(scope="module")
+def instances(tmp_path_factory) -> list[dict]:
+    """(mask, xyz, roi, K, depth, T, type) of the well-visible blocks of 3 rendered images."""
+    from cell.core.datagen.config import DatagenConfig
+    from cell.core.datagen.generator import generate_dataset
+    root = tmp_path_factory.mktemp("refine_data")
+    generate_dataset(root, images=3, split="val", seed=5, config=DatagenConfig(shard_size=3), progress=False)
+    out = []
+    for rec in read_records(Path(root)):
+        depth = cv2.imread(str(rec.depth_path), cv2.IMREAD_UNCHANGED).astype(np.float32) * np.float32(rec._depth_scale / 1000)
+        for inst in rec.instances:
+            if inst["visib_fract"] < 0.6:
+                continue
+            mask = cv2.imread(str(rec.mask_dir / f"{rec.im_id:06d}_{inst['gt_id']:06d}.png"), cv2.IMREAD_GRAYSCALE) > 127
+            T = inst["T"]
+            Ss = symmetry_transforms(inst["type"])
+            k = int(np.argmax(np.einsum("ij,kji->k", allo_rotation(T[:3, :3], T[:3, 3]), Ss[:, :3, :3])))
+            roi = roi_from_box(inst["box_xyxy"], 1.5)
+            m, xyz, _ = geo_targets(depth, mask, rec.K, T, Ss[k], roi, 32, inst["type"], 16)
+            out.append({"mask": m.astype(np.float32), "xyz": np.moveaxis(xyz.astype(np.float32), -1, 0), "roi": roi,
+                        "K": rec.K, "depth": depth, "T": T, "type": inst["type"]})
+    assert len(out) >= 4
+    return out
+
+
+def _sym_err_deg(R: np.ndarray, R_gt: np.ndarray, block_type: str) -> float:
+    S = symmetry_transforms(block_type)[:, :3, :3]
+    return min(np.degrees(rotation_distance(R, R_gt @ s)) for s in S)
+
+
+def test_translation_mode_recovers_translation(instances) -> None:
+    errs = []
+    for d in instances:
+        T = d["T"]
+        t_bad = T[:3, 3] + np.array([0.01, -0.008, 0.03])  # a typical RGB depth error: 3 cm
+        r = refine_pose(T[:3, :3], t_bad, d["mask"], d["xyz"], d["roi"], d["K"], d["depth"], "translation",
+                        symmetries=symmetry_transforms(d["type"]))
+        assert r.mode == "translation" and r.n >= 12
+        assert _sym_err_deg(r.R, T[:3, :3], d["type"]) < 0.5  # the rotation is the network's (up to symmetry)
+        errs.append(np.linalg.norm(r.t - T[:3, 3]))
+    assert np.median(errs) < 1.5e-3, errs
+
+
+def test_rigid_mode_recovers_rotation_and_translation(instances) -> None:
+    rot, tr = [], []
+    for d in instances:
+        T = d["T"]
+        R_bad = rot_axis_angle(np.array([0.3, 0.2, 0.9]), np.radians(12.0)) @ T[:3, :3]
+        r = refine_pose(R_bad, T[:3, 3] + 0.02, d["mask"], d["xyz"], d["roi"], d["K"], d["depth"], "rigid")
+        if r.mode == "rigid":
+            rot.append(_sym_err_deg(r.R, T[:3, :3], d["type"]))
+            tr.append(np.linalg.norm(r.t - T[:3, 3]))
+    assert len(rot) >= len(instances) // 2
+    assert np.median(rot) < 3.0 and np.median(tr) < 2e-3, (rot, tr)
+
+
+def test_without_symmetries_translation_comes_from_the_fit(instances) -> None:
+    d = instances[0]
+    T = d["T"]
+    r = refine_pose(T[:3, :3], T[:3, 3] + 0.03, d["mask"], d["xyz"], d["roi"], d["K"], d["depth"], "translation")
+    assert np.linalg.norm(r.t - T[:3, 3]) < 3e-3
+    np.testing.assert_allclose(r.R, T[:3, :3])
+
+
+def test_no_evidence_leaves_the_pose_unchanged(instances) -> None:
+    d = instances[0]
+    T = d["T"]
+    for depth, mask in ((np.zeros_like(d["depth"]), d["mask"]), (d["depth"], np.zeros_like(d["mask"]))):
+        r = refine_pose(T[:3, :3], T[:3, 3] + 0.03, mask, d["xyz"], d["roi"], d["K"], depth, "translation")
+        assert r.mode == "none" and r.n == 0
+        np.testing.assert_allclose(r.t, T[:3, 3] + 0.03)
+    r = refine_pose(T[:3, :3], T[:3, 3], d["mask"], d["xyz"], d["roi"], d["K"], d["depth"], "none")
+    assert r.mode == "none"
+    with pytest.raises(ValueError, match="refine mode"):
+        refine_pose(T[:3, :3], T[:3, 3], d["mask"], d["xyz"], d["roi"], d["K"], d["depth"], "icp")
+
+
+def test_config_rejects_unknown_refine_mode() -> None:
+    from cell.core.errors import ConfigError
+    from cell.plugins.pose.lanpose.config import LanPoseConfig
+    with pytest.raises(ConfigError, match="refine"):
+        LanPoseConfig(refine="icp")
+
+
+def test_phrase_block_type() -> None:
+    from cell.plugins.pose.lanpose.estimator import phrase_block_type
+    assert phrase_block_type("the yellow peg") == "peg"
+    assert phrase_block_type("the cube that is red") == "cube"
+    assert phrase_block_type("") is None
+    assert phrase_block_type("that thing over there") is None
