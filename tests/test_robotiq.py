@@ -164,3 +164,48 @@ def test_crc_errors_are_reported(emu: RobotiqEmulator) -> None:
 def test_wrong_serial_port() -> None:
     with pytest.raises(DeviceNotFound, match="does not exist"):
         RobotiqGripper(RobotiqConfig(port="/dev/ttyUSB-cell-missing")).open()
+
+
+# --- Modbus TCP transport (the same registers behind an MBAP header) ------------------------------
+
+def test_modbus_tcp_transport_against_the_register_model() -> None:
+    """The driver over Modbus TCP against :class:`ModbusTcpServer` serving the emulator's
+    gripper model: activation, grasp, release; a wrong unit id is the gateway's exception."""
+    from cell.plugins.hardware.robotiq.modbus import ModbusTcpServer
+    emu = RobotiqEmulator(EmulatorConfig(activation_time=0.05, object_width=0.05))  # model only, no pty thread
+    try:
+        with ModbusTcpServer(emu, port=0) as server:
+            host, port = server.address
+            g = RobotiqGripper(RobotiqConfig(transport="tcp", host=host, tcp_port=port, timeout=0.5, retries=1,
+                                             activation_timeout=1.0, move_timeout=2.0))
+            with g:
+                assert not g.state().activated
+                assert g.activate().activated
+                st = g.move(CLOSE)
+                assert st.object_detected and st.contact == "closing" and abs(st.width - 0.05) < 0.002
+                st = g.move(OPEN)
+                assert not st.object_detected and abs(st.width - 0.14) < 0.002
+            assert server.requests > 5
+            wrong = RobotiqGripper(RobotiqConfig(transport="tcp", host=host, tcp_port=port, device_id=10, timeout=0.5,
+                                                 retries=0))
+            with pytest.raises(DeviceProtocolError, match="exception"):
+                wrong.open()
+    finally:
+        emu.close()
+
+
+def test_modbus_tcp_is_loopback_unless_allowed() -> None:
+    from cell.core.errors import ConfigError
+    from cell.plugins.hardware.robotiq.modbus import ModbusTcpServer
+    with pytest.raises(ConfigError, match="loopback"):
+        ModbusTcpServer(None, host="0.0.0.0")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="allow_remote"):
+        RobotiqGripper(RobotiqConfig(transport="tcp", host="192.0.2.7", tcp_port=502))
+    RobotiqGripper(RobotiqConfig(transport="tcp", host="192.0.2.7", tcp_port=502, allow_remote=True))  # allowed
+    import socket
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    free = s.getsockname()[1]
+    s.close()  # nothing listens there now
+    with pytest.raises(DeviceNotFound, match="no Modbus TCP server"):
+        RobotiqGripper(RobotiqConfig(transport="tcp", host="127.0.0.1", tcp_port=free, timeout=0.3, retries=0)).open()

@@ -25,13 +25,36 @@ from cell.core.geometry import check_transform
 log = structlog.get_logger(__name__)
 
 
+def parse_tcp_address(text: str, where: str) -> tuple[str, int]:
+    """``(host, port)`` from ``"host:port"`` (``[v6]:port`` for IPv6); :class:`ConfigError`
+    when malformed."""
+    host, sep, port_s = str(text).strip().rpartition(":")
+    host = host.strip("[]")
+    try:
+        port = int(port_s)
+    except ValueError:
+        port = -1
+    if not sep or not host or not 1 <= port <= 65535:
+        raise ConfigError(f"{where} must be \"host:port\" (e.g. \"127.0.0.1:1502\"), got {text!r}")
+    return host, port
+
+
 def gripper_from_config(kind: str, *, port: str = "/dev/ttyUSB0", device_id: int = 9, baudrate: int = 115200,
-                        timeout: float = 0.2) -> GripperDevice | None:
-    """The gripper device of ``kind`` (``robotiq``), or None for any other kind."""
+                        timeout: float = 0.2, tcp: str = "", allow_remote: bool = False, retries: int = 2,
+                        move_timeout: float = 5.0, where: str = "robotiq_tcp") -> GripperDevice | None:
+    """The gripper device of ``kind`` (``robotiq``), or None for any other kind. ``tcp``:
+    ``"host:port"`` of a Modbus TCP server (a gateway, or an emulator's simulated 2F-140)
+    instead of the serial ``port``; a non-loopback host needs ``allow_remote``."""
     if kind != "robotiq":
         return None
     from cell.plugins.hardware.robotiq import RobotiqConfig, RobotiqGripper
-    return RobotiqGripper(RobotiqConfig(port=port, device_id=device_id, baudrate=baudrate, timeout=timeout))
+    if tcp:
+        host, tcp_port = parse_tcp_address(tcp, where)
+        return RobotiqGripper(RobotiqConfig(transport="tcp", host=host, tcp_port=tcp_port, device_id=device_id,
+                                            timeout=timeout, retries=retries, move_timeout=move_timeout,
+                                            allow_remote=allow_remote))
+    return RobotiqGripper(RobotiqConfig(port=port, device_id=device_id, baudrate=baudrate, timeout=timeout,
+                                        retries=retries, move_timeout=move_timeout))
 
 
 def camera_from_config(kind: str, *, serial: str = "", replay_path: str = "", frame_timeout: float = 1.0,
@@ -134,11 +157,13 @@ class CellDevices:
 
 def devices_from_config(cfg: object, where: str, *, activate_gripper: bool = True) -> CellDevices:
     """The :class:`CellDevices` of a driver config with the keys ``gripper`` (kind),
-    ``robotiq_port``, ``robotiq_id``, ``camera`` (kind), ``realsense_serial``,
+    ``robotiq_port``, ``robotiq_id``, ``robotiq_tcp`` (``"host:port"``: Modbus TCP instead of
+    the serial port; non-loopback only with ``real``), ``camera`` (kind), ``realsense_serial``,
     ``replay_path``, ``frame_timeout`` and ``hand_eye`` (16 numbers or None). Kinds this
     module does not build (``emulator``, ``none``) give None devices."""
     g = gripper_from_config(str(getattr(cfg, "gripper", "none")), port=str(getattr(cfg, "robotiq_port", "/dev/ttyUSB0")),
-                            device_id=int(getattr(cfg, "robotiq_id", 9)))
+                            device_id=int(getattr(cfg, "robotiq_id", 9)), tcp=str(getattr(cfg, "robotiq_tcp", "")),
+                            allow_remote=bool(getattr(cfg, "real", False)), where=f"{where} robotiq_tcp")
     c = camera_from_config(str(getattr(cfg, "camera", "none")), serial=str(getattr(cfg, "realsense_serial", "")),
                            replay_path=str(getattr(cfg, "replay_path", "")),
                            frame_timeout=float(getattr(cfg, "frame_timeout", 1.0)))

@@ -1,13 +1,18 @@
 """``cell emulate sunrise`` and ``cell iiwa status|move`` (added by the ``iiwa`` plugin).
 
-``status`` and ``move`` refuse a controller that is not on loopback unless ``--real`` is
-given; ``move`` streams a TOPP-RA-timed joint move through the safety guard.
+``emulate sunrise`` runs the controller emulator on 127.0.0.1; with ``--plant pybullet`` it also
+serves the plant's simulated Robotiq over Modbus TCP (``--gripper-port``) and its camera and
+oracle over the sim service (``--sim-port``), both on loopback, and announces the ports (a
+``{"event": "ready", ...}`` line with ``--json``). ``status`` and ``move`` refuse a controller
+that is not on loopback unless ``--real`` is given; ``move`` streams a TOPP-RA-timed joint move
+through the safety guard.
 """
 
 from __future__ import annotations
 
 import argparse
 import signal
+import sys
 import threading
 import time
 
@@ -30,35 +35,77 @@ def _check_host(args: argparse.Namespace) -> str:
     return host
 
 
+DEFAULT_SIM_PORT = 30300
+"""Default TCP port of the sim service of ``cell emulate sunrise --plant pybullet``."""
+DEFAULT_GRIPPER_PORT = 1502
+"""Default Modbus TCP port of its simulated Robotiq (502 is the standard one, but privileged)."""
+
+
 def cmd_emulate(args: argparse.Namespace) -> int:
-    """Run the Sunrise emulator in the foreground until Ctrl-C or ``--seconds``."""
+    """Run the Sunrise emulator in the foreground until Ctrl-C, SIGTERM or ``--seconds``."""
     from cell.plugins.hardware.iiwa.emulator import EmulatorConfig, KinematicPlant, PyBulletPlant, SunriseEmulator, \
         parse_faults
+    from cell.plugins.hardware.iiwa.emulator.quality import SIMULATION, TOLERANT, QualityThresholds
+    if args.plant != "pybullet" and (args.sim_port is not None or args.gripper_port is not None):
+        raise UsageError("--sim-port and --gripper-port serve the simulated camera, gripper and oracle: they need "
+                         "--plant pybullet")
+    sim_port = DEFAULT_SIM_PORT if args.sim_port is None else args.sim_port
+    gripper_port = DEFAULT_GRIPPER_PORT if args.gripper_port is None else args.gripper_port
+    for name, v in (("--port", args.port), ("--sim-port", sim_port), ("--gripper-port", gripper_port)):
+        if not 0 <= v <= 65535:
+            raise UsageError(f"{name} {v} out of range")
+    quality = {"tolerant": TOLERANT, "simulation": SIMULATION}.get(args.quality, QualityThresholds())
     try:
         cfg = EmulatorConfig(client_port=args.port, send_period_ms=args.period_ms, receive_multiplier=args.multiplier,
                              faults=parse_faults(args.faults), auto_overlay=not args.no_auto_overlay,
-                             restart_overlay=not args.no_auto_overlay, realtime_priority=args.rt_priority or None)
+                             restart_overlay=not args.no_auto_overlay, realtime_priority=args.rt_priority or None,
+                             quality=quality)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     plant = PyBulletPlant() if args.plant == "pybullet" else KinematicPlant()
+    periph = None
+    if isinstance(plant, PyBulletPlant):
+        from cell.plugins.hardware.iiwa.emulator.peripherals import EmulatorPeripherals
+        try:
+            periph = EmulatorPeripherals(plant, sim_port=sim_port, gripper_port=gripper_port,
+                                         client_port=args.port).start()
+        except BaseException:
+            plant.close()
+            raise
     emu = SunriseEmulator(cfg, plant)
     done = threading.Event()
     old = signal.signal(signal.SIGINT, lambda *_: done.set())
+    old_term = signal.signal(signal.SIGTERM, lambda *_: done.set())
     try:
         emu.start()
-        if not args.json:
+        served = periph.announce() if periph is not None else {"sim_service": None, "gripper": None}
+        if args.json:
+            emit_json({"event": "ready", "fri": {"host": emu.address[0], "port": emu.address[1],
+                                                 "client_port": args.port, "period_ms": args.period_ms},
+                       "plant": args.plant, "quality": args.quality, **served})
+        else:
             say(f"Sunrise emulator on {emu.address[0]}:{emu.address[1]} → client 127.0.0.1:{args.port}, "
-                f"{args.period_ms} ms, plant {args.plant}; Ctrl-C to stop")
+                f"{args.period_ms} ms, plant {args.plant}, quality {args.quality}; Ctrl-C to stop")
+            if periph is not None:
+                s, g = served["sim_service"], served["gripper"]
+                say(f"sim service (camera, oracle) on {s['host']}:{s['port']}; Robotiq 2F-140 (Modbus TCP, unit "
+                    f"{g['unit']}) on {g['host']}:{g['port']}")
+                say(f"  cell run --plugins oracle-grounding,oracle-pose,iiwa --set iiwa.port={args.port} "
+                    f"--set iiwa.sim_port={s['port']}")
+            sys.stdout.flush()
         done.wait(args.seconds if args.seconds > 0 else None)
     finally:
         signal.signal(signal.SIGINT, old)
+        signal.signal(signal.SIGTERM, old_term)
+        if periph is not None:
+            periph.close()
         emu.close()
     stats = {"sent": emu.stats.sent, "replies": emu.stats.replies, "missed": emu.stats.missed,
              "late": emu.stats.late, "overruns": emu.stats.overruns, "errors": emu.stats.errors,
              "latency": emu.stats.latency_percentiles(), "last_error": emu.last_error.name,
              "state": emu.state.name}
     if args.json:
-        emit_json(stats)
+        emit_json({"event": "stopped", **stats})
     else:
         say(f"sent {stats['sent']}, replies {stats['replies']}, missed {stats['missed']}, errors {stats['errors']}, "
             f"latency p50 {stats['latency']['p50_ms']:.3f} ms p99 {stats['latency']['p99_ms']:.3f} ms")

@@ -2,18 +2,28 @@
 
 Composition (lerobot-style, one config per device, built from the flat ``[iiwa]`` section):
 the arm (:class:`FriArmConfig`: FRI client + safety guard), the gripper
-(:class:`GripperConfig`) and the camera (:class:`CameraConfig`). Until the Robotiq 2F-140 and
-RealSense D435i drivers exist (issue 9), the only gripper and camera are ``emulator`` — served
-by the simulated plant of a Sunrise emulator running *in this process* — or ``none``.
+(:class:`GripperConfig`) and the camera (:class:`CameraConfig`). The real devices are the
+Robotiq 2F-140 (``robotiq``: Modbus RTU on ``robotiq_port``, or Modbus TCP at ``robotiq_tcp``)
+and the RealSense D435i (``realsense``, or a ``replay`` recording), see
+:mod:`cell.plugins.hardware.devices`. ``emulator`` means the simulated 2F-140 and D435i of a
+Sunrise emulator's PyBullet plant, wherever that emulator runs:
 
-``emulate = "kinematic" | "pybullet"`` starts such an emulator on loopback inside the driver
-(the Sunrise app is emulated too: it starts the overlay when the session is ready and again
-after a simulation reset). With ``pybullet`` the plugin's ``cell_make_oracle`` returns a
-simulator oracle; against a real controller, or an emulator in another process, there is none.
+* ``emulate = "kinematic" | "pybullet"`` starts it on loopback *inside the driver* (the
+  Sunrise app is emulated too: it starts the overlay when the session is ready and again after
+  a simulation reset); the devices and the oracle are the plant's objects.
+* ``sim_port = S`` uses a *separate* ``cell --plugins iiwa emulate sunrise --plant pybullet``
+  process (its ``--port`` = our ``port``): the camera and the oracle come from its sim service
+  on 127.0.0.1:S (:mod:`cell.plugins.hardware.iiwa.simservice`), the gripper is its simulated
+  Robotiq over Modbus TCP at the address the service announces, driven by the real
+  ``robotiq`` driver.
+
+With a PyBullet plant (either way) the plugin's ``cell_make_oracle`` returns a simulator
+oracle; against a real controller there is none.
 
 Security: the driver talks to a non-loopback controller only with ``real = true``, binds the
 configured local interface (``bind_host``, required for a real controller), and accepts
-datagrams only from ``host``.
+datagrams only from ``host``. The sim service is loopback only; a Modbus TCP gripper off
+loopback needs ``real = true``.
 """
 
 from __future__ import annotations
@@ -57,14 +67,16 @@ class FriArmConfig:
 
 @dataclass(frozen=True)
 class GripperConfig:
-    """``kind``: ``emulator`` (the in-process emulator's simulated 2F-140) or ``none``."""
+    """``kind``: ``emulator`` (the emulator's simulated 2F-140: in-process, or a separate
+    process's Modbus TCP server), ``robotiq`` or ``none``."""
 
     kind: str = "emulator"
 
 
 @dataclass(frozen=True)
 class CameraConfig:
-    """``kind``: ``emulator`` (the in-process emulator's simulated D435i) or ``none``."""
+    """``kind``: ``emulator`` (the emulator's simulated D435i: in-process, or a separate
+    process's sim service), ``realsense``, ``replay`` or ``none``."""
 
     kind: str = "emulator"
 
@@ -81,9 +93,13 @@ class IiwaConfig:
     emulator in this process (``kinematic`` or ``pybullet``); ``faults``: its fault spec;
     ``emulator_quality``: its quality thresholds, ``strict`` (our Sunrise assumptions),
     ``tolerant`` (a loaded, shared machine) or ``simulation`` (timing barely judged).
-    ``gripper`` / ``camera``: ``emulator`` or ``none``, or the real devices (issue 9,
-    :mod:`cell.plugins.hardware.devices`): ``robotiq`` on ``robotiq_port`` (slave
-    ``robotiq_id``), ``realsense`` (``realsense_serial``, "" = the only one) or ``replay``
+    ``sim_host`` / ``sim_port``: the sim service of a separate ``cell emulate sunrise --plant
+    pybullet`` process (loopback only; 0 = none): its camera, gripper and oracle serve the
+    ``emulator`` devices; ``sim_timeout`` (s): the longest a sim-service request may take.
+    ``gripper`` / ``camera``: ``emulator`` or ``none``, or the real devices
+    (:mod:`cell.plugins.hardware.devices`): ``robotiq`` on ``robotiq_port`` (slave
+    ``robotiq_id``) or, with ``robotiq_tcp = "host:port"``, over Modbus TCP (a gateway; off
+    loopback only with ``real``), ``realsense`` (``realsense_serial``, "" = the only one) or ``replay``
     (``replay_path``), ``frame_timeout`` (s); ``hand_eye``: T_flange_cam, 16 row-major numbers
     (m), written by ``cell calibrate hand-eye``. ``velocity_scale`` /
     ``acceleration_scale`` / ``position_margin``: guard settings (use ≤ 0.2 for first runs in
@@ -108,6 +124,7 @@ class IiwaConfig:
     camera: Literal["emulator", "none", "realsense", "replay"] = "emulator"
     robotiq_port: str = "/dev/ttyUSB0"
     robotiq_id: int = 9
+    robotiq_tcp: str = ""
     realsense_serial: str = ""
     replay_path: str = ""
     frame_timeout: float = 1.0
@@ -121,6 +138,9 @@ class IiwaConfig:
     realtime_priority: int = 0
     settle_tolerance: float = 1e-3
     settle_timeout: float = 1.0
+    sim_host: str = "127.0.0.1"
+    sim_port: int = 0
+    sim_timeout: float = 120.0
     split: str = "train"
     settle_time: float = 1.0
     success_threshold_mm: float = 5.0
@@ -137,11 +157,35 @@ class IiwaConfig:
                               "(e.g. 192.170.10.1); the client never binds all interfaces by default")
         if not 0 <= self.port <= 65535:
             raise ConfigError(f"[iiwa] port {self.port} out of range")
+        if not 0 <= self.sim_port <= 65535:
+            raise ConfigError(f"[iiwa] sim_port {self.sim_port} out of range (0 = no sim service)")
+        if self.sim_port:
+            if not is_loopback(self.sim_host):
+                raise ConfigError(f"[iiwa] sim_host {self.sim_host} is not loopback: the sim service of "
+                                  f"`cell emulate sunrise` runs on 127.0.0.1 only")
+            if self.emulate != "none":
+                raise ConfigError("[iiwa] sim_port (a separate emulator process) and emulate (an emulator in this "
+                                  "process) exclude each other: set one")
+            if not is_loopback(self.host):
+                raise ConfigError("[iiwa] sim_port needs a loopback host: the emulator process serves FRI on "
+                                  "127.0.0.1")
+            if self.port == 0:
+                raise ConfigError("[iiwa] sim_port needs a fixed port: the emulator process sends FRI to the "
+                                  "client port it was started with (--port)")
+            if self.sim_timeout <= 0:
+                raise ConfigError("[iiwa] sim_timeout must be > 0 s")
+        if self.gripper == "robotiq" and self.robotiq_tcp:
+            from cell.plugins.hardware.devices import parse_tcp_address
+            host, _ = parse_tcp_address(self.robotiq_tcp, "[iiwa] robotiq_tcp")
+            if not is_loopback(host) and not self.real:
+                raise ConfigError(f"[iiwa] robotiq_tcp host {host} is not loopback: set real = true for a real "
+                                  f"gripper behind a Modbus TCP gateway")
 
     def arm(self) -> FriArmConfig:
         """The arm's device config."""
         bind = self.bind_host or ("127.0.0.1" if is_loopback(self.host) else "")
-        rt = self.receive_timeout or (30.0 if self.emulate == "pybullet" else None)
+        # a PyBullet emulator (in this process or behind a sim service) pauses while it renders or resets
+        rt = self.receive_timeout or (30.0 if self.emulate == "pybullet" or self.sim_port else None)
         client = FriClientConfig(controller_host="127.0.0.1" if self.host == "localhost" else self.host,
                                  controller_port=self.controller_port or None, bind_host=bind, port=self.port,
                                  receive_timeout=rt, connect_timeout=self.connect_timeout,
@@ -174,6 +218,8 @@ class IiwaDriver(Driver):
         self.holding = False
         self.last_job = None
         self.devices = None  # CellDevices: real gripper/camera + hand-eye (issue 9)
+        self.sim = None  # SimClient of a separate emulator process's sim service (sim_port)
+        self.sim_hello = None
 
     # --- lifecycle ----------------------------------------------------------------------------
 
@@ -185,7 +231,13 @@ class IiwaDriver(Driver):
         if cfg.emulate != "none" and client_cfg.port != 0:
             from dataclasses import replace
             client_cfg = replace(client_cfg, port=0)  # the in-process emulator is told the port
-        self.client = FriClient(client_cfg, self.guard).start()
+        if cfg.sim_port:
+            self._connect_sim()
+        try:
+            self.client = FriClient(client_cfg, self.guard).start()
+        except BaseException:
+            self._close()
+            raise
         try:
             if cfg.emulate != "none":
                 self._start_emulator()
@@ -197,18 +249,55 @@ class IiwaDriver(Driver):
                 from cell.plugins.hardware.iiwa.emulator import registry
                 self.emulator = registry.find(self.client.address[1])
             for dev in (cfg.gripper, cfg.camera):
-                if dev == "emulator" and self.sim_plant() is None:
-                    log.info("iiwa: no in-process simulated plant; gripper/camera 'emulator' unavailable",
-                             emulate=cfg.emulate)
+                if dev == "emulator" and self.sim_plant() is None and self.sim is None:
+                    log.info("iiwa: no in-process simulated plant and no sim service; gripper/camera 'emulator' "
+                             "unavailable", emulate=cfg.emulate)
                     break
             from cell.plugins.hardware.devices import devices_from_config
             self.devices = devices_from_config(cfg, "[iiwa]")
+            if self.sim_hello is not None and cfg.gripper == "emulator":
+                self.devices.gripper = self._emulator_gripper()
             self.devices.open()
             log.info("iiwa driver connected", host=cfg.host, state=self.client.session.state.name,
                      quality=self.client.session.quality.name)
         except BaseException:
             self._close()
             raise
+
+    def _connect_sim(self) -> None:
+        """Connect to the sim service of a separate emulator process and check it is the one
+        serving our FRI port."""
+        from cell.plugins.hardware.iiwa.simservice import SimClient
+        cfg = self.config
+        self.sim = SimClient(cfg.sim_host, cfg.sim_port, timeout=cfg.sim_timeout)
+        try:
+            hello = self.sim.connect()
+            if hello.plant != "pybullet":
+                raise ConfigError(f"[iiwa] the sim service at {cfg.sim_host}:{cfg.sim_port} has plant {hello.plant!r}, "
+                                  f"not 'pybullet'")
+            if hello.fri_client_port is not None and int(hello.fri_client_port) != cfg.port:
+                raise ConfigError(f"[iiwa] the emulator behind sim service {cfg.sim_host}:{cfg.sim_port} sends FRI to "
+                                  f"client port {hello.fri_client_port}, but [iiwa] port = {cfg.port}: start it with "
+                                  f"--port {cfg.port} or set iiwa.port={hello.fri_client_port}")
+        except BaseException:
+            self.sim.close()
+            self.sim = None
+            raise
+        self.sim_hello = hello
+        log.info("iiwa: sim service connected", sim=(cfg.sim_host, cfg.sim_port),
+                 gripper=(hello.gripper_host, hello.gripper_port))
+
+    def _emulator_gripper(self):  # type: ignore[no-untyped-def]
+        """The separate emulator's simulated 2F-140: the ``robotiq`` driver over Modbus TCP at
+        the address its sim service announced."""
+        from cell.plugins.hardware.devices import gripper_from_config
+        h = self.sim_hello
+        if h is None or h.gripper_port is None or h.gripper_host is None:
+            raise DriverFault(f"the emulator behind sim service {self.config.sim_host}:{self.config.sim_port} serves "
+                              f"no gripper")
+        # the simulated fingers move on the emulator thread, which also renders: generous limits
+        return gripper_from_config("robotiq", tcp=f"{h.gripper_host}:{h.gripper_port}", device_id=h.gripper_unit,
+                                   timeout=1.0, retries=2, move_timeout=60.0)
 
     def _start_emulator(self) -> None:
         from cell.plugins.hardware.iiwa.emulator import EmulatorConfig, KinematicPlant, PyBulletPlant, \
@@ -236,6 +325,10 @@ class IiwaDriver(Driver):
             self.emulator.close()
         self.emulator = None
         self._owns_emulator = False
+        if self.sim is not None:
+            self.sim.close()
+            self.sim = None
+            self.sim_hello = None
 
     # --- helpers ------------------------------------------------------------------------------
 
@@ -331,12 +424,15 @@ class IiwaDriver(Driver):
         return self.holding
 
     def capture(self) -> Observation:
-        """One RGB-D capture (``emulator`` camera: rendered at the simulated arm's pose)."""
+        """One RGB-D capture (``emulator`` camera: rendered at the simulated arm's pose, in
+        this process or by the separate emulator's sim service)."""
         self._link()
         if self.devices is not None and self.devices.camera is not None:
             from cell.plugins.hardware.devices import flange_pose
             frame = self.devices.capture_image()
             return self.devices.observation(frame, flange_pose(self.joint_state().q))
+        if self.sim is not None and self.config.camera == "emulator":
+            return self.sim.capture()
         plant = self._device_plant("camera", self.config.camera)
 
         def render(p):  # type: ignore[no-untyped-def]
@@ -366,6 +462,7 @@ class IiwaDriver(Driver):
             raise DriverFault(f"no {what} configured ([iiwa] {what} = \"none\")")
         plant = self.sim_plant()
         if plant is None:
-            raise DriverFault(f"{what} 'emulator' needs a Sunrise emulator with the pybullet plant in this process "
-                              f"([iiwa] emulate = \"pybullet\"); a real {what} driver does not exist yet (issue 9)")
+            raise DriverFault(f"{what} 'emulator' needs a Sunrise emulator with the pybullet plant: in this process "
+                              f"([iiwa] emulate = \"pybullet\") or a separate `cell emulate sunrise --plant pybullet` "
+                              f"and its sim service ([iiwa] sim_port)")
         return plant

@@ -1,5 +1,6 @@
-"""Entry point of the ``iiwa`` plugin: the driver, its simulator oracle (in-process PyBullet
-emulation only) and the ``cell emulate sunrise`` / ``cell iiwa status|move`` commands."""
+"""Entry point of the ``iiwa`` plugin: the driver, its simulator oracle (a PyBullet emulator in
+this process, or a separate emulator process's sim service) and the ``cell emulate sunrise`` /
+``cell iiwa status|move`` commands."""
 
 from __future__ import annotations
 
@@ -27,15 +28,19 @@ def cell_register_stages(registry):  # type: ignore[no-untyped-def]
 @hookimpl
 def cell_make_oracle(driver):  # type: ignore[no-untyped-def]
     """A simulator oracle only when ``driver`` is an :class:`IiwaDriver` whose controller is a
-    Sunrise emulator with the PyBullet plant running in this process (loopback); None for a
-    real robot, a separate emulator process, or other drivers."""
+    Sunrise emulator with the PyBullet plant: running in this process (loopback), or a separate
+    process whose sim service the driver is connected to (``[iiwa] sim_port``). None for a real
+    robot, a kinematic plant, or other drivers."""
     if not isinstance(driver, IiwaDriver):
         return None
     plant = driver.sim_plant()
-    if plant is None:
-        return None
-    from cell.plugins.hardware.iiwa.oracle import EmulatedCellOracle
-    return EmulatedCellOracle(plant)
+    if plant is not None:
+        from cell.plugins.hardware.iiwa.oracle import EmulatedCellOracle
+        return EmulatedCellOracle(plant)
+    if driver.sim is not None:
+        from cell.plugins.hardware.iiwa.oracle import RemoteCellOracle
+        return RemoteCellOracle(driver.sim)
+    return None
 
 
 @hookimpl
@@ -55,7 +60,17 @@ def cell_add_commands(subparsers):  # type: ignore[no-untyped-def]
     p.add_argument("--seconds", type=float, default=0.0, help="stop after this long (0 = until Ctrl-C)")
     p.add_argument("--no-auto-overlay", action="store_true", help="never start the overlay (monitoring only)")
     p.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of the emulator thread (0 = off)")
-    p.add_argument("--json", action="store_true", help="print the final statistics as JSON")
+    p.add_argument("--quality", choices=("strict", "tolerant", "simulation"), default="strict",
+                   help="quality thresholds: strict (our Sunrise assumptions), tolerant (a loaded machine), "
+                        "simulation (timing barely judged)")
+    p.add_argument("--sim-port", type=int, default=None,
+                   help="pybullet plant: TCP port of the sim service (camera + oracle) on 127.0.0.1 "
+                        "(default 30300; 0 = any free port, announced)")
+    p.add_argument("--gripper-port", type=int, default=None,
+                   help="pybullet plant: Modbus TCP port of the simulated Robotiq 2F-140 on 127.0.0.1 "
+                        "(default 1502; 0 = any free port, announced)")
+    p.add_argument("--json", action="store_true",
+                   help="one JSON line when ready (the ports served) and one with the final statistics")
     p.set_defaults(func=commands.cmd_emulate)
 
     iiwa = subparsers.add_parser("iiwa", help="talk to a KUKA LBR iiwa over FRI (or the emulator)")

@@ -4,7 +4,8 @@
 slave side, a real tty path) with any serial library; the emulator thread reads raw bytes on
 the master side, checks each RTU frame's CRC-16 (frames with a bad CRC or another slave id are
 ignored, like a real slave), serves functions 3, 4 (read) and 16 (write) on the gripper's
-register blocks (:mod:`.registers`), answers exception 1 / 2 for other functions or addresses,
+register blocks (:mod:`.registers`, PDU layer shared with the Modbus TCP server in
+:mod:`.modbus`), answers exception 1 / 2 for other functions or addresses,
 and simulates the fingers: activation, go-to at the requested speed, stopping on an object of
 :attr:`object_width` (``gOBJ`` = 2) or at the target (``gOBJ`` = 3), motor current.
 
@@ -28,6 +29,7 @@ import structlog
 
 from cell.core.robot import gripper as grip
 from cell.plugins.hardware.robotiq import registers as reg
+from cell.plugins.hardware.robotiq.modbus import reply_pdu
 from cell.plugins.hardware.robotiq.registers import crc16, with_crc
 
 log = structlog.get_logger(__name__)
@@ -271,23 +273,17 @@ class RobotiqEmulator:
         except OSError:
             pass
 
+    # --- register model (modbus.RegisterModel; called with the lock held) -------------------
+    def status_registers(self) -> list[int]:
+        self._advance(time.monotonic())
+        return self._status().registers()
+
+    def request_registers(self) -> list[int]:
+        return self.request.registers()
+
+    def write_request(self, regs: list[int]) -> None:
+        self._write(regs)
+
     def _reply_pdu(self, frame: bytes) -> bytes:
-        fc = frame[1]
         with self._lock:
-            if fc in (3, 4):
-                addr, count = struct.unpack(">HH", frame[2:6])
-                if addr == reg.INPUT_ADDRESS and 1 <= count <= reg.N_REGISTERS:
-                    self._advance(time.monotonic())
-                    regs = self._status().registers()[:count]
-                elif addr == reg.OUTPUT_ADDRESS and fc == 3 and 1 <= count <= reg.N_REGISTERS:
-                    regs = self.request.registers()[:count]
-                else:
-                    return bytes([fc | 0x80, 0x02])
-                return bytes([fc, 2 * count]) + struct.pack(f">{count}H", *regs)
-            if fc == 16:
-                addr, count, nbytes = struct.unpack(">HHB", frame[2:7])
-                if addr != reg.OUTPUT_ADDRESS or count != reg.N_REGISTERS or nbytes != 2 * count:
-                    return bytes([fc | 0x80, 0x02])
-                self._write(list(struct.unpack(f">{count}H", frame[7:7 + nbytes])))
-                return bytes([fc]) + struct.pack(">HH", addr, count)
-            return bytes([fc | 0x80, 0x01])
+            return reply_pdu(self, frame[1:-2])

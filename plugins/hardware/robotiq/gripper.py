@@ -1,10 +1,15 @@
-"""The Robotiq 2F-140 gripper over Modbus RTU (pymodbus), as a :class:`GripperDevice`.
+"""The Robotiq 2F-140 gripper over Modbus RTU or Modbus TCP (pymodbus), as a :class:`GripperDevice`.
 
 Wiring and set-up: docs/hardware.md. The gripper is slave 9 on an RS-485 bus at 115200 baud,
 8N1, usually through a USB–RS-485 adapter (``/dev/ttyUSB0``, better the stable
 ``/dev/serial/by-id/…`` name). :meth:`RobotiqGripper.activate` resets and activates it (the
 fingers open and close once); :meth:`RobotiqGripper.move` converts metres / m/s / N to the
 0–255 requests, writes them with ``rGTO`` set and polls the status until the fingers stop.
+
+``transport = "tcp"`` speaks the same registers as Modbus TCP (MBAP framing) to ``host``:
+``tcp_port``, unit ``device_id``: a Modbus TCP–RTU gateway in front of the gripper, or the
+simulated 2F-140 a ``cell emulate sunrise --plant pybullet`` process serves on loopback. A
+non-loopback host needs ``allow_remote`` (the ``iiwa`` driver sets it only with ``real = true``).
 
 A fault reported by the gripper raises :class:`GripperFault` (code and text from the manual's
 table) and a grasp is never reported while a fault is present.
@@ -30,9 +35,10 @@ log = structlog.get_logger(__name__)
 
 @dataclass(frozen=True)
 class RobotiqConfig:
-    """Robotiq 2F-140 on Modbus RTU.
+    """Robotiq 2F-140 on Modbus RTU (or Modbus TCP).
 
-    ``port``: serial device (e.g. ``/dev/serial/by-id/usb-FTDI_…`` or ``/dev/ttyUSB0``);
+    ``transport``: ``rtu`` (serial, ``port``/``baudrate``) or ``tcp`` (``host``:``tcp_port``;
+    ``allow_remote`` permits a non-loopback host). ``port``: serial device (e.g. ``/dev/serial/by-id/usb-FTDI_…`` or ``/dev/ttyUSB0``);
     ``baudrate`` (115200), ``device_id`` (slave id, 9); ``timeout`` (s per Modbus reply) and
     ``retries`` (extra tries per request); ``activation_timeout`` / ``move_timeout`` (s);
     ``poll_period`` (s between status reads while moving). ``stroke`` (m) and
@@ -44,6 +50,10 @@ class RobotiqConfig:
 
     port: str = "/dev/ttyUSB0"
     baudrate: int = 115200
+    transport: str = "rtu"
+    host: str = "127.0.0.1"
+    tcp_port: int = 502
+    allow_remote: bool = False
     device_id: int = reg.SLAVE_ID
     timeout: float = 0.2
     retries: int = 2
@@ -67,6 +77,14 @@ class RobotiqConfig:
             raise ConfigError(f"robotiq: Modbus slave id {self.device_id} outside 1..247")
         if self.timeout <= 0 or self.retries < 0:
             raise ConfigError("robotiq: timeout must be > 0 s and retries ≥ 0")
+        if self.transport not in ("rtu", "tcp"):
+            raise ConfigError(f"robotiq: transport must be 'rtu' or 'tcp', got {self.transport!r}")
+        if self.transport == "tcp":
+            if not 1 <= self.tcp_port <= 65535:
+                raise ConfigError(f"robotiq: Modbus TCP port {self.tcp_port} outside 1..65535")
+            if not self.allow_remote and not _is_loopback(self.host):
+                raise ConfigError(f"robotiq: Modbus TCP host {self.host} is not loopback: a real gripper behind a "
+                                  f"gateway needs allow_remote (the iiwa driver: real = true)")
 
     # --- unit conversions -------------------------------------------------------------------
     def width_to_count(self, width: float) -> int:
@@ -89,6 +107,16 @@ class RobotiqConfig:
         """Force request (0–255) for ``force`` (N), clipped to the unit's range."""
         f = (float(force) - self.force_min) / (self.force_max - self.force_min)
         return int(round(255 * min(max(f, 0.0), 1.0)))
+
+
+def _is_loopback(host: str) -> bool:
+    import ipaddress
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
 
 
 _CONTACT = {reg.GOBJ_CONTACT_CLOSING: "closing", reg.GOBJ_CONTACT_OPENING: "opening"}
@@ -118,6 +146,8 @@ class RobotiqGripper(GripperDevice):
         if self._client is not None:
             return
         cfg = self.config
+        if cfg.transport == "tcp":
+            return self._open_tcp()
         if not os.path.exists(cfg.port):
             raise DeviceNotFound(f"Robotiq gripper: serial port {cfg.port} does not exist: check that the USB–RS-485 "
                                  f"adapter is plugged in (ls /dev/serial/by-id/) and set the port in the config")
@@ -142,6 +172,27 @@ class RobotiqGripper(GripperDevice):
             raise
         log.info("robotiq connected", port=cfg.port, activated=st.activated, fault=st.gflt)
 
+    def _open_tcp(self) -> None:
+        cfg = self.config
+        try:
+            from pymodbus.client import ModbusTcpClient
+        except ImportError as exc:  # pragma: no cover - dependency declared in pyproject
+            raise DeviceNotFound(f"Robotiq gripper needs pymodbus (pip install pymodbus): {exc}")
+        client = ModbusTcpClient(cfg.host, port=cfg.tcp_port, timeout=cfg.timeout, retries=cfg.retries,
+                                 reconnect_delay=0)
+        if not client.connect():
+            raise DeviceNotFound(f"Robotiq gripper: no Modbus TCP server at {cfg.host}:{cfg.tcp_port}: is the gateway "
+                                 f"(or `cell emulate sunrise --plant pybullet`, see its announced gripper port) "
+                                 f"running?")
+        self._client = client
+        try:
+            st = self._read_status()
+        except BaseException:
+            self.close()
+            raise
+        log.info("robotiq connected", transport="tcp", host=cfg.host, port=cfg.tcp_port, activated=st.activated,
+                 fault=st.gflt)
+
     def close(self) -> None:
         """Close the port (the fingers keep their position). Idempotent."""
         if self._client is not None:
@@ -158,6 +209,8 @@ class RobotiqGripper(GripperDevice):
 
     def _where(self) -> str:
         c = self.config
+        if c.transport == "tcp":
+            return f"unit {c.device_id} at Modbus TCP {c.host}:{c.tcp_port}"
         return f"slave {c.device_id} on {c.port} at {c.baudrate} baud"
 
     def _call(self, what: str, fn, *args, **kwargs):  # type: ignore[no-untyped-def]
@@ -172,6 +225,10 @@ class RobotiqGripper(GripperDevice):
                 raise DeviceProtocolError(f"Robotiq gripper: corrupted replies (CRC errors) from {self._where()} "
                                           f"while {what}: check RS-485 termination, shielding and ground, and "
                                           f"that only one master is on the bus") from None
+            if self.config.transport == "tcp":
+                raise DeviceTimeout(f"Robotiq gripper: no valid Modbus TCP reply from {self._where()} while {what} "
+                                    f"({tries} tries, {self.config.timeout:.2f} s each): check that the server runs "
+                                    f"and the unit id ({text})") from None
             raise DeviceTimeout(f"Robotiq gripper: no valid Modbus reply from {self._where()} while {what} "
                                 f"({tries} tries, {self.config.timeout:.2f} s each): check the 24 V power, the "
                                 f"RS-485 A/B wiring, the baud rate (115200 8N1), the slave id (9) and that "
@@ -227,7 +284,7 @@ class RobotiqGripper(GripperDevice):
             if s.gflt and s.gflt not in (0x05,):
                 self._raise_fault(s, "activating")
             if s.activated:
-                log.info("robotiq activated", port=self.config.port)
+                log.info("robotiq activated", where=self._where())
                 return self._state(s)
             if time.monotonic() > deadline:
                 raise GripperNotActivated(f"Robotiq gripper did not finish activation within "
@@ -281,7 +338,7 @@ class RobotiqGripper(GripperDevice):
             st = self.state()
         except (DeviceNotFound, DeviceTimeout, DeviceProtocolError) as exc:
             return [DeviceCheck("gripper", False, str(exc), "see docs/hardware.md, 'Robotiq 2F-140'")]
-        out = [DeviceCheck("gripper", True, f"Robotiq 2F-140 answers as slave {cfg.device_id} on {cfg.port} "
+        out = [DeviceCheck("gripper", True, f"Robotiq 2F-140 answers as {self._where()} "
                                             f"(width {st.width * 1000:.0f} mm)")]
         if st.fault_code:
             out.append(DeviceCheck("gripper fault", False, f"fault {st.fault_code:#04x}: {st.fault}",
