@@ -19,7 +19,7 @@ import pytest
 
 from cell.core.errors import ConfigError, NotConnected
 from cell.plugins.hardware.iiwa.driver import IiwaConfig, IiwaDriver
-from cell.plugins.hardware.iiwa.simservice import MAGIC, SimClient, SimService, SimServiceError, encode_frame
+from cell.plugins.hardware.iiwa.simservice import MAGIC, SimClient, SimService, SimServiceError
 from cell.plugins.hardware.robotiq import registers as reg
 
 from iiwa_fixtures import RT_PRIORITY, restore_logging  # noqa: F401

@@ -36,6 +36,7 @@ import numpy as np
 import structlog
 
 from cell.core.data import Camera, GripperCommand, JointLimits, JointState, JointTrajectory, Observation
+from cell.core.devices import GripperDevice
 from cell.core.errors import ConfigError, DriverFault, NotConnected
 from cell.core.robot.limits import JOINT_NAMES, iiwa14_limits
 from cell.core.safety.guard import SafetyGuard
@@ -287,7 +288,7 @@ class IiwaDriver(Driver):
         log.info("iiwa: sim service connected", sim=(cfg.sim_host, cfg.sim_port),
                  gripper=(hello.gripper_host, hello.gripper_port))
 
-    def _emulator_gripper(self):  # type: ignore[no-untyped-def]
+    def _emulator_gripper(self) -> GripperDevice:
         """The separate emulator's simulated 2F-140: the ``robotiq`` driver over Modbus TCP at
         the address its sim service announced."""
         from cell.plugins.hardware.devices import gripper_from_config

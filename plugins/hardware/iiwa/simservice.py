@@ -465,7 +465,8 @@ class SimClient:
             self._sock.settimeout(self.timeout)
         r, _ = self.request("hello")
         if r.get("protocol") != PROTOCOL or r.get("version") != VERSION:
-            raise SimServiceError(f"{self.host}:{self.port} is not a {PROTOCOL} v{VERSION} service: {r}", code="protocol")
+            raise SimServiceError(f"{self.host}:{self.port} is not a {PROTOCOL} v{VERSION} service: {r}",
+                                  code="protocol")
         g = r.get("gripper") or {}
         return SimHello(plant=str(r.get("plant", "")), fri_client_port=r.get("fri_client_port"),
                         gripper_host=g.get("host"), gripper_port=g.get("port"), gripper_unit=int(g.get("unit", 9)))

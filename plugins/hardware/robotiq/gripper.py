@@ -331,7 +331,6 @@ class RobotiqGripper(GripperDevice):
 
     def checks(self) -> list[DeviceCheck]:
         """Reachable (a status reply), activated, no fault (read-only)."""
-        cfg = self.config
         try:
             if self._client is None:
                 self.open()

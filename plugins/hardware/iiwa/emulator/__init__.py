@@ -1,5 +1,6 @@
 """The Sunrise controller side of FRI on loopback: session state machine, connection quality,
-command checks, plants (kinematic or PyBullet) and fault injection."""
+command checks, plants (kinematic or PyBullet) and fault injection. :mod:`.peripherals` (not
+imported here) serves a PyBullet plant's gripper and camera/oracle to other processes."""
 
 from cell.plugins.hardware.iiwa.emulator.controller import EmulatorConfig, EmulatorStats, ErrorCode, \
     SunriseEmulator, require_loopback

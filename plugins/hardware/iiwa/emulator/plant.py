@@ -3,8 +3,9 @@
 * :class:`KinematicPlant`: measured q follows the commanded q through a first-order lag
   (time constant ``tau``, s) plus Gaussian noise (``noise``, rad); torques are noise only.
 * :class:`PyBulletPlant`: a :class:`PyBulletWorld` (arm, gripper, camera, scene) stepped at
-  ``physics_dt`` sub-steps per period; it also serves the gripper and the camera until real
-  drivers for them exist.
+  ``physics_dt`` sub-steps per period; it also provides the simulated gripper and camera: to
+  the driver directly (in-process emulator) or, for a separate emulator process, through
+  :mod:`.peripherals` (Modbus TCP gripper, sim service).
 
 Everything that touches the simulation runs on the emulator's thread: other threads hand work
 over with :meth:`Plant.call`, which the emulator runs between two cycles.

@@ -2,7 +2,8 @@
 
 The ``iiwa`` driver uses this to find an in-process emulator's simulated plant (for the
 gripper, the camera and the simulator oracle). Nothing here is reachable over the network: a
-driver talking to a separate emulator process or to a real controller finds nothing.
+driver talking to a separate emulator process or to a real controller finds nothing (a
+separate process serves its plant through :mod:`.peripherals` instead).
 """
 
 from __future__ import annotations
