@@ -48,6 +48,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="fraction of captions whose target or base phrase is replaced by an absent block")
     t.add_argument("--warmup", type=int, default=200, help="warm-up steps")
     t.add_argument("--resume", action="store_true", help="continue from OUT.state.safetensors")
+    t.add_argument("--devices", type=int, default=1, metavar="N",
+                   help="train with N processes (DistributedDataParallel under torchrun: one per GPU, else gloo "
+                        "on CPUs); --batch-size stays the global batch (docs/scaling.md)")
     t.set_defaults(func=cmd_train_grounding)
 
     esub = verb_subparsers(sub, "eval", "evaluate")
@@ -66,6 +69,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def cmd_train_grounding(args: argparse.Namespace) -> int:
     """Train the mdetr network."""
+    from cell.core.distributed import ddp
+    if args.devices > 1 and not ddp.under_torchrun():
+        if args.batch_size % args.devices or args.follow:
+            err("--devices N needs --batch-size (the global batch) divisible by N, and no --follow")
+            return 2
+        return ddp.relaunch_with_torchrun(args.devices)
     from cell.plugins.grounding.mdetr.config import MdetrModelConfig, TrainConfig
     from cell.plugins.grounding.mdetr.train import train
 
@@ -75,8 +84,12 @@ def cmd_train_grounding(args: argparse.Namespace) -> int:
                       max_minutes=args.max_minutes, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                       threads=args.threads, val_every=args.val_every, val_images=args.val_images,
                       limit_images=args.limit, follow=args.follow, p_negative=args.p_negative, warmup_steps=args.warmup, text_model=args.text_model, resume=args.resume, model=model)
-    res = train(cfg)
-    say(json.dumps(res, default=float))
+    proc = ddp.init_process() if ddp.under_torchrun() else None
+    res = train(cfg, dist=proc)
+    if proc is not None:  # on success only: a failed rank exits, and torchrun stops the others
+        ddp.finish(proc)
+    if proc is None or proc.is_main:
+        say(json.dumps(res, default=float))
     return 0
 
 

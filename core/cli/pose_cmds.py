@@ -48,6 +48,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="re-scan --data every N steps and add new scene folders (a dataset still being generated)")
     t.add_argument("--resume", action="store_true", help="continue from FILE.ckpt/")
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
+    t.add_argument("--devices", type=int, default=1, metavar="N",
+                   help="train with N processes (DistributedDataParallel under torchrun: one per GPU, else gloo "
+                        "on CPUs); --batch stays the global batch (docs/scaling.md)")
     t.set_defaults(func=cmd_train_pose)
 
     e = verb_subparsers(sub, "eval", "evaluate").add_parser(
@@ -70,9 +73,16 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
 
 def cmd_train_pose(args: argparse.Namespace) -> int:
     """Train LanPose and write the weights, curves and model card."""
+    from cell.core.distributed import ddp
+    if args.devices > 1 and not ddp.under_torchrun():
+        if args.batch % args.devices or args.refresh_every:
+            err("--devices N needs --batch (the global batch) divisible by N, and no --refresh-every")
+            return 2
+        return ddp.relaunch_with_torchrun(args.devices)
     from cell.plugins.pose.lanpose.card import write_model_card
     from cell.plugins.pose.lanpose.config import ModelConfig, TrainConfig
     from cell.plugins.pose.lanpose.train import train
+    proc = ddp.init_process() if ddp.under_torchrun() else None
     try:
         mcfg = ModelConfig(fusion=args.fusion, assembly_param=args.assembly_param)
         tcfg = TrainConfig(stage1_minutes=args.stage1_minutes, stage2_minutes=args.stage2_minutes,
@@ -83,12 +93,17 @@ def cmd_train_pose(args: argparse.Namespace) -> int:
         stages = tuple(int(s) for s in args.stages.split(",") if s.strip())
         command = "cell " + " ".join(shlex.quote(a) for a in sys.argv[1:])
         summary = train(args.data, args.out, mcfg=mcfg, tcfg=tcfg, cache_dir=args.cache, text_model=args.text_model,
-                        resume=args.resume, progress=not args.no_progress, command=command, stages=stages, init=args.init)
-        write_model_card(args.out, summary=summary, data=str(args.data), seed=args.seed, command=command)
+                        resume=args.resume, progress=not args.no_progress, command=command, stages=stages, init=args.init,
+                        dist=proc)
+        if proc is None or proc.is_main:
+            write_model_card(args.out, summary=summary, data=str(args.data), seed=args.seed, command=command)
     except (CellError, ValueError) as exc:
         err(str(exc))
         return 2
-    say(f"wrote {args.out} and {Path(args.out).with_suffix('.md')}")
+    if proc is not None:  # on success only: a failed rank exits, and torchrun stops the others
+        ddp.finish(proc)
+    if proc is None or proc.is_main:
+        say(f"wrote {args.out} and {Path(args.out).with_suffix('.md')}")
     return 0
 
 

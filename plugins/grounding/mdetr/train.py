@@ -7,6 +7,12 @@ max(step / total steps, elapsed / ``max_minutes``)), resumable (``--resume`` rea
 validation, training curves (``OUT.curves.csv`` / ``.png``), the best-validation weights in
 ``OUT`` (safetensors), the final Table I in ``OUT.metrics.json`` and a model card
 ``MODEL_CARD.md`` beside ``OUT``. Single-threaded by default (``--threads``).
+
+Several processes (``--devices N``, torchrun; :mod:`cell.core.distributed.ddp`): every rank
+draws the same global batch of ``batch_size`` images and trains on its slice under
+DistributedDataParallel, with batch norm over the global batch
+(:func:`~cell.core.distributed.ddp.sync_batchnorm`); the elapsed time that drives the schedule
+and the budget is rank 0's; rank 0 alone validates and writes every file.
 """
 
 from __future__ import annotations
@@ -54,15 +60,15 @@ def _state_path(out: Path) -> Path:
 def _save_state(path: Path, model: Any, opt: Any, step: int, elapsed: float, best: float) -> None:
     from safetensors.torch import save_file
 
-    tensors = {f"model.{k}": v.detach().contiguous() for k, v in model.state_dict().items()}
+    tensors = {f"model.{k}": v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
     names = {id(p): n for n, p in model.named_parameters()}
     for group in opt.param_groups:
         for p in group["params"]:
             st = opt.state.get(p)
             if st:
                 n = names[id(p)]
-                tensors[f"opt.exp_avg.{n}"] = st["exp_avg"].contiguous()
-                tensors[f"opt.exp_avg_sq.{n}"] = st["exp_avg_sq"].contiguous()
+                tensors[f"opt.exp_avg.{n}"] = st["exp_avg"].cpu().contiguous()
+                tensors[f"opt.exp_avg_sq.{n}"] = st["exp_avg_sq"].cpu().contiguous()
     meta = {"step": str(step), "elapsed": repr(elapsed), "best": repr(best),
             "opt_step": str(int(max((float(s["step"]) for s in opt.state.values()), default=0)))}
     tmp = path.with_suffix(".tmp")
@@ -82,8 +88,8 @@ def _load_state(path: Path, model: Any, opt: Any) -> tuple[int, float, float]:
     opt_step = float(meta.get("opt_step", meta["step"]))
     for n, p in model.named_parameters():
         if f"opt.exp_avg.{n}" in t:
-            opt.state[p] = {"step": torch.tensor(opt_step), "exp_avg": t[f"opt.exp_avg.{n}"],
-                            "exp_avg_sq": t[f"opt.exp_avg_sq.{n}"]}
+            opt.state[p] = {"step": torch.tensor(opt_step), "exp_avg": t[f"opt.exp_avg.{n}"].to(p.device),
+                            "exp_avg_sq": t[f"opt.exp_avg_sq.{n}"].to(p.device)}
     return int(meta["step"]), float(meta["elapsed"]), float(meta["best"])
 
 
@@ -161,9 +167,12 @@ def write_model_card(path: Path, cfg: TrainConfig, info: dict[str, Any]) -> None
     path.write_text("\n".join(lines))
 
 
-def train(cfg: TrainConfig) -> dict[str, Any]:
-    """Train; returns a summary dict (paths, steps, final metrics)."""
+def train(cfg: TrainConfig, dist: Any = None) -> dict[str, Any]:
+    """Train; returns a summary dict (paths, steps, final metrics). ``dist``: this process's
+    :class:`~cell.core.distributed.ddp.ProcessInfo` under torchrun (None: one CPU process)."""
     import torch
+
+    from cell.core.distributed import ddp
 
     from cell.core.text.encoder import TextEncoder, TextEncoderConfig
     from cell.plugins.grounding.mdetr.checkpoint import save_weights
@@ -172,6 +181,13 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
     from cell.plugins.grounding.mdetr.losses import SetCriterion
     from cell.plugins.grounding.mdetr.model import MDETR, count_parameters
 
+    proc = dist if dist is not None else ddp.SINGLE
+    main = proc.is_main
+    dev = torch.device(proc.device)
+    amp = ddp.Amp(proc.device)
+    lo, hi = ddp.batch_slice(cfg.batch_size, proc)
+    if proc.distributed and cfg.follow:
+        raise ValueError("--follow (a growing dataset) is not supported with several processes")
     if cfg.threads > 0:
         torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
@@ -197,11 +213,15 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
                     raise
                 log.warning("validation data not available yet", error=str(exc))
 
-    try_load_val()
+    if main:  # only rank 0 validates
+        try_load_val()
     log.info("data loaded", train=len(train_data), val=len(val_data) if val_data else 0,
              seconds=round(time.time() - t_load, 1))
 
     model = MDETR(mcfg)
+    model = ddp.sync_batchnorm(model, proc)  # statistics over the global batch, as one process
+    if dev.type != "cpu":
+        model.to(dev)
     model.train()
     crit = SetCriterion(eos_coef=cfg.eos_coef, temperature=mcfg.temperature)
     decay, no_decay = [], []
@@ -220,13 +240,17 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
     if cfg.resume and state.exists():
         step, elapsed, best = _load_state(state, model, opt)
         log.info("resumed", step=step, elapsed_min=round(elapsed / 60, 1), best=best)
-    elif csv_path.exists():
+    elif csv_path.exists() and main:
         csv_path.unlink()
-    new_csv = not csv_path.exists()
-    fcsv = csv_path.open("a", newline="")
-    writer = csv.DictWriter(fcsv, fieldnames=CSV_FIELDS)
-    if new_csv:
-        writer.writeheader()
+    fcsv: Any = None
+    writer: Any = None
+    if main:
+        new_csv = not csv_path.exists()
+        fcsv = csv_path.open("a", newline="")
+        writer = csv.DictWriter(fcsv, fieldnames=CSV_FIELDS)
+        if new_csv:
+            writer.writeheader()
+    net = ddp.wrap_model(model, proc, find_unused_parameters=True)
     val_idx = None
     if val_data is not None:
         rng = np.random.default_rng(12345)
@@ -250,7 +274,7 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
         if val_data is None:
             save_weights(out, model, mcfg, cfg.text_model, {"step": step})
             return 0.0
-        m = evaluate_model(model, val_data, val_idx)
+        m = evaluate_model(cpu_model(), val_data, val_idx)
         score = 0.5 * (m["p_at_1_target"] + m["p_at_1_base"]) + 0.1 * m["AP"]
         writer.writerow({"kind": "val", "step": step, "epoch": f"{step / steps_per_epoch:.3f}",
                          "elapsed_s": f"{elapsed:.0f}", **{k: f"{m[k]:.4f}" for k in
@@ -262,6 +286,13 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
             save_weights(out, model, mcfg, cfg.text_model, {"step": step, "val_subset": m})
         return score
 
+    def cpu_model() -> Any:
+        """The model itself on the CPU, else a CPU copy (the evaluation code feeds CPU tensors)."""
+        if dev.type == "cpu":
+            return model
+        import copy
+        return copy.deepcopy(model).cpu()
+
     log.info("training", params=count_parameters(model), steps_per_epoch=steps_per_epoch, total_steps=total_steps,
              max_minutes=cfg.max_minutes)
     acc: dict[str, list[float]] = {}
@@ -272,31 +303,42 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
         k = step % steps_per_epoch
         idx = perm[k * cfg.batch_size:(k + 1) * cfg.batch_size].tolist()
         neg = (np.random.default_rng([cfg.seed, step, 1]).random(len(idx)) < cfg.p_negative).tolist()
+        if proc.distributed:  # this rank's slice of the global batch
+            idx, neg = idx[lo:hi], neg[lo:hi]
         images, feats, mask, targets = train_data.batch(idx, neg)
+        if dev.type != "cpu":
+            images, feats, mask, targets = ddp.to_device((images, feats, mask, targets), dev)
         for g in opt.param_groups:
             g["lr"] = lr_at()
-        outputs = model(model.normalize_images(images), feats, mask)
+        with amp.autocast():
+            outputs = net(model.normalize_images(images), feats, mask)
+        if amp.on:
+            outputs = ddp.to_float(outputs)
         loss, logs = crit(outputs, targets)
         opt.zero_grad(set_to_none=True)
-        loss.backward()
-        if cfg.clip_max_norm > 0:
-            torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.clip_max_norm)
-        opt.step()
+        amp.step(loss, opt, list(model.parameters()), cfg.clip_max_norm)
         step += 1
         now = time.time()
         elapsed += now - t_last
         t_last = now
+        if proc.distributed:  # the schedule and the budget run on rank 0's clock
+            elapsed = ddp.broadcast_floats([elapsed], proc)[0]
         for kk, v in logs.items():
             acc.setdefault(kk, []).append(v)
         if step % cfg.log_every == 0:
-            row = {kk: f"{np.mean(v):.4f}" for kk, v in acc.items()}
+            keys = sorted(acc)
+            means = ddp.all_reduce_means([float(np.mean(acc[kk])) for kk in keys], proc)  # global-batch mean
+            row = {kk: f"{m:.4f}" for kk, m in zip(keys, means)}
+            if not main:
+                acc = {}
+                continue
             writer.writerow({"kind": "train", "step": step, "epoch": f"{step / steps_per_epoch:.3f}",
                              "elapsed_s": f"{elapsed:.0f}", "lr": f"{lr_at():.2e}", **row})
             fcsv.flush()
             log.info("train", step=step, epoch=round(step / steps_per_epoch, 2), progress=round(progress(), 3),
                      elapsed_min=round(elapsed / 60, 1), lr=f"{lr_at():.2e}", **{kk: float(v) for kk, v in row.items()})
             acc = {}
-        if step % cfg.val_every == 0:
+        if step % cfg.val_every == 0 and main:
             if cfg.follow:
                 try:
                     added = train_data.extend(load_examples(cfg.data, limit=cfg.limit_images))
@@ -311,6 +353,8 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
             _save_state(state, model, opt, step, elapsed, best)
             _plot(csv_path, png_path)
             t_last = time.time()
+    if not main:
+        return {"weights": str(out), "steps": step, "elapsed_min": elapsed / 60, "metrics": None, "rank": proc.rank}
     validate()
     _save_state(state, model, opt, step, elapsed, best)
     fcsv.close()

@@ -5,6 +5,10 @@ every cached block ROI with L_geom + L_pose. Stage 2 freezes those modules and t
 language-integrated pose mapping branch on the base ROIs with L_assembly. Both stages use Adam
 with warm-up, a flat phase and a cosine anneal, wall-time or step budgets, periodic validation on
 held-out images, checkpoints (safetensors + JSON) every validation and resume.
+
+Several processes (``cell train pose --devices N``, torchrun): see :mod:`cell.core.distributed.ddp`.
+Every rank draws the same seeded global batch of ``batch`` rows and trains on its slice under
+DistributedDataParallel; rank 0 builds the ROI caches first, validates and writes every file.
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import structlog
@@ -175,22 +179,52 @@ class Batcher:
         return b
 
 
-def direct_losses(model: LanPose, b: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-    """Stage-1 losses of one batch."""
-    out = model.direct(b["rgb"], b["roi"], b["size"])
+def direct_losses(model: LanPose, b: dict[str, torch.Tensor], autocast: Callable[[], Any] | None = None
+                  ) -> dict[str, torch.Tensor]:
+    """Stage-1 losses of one batch (``autocast``: a context factory for the forward pass,
+    whose outputs then go to the losses in float32)."""
+    if autocast is None:
+        out = model.direct(b["rgb"], b["roi"], b["size"])
+    else:
+        from cell.core.distributed.ddp import to_float
+        with autocast():
+            out = to_float(model.direct(b["rgb"], b["roi"], b["size"]))
     L = geometry_loss(out.mask, out.xyz, out.regions, b["mask"], b["xyz"], b["region"])
     L.update(pose_loss(out.rot6d, out.site, b["R_allo"], b["site"], b["points"], b["syms"]))
     return L
 
 
-def assembly_losses(model: LanPose, b: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+def assembly_losses(model: LanPose, b: dict[str, torch.Tensor], autocast: Callable[[], Any] | None = None
+                    ) -> dict[str, torch.Tensor]:
     """Stage-2 losses of one batch (direct branch frozen, run without gradients)."""
-    with torch.no_grad():
-        geo = model.direct(b["rgb"], b["roi"], b["size"]).geo
-    r6, o3 = model.assembly(geo, b["text"], b["text_mask"])
+    if autocast is None:
+        with torch.no_grad():
+            geo = model.direct(b["rgb"], b["roi"], b["size"]).geo
+        r6, o3 = model.assembly(geo, b["text"], b["text_mask"])
+    else:
+        from cell.core.distributed.ddp import to_float
+        with autocast():
+            with torch.no_grad():
+                geo = model.direct(b["rgb"], b["roi"], b["size"]).geo
+            r6, o3 = to_float(model.assembly(geo, b["text"], b["text_mask"]))
     if model.cfg.assembly_param == "absolute":
         return pose_loss(r6, o3, b["R_asm_allo"], b["site_asm"], b["asm_points"], b["asm_syms"])
     return relative_loss(r6, o3, b["R_rel"], b["t_rel"], b["asm_points"], b["asm_syms"])
+
+
+class StageLosses(torch.nn.Module):
+    """The losses of one stage as a module's ``forward`` (what DistributedDataParallel wraps:
+    it synchronises the gradients of what ``forward`` used)."""
+
+    def __init__(self, model: LanPose, stage: int, autocast: Callable[[], Any] | None = None) -> None:
+        super().__init__()
+        self.model = model
+        self.stage = stage
+        self.autocast = autocast
+
+    def forward(self, b: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:  # noqa: D102
+        fn = direct_losses if self.stage == 1 else assembly_losses
+        return fn(self.model, b, self.autocast)
 
 
 def git_commit() -> str:
@@ -233,8 +267,10 @@ def _plot_curves(csv_path: Path, png: Path) -> None:
     plt.close(fig)
 
 
-def quick_val(model: LanPose, batcher: Batcher, data_idx: np.ndarray, stage: int, batch: int = 64) -> dict[str, float]:
-    """Mean loss and ADD(-S)-0.1d (%) on held-out instances (stage 1) or images (stage 2)."""
+def quick_val(model: LanPose, batcher: Batcher, data_idx: np.ndarray, stage: int, batch: int = 64,
+              device: torch.device | None = None) -> dict[str, float]:
+    """Mean loss and ADD(-S)-0.1d (%) on held-out instances (stage 1) or images (stage 2);
+    ``device``: where the model is (batches are moved there, results back to the CPU)."""
     from cell.plugins.pose.lanpose.eval import add_s_error
     from cell.plugins.pose.lanpose.inference import decode_assembly, decode_direct
     from cell.core.blocks.catalog import get_block
@@ -247,12 +283,18 @@ def quick_val(model: LanPose, batcher: Batcher, data_idx: np.ndarray, stage: int
             idx = data_idx[i:i + batch]
             if stage == 1:
                 b = batcher.instances(idx)
+                if device is not None and device.type != "cpu":
+                    from cell.core.distributed.ddp import to_device
+                    b = to_device(b, device)
                 L = direct_losses(model, b)
                 out = model.direct(b["rgb"], b["roi"], b["size"])
                 R, t = decode_direct(out.rot6d, out.site, b["K"], b["roi"], model.cfg.input_res)
                 Rg, tg, types = b["R"], b["t"], b["type"]
             else:
                 b = batcher.images(idx, None)
+                if device is not None and device.type != "cpu":
+                    from cell.core.distributed.ddp import to_device
+                    b = to_device(b, device)
                 L = assembly_losses(model, b)
                 out = model.direct(b["rgb"], b["roi"], b["size"])
                 Rb, tb = decode_direct(out.rot6d, out.site, b["K"], b["roi"], model.cfg.input_res)
@@ -260,6 +302,8 @@ def quick_val(model: LanPose, batcher: Batcher, data_idx: np.ndarray, stage: int
                 R, t = decode_assembly(model, r6, o3, b["K"], b["roi"], Rb, tb)
                 Rg, tg, types = b["R_asm"], b["t_asm"], b["target_type"]
             losses.append(float(sum(L.values())) * len(idx))
+            if device is not None and device.type != "cpu":
+                R, t, Rg, tg, types = (x.cpu() for x in (R, t, Rg, tg, types))
             for j in range(len(idx)):
                 ty = BLOCK_TYPES[int(types[j])]
                 e = add_s_error(R[j].numpy(), t[j].numpy(), Rg[j].numpy(), tg[j].numpy(), ty)
@@ -277,11 +321,21 @@ def _freeze_direct(model: LanPose) -> None:
 
 def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg: TrainConfig = TrainConfig(),
           cache_dir: Path | None = None, text_model: str = "minilm", resume: bool = False, progress: bool = True,
-          command: str = "", stages: tuple[int, ...] = (1, 2), init: Path | None = None) -> dict[str, Any]:
+          command: str = "", stages: tuple[int, ...] = (1, 2), init: Path | None = None,
+          dist: Any = None) -> dict[str, Any]:
     """Train LanPose on a datagen folder and write ``out`` (safetensors), its model card
     (``out`` with ``.md``), the curves (``.csv``, ``.png``) and resumable checkpoints
-    (``<out>.ckpt/``). ``init``: start from these weights (e.g. stage 2 only). Returns the
-    summary (steps, times, validation metrics)."""
+    (``<out>.ckpt/``). ``init``: start from these weights (e.g. stage 2 only). ``dist``: this
+    process's :class:`~cell.core.distributed.ddp.ProcessInfo` under torchrun (None: one CPU
+    process). Returns the summary (steps, times, validation metrics)."""
+    from cell.core.distributed import ddp
+    info = dist if dist is not None else ddp.SINGLE
+    main = info.is_main
+    dev = torch.device(info.device)
+    amp = ddp.Amp(info.device)
+    lo, hi = ddp.batch_slice(tcfg.batch, info)
+    if info.distributed and tcfg.refresh_every > 0:
+        raise ValueError("--refresh-every (a growing dataset) is not supported with several processes")
     torch.manual_seed(tcfg.seed)
     np.random.seed(tcfg.seed)
     if tcfg.threads > 0:
@@ -303,7 +357,11 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
         return d, Batcher(d, mcfg, tcfg.pm_points), split
 
     from cell.plugins.pose.lanpose.data import find_split_dirs
+    if info.distributed and not main:
+        ddp.barrier(info)  # rank 0 builds the ROI / text caches, the others then read them
     data, batcher, split = load()
+    if info.distributed and main:
+        ddp.barrier(info)
     n_scenes = len(find_split_dirs(Path(data_dir)))
     rng = np.random.default_rng(tcfg.seed)
     model = LanPose(mcfg)
@@ -317,13 +375,17 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
         load_state(model, load_file(str(ck / "model.safetensors")), str(ck / "model.safetensors"))
         state = json.loads((ck / "state.json").read_text())
         log.info("resumed", stage=state["stage"], step=state["step"])
-    elif csv_path.exists():
+    elif csv_path.exists() and main:
         csv_path.unlink()
-    new_csv = not csv_path.exists()
-    fcsv = csv_path.open("a", newline="")
-    wr = csv.writer(fcsv)
-    if new_csv:
-        wr.writerow(["stage", "step", "lr", "train_loss", "val_loss", "val_add_0.1d", "elapsed_s"])
+    if dev.type != "cpu":
+        model.to(dev)
+    fcsv, wr = None, None
+    if main:
+        new_csv = not csv_path.exists()
+        fcsv = csv_path.open("a", newline="")
+        wr = csv.writer(fcsv)
+        if new_csv:
+            wr.writerow(["stage", "step", "lr", "train_loss", "val_loss", "val_add_0.1d", "elapsed_s"])
     summary: dict[str, Any] = {"history": state.get("history", {})}
     t_start = time.time()
     for stage in stages:
@@ -337,6 +399,11 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
         else:
             params = [p for m in model.direct_modules() for p in m.parameters()]
         opt = torch.optim.Adam(params, lr=tcfg.lr, weight_decay=tcfg.weight_decay)
+        net = None
+        if info.distributed or amp.on:
+            # stage 1 leaves the language branch unused, stage 2 freezes the direct branch
+            net = ddp.wrap_model(StageLosses(model, stage, amp.autocast if amp.on else None), info,
+                                 find_unused_parameters=True)
         step = 0
         elapsed = 0.0
         if resume and state["stage"] == stage and state["step"] > 0 and (ck / "opt.safetensors").exists():
@@ -348,7 +415,7 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
         budget_s = budget_min * 60.0
         total = steps_fixed if steps_fixed > 0 else int(state.get(f"total{stage}", 0)) or 10 ** 6
         bar = None
-        if progress:
+        if progress and main:
             from tqdm import tqdm
             bar = tqdm(total=total, initial=step, desc=f"lanpose stage {stage}", unit="step", mininterval=10,
                        file=sys.stderr)
@@ -358,21 +425,33 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
         def done() -> bool:
             return step >= total if steps_fixed > 0 else (time.time() - t0) >= budget_s
 
-        while not done():
+        def stop() -> bool:  # a wall-time budget is rank 0's decision
+            d = done()
+            if info.distributed and steps_fixed <= 0:
+                d = ddp.broadcast_floats([float(d)], info)[0] > 0.5
+            return d
+
+        while not stop():
             lr = lr_at(step, total, tcfg)
             for g in opt.param_groups:
                 g["lr"] = lr
-            if stage == 1:
-                b = batcher.instances(rng.choice(split["train_inst"], tcfg.batch))
-                L = direct_losses(model, b)
-            else:
-                b = batcher.images(rng.choice(split["train_imgs"], tcfg.batch), rng)
-                L = assembly_losses(model, b)
+            if net is None:
+                if stage == 1:
+                    b = batcher.instances(rng.choice(split["train_inst"], tcfg.batch))
+                    L = direct_losses(model, b)
+                else:
+                    b = batcher.images(rng.choice(split["train_imgs"], tcfg.batch), rng)
+                    L = assembly_losses(model, b)
+            else:  # every rank draws the same global batch (same rng use) and takes its slice
+                if stage == 1:
+                    b = batcher.instances(rng.choice(split["train_inst"], tcfg.batch)[lo:hi])
+                else:
+                    b = batcher.images(rng.choice(split["train_imgs"], tcfg.batch), rng)
+                    b = {k: v[lo:hi] for k, v in b.items()}
+                L = net(ddp.to_device(b, dev) if dev.type != "cpu" else b)
             loss = sum(L.values())
             opt.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(params, 5.0)
-            opt.step()
+            amp.step(loss, opt, params, 5.0)
             step += 1
             run_loss += loss.item()
             run_n += 1
@@ -383,6 +462,8 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
             if steps_fixed <= 0 and step % 50 == 0:
                 rate = (step - step0) / max(1e-6, time.time() - t_seg)
                 total = max(step + 1, step + int(rate * (budget_s - (time.time() - t0))))
+                if info.distributed:
+                    total = int(ddp.broadcast_floats([total], info)[0])
                 state[f"total{stage}"] = total
                 if bar is not None:
                     bar.total = total
@@ -392,11 +473,17 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
                     data, batcher, split = load()
                     log.info("dataset grew", scenes=n_now, images=len(data.A["img_K"]))
                     n_scenes = n_now
-            last = done()
+            last = stop()
             if step % tcfg.val_every == 0 or last:
-                v = quick_val(model, batcher, split["val_inst"] if stage == 1 else split["val_imgs"], stage)
+                train_loss = ddp.all_reduce_mean(run_loss / max(1, run_n), info)  # the global batch's loss
+                if not main:  # rank 0 validates and writes; mirror quick_val's model.train()
+                    model.train()
+                    run_loss, run_n = 0.0, 0
+                    continue
+                v = quick_val(model, batcher, split["val_inst"] if stage == 1 else split["val_imgs"], stage,
+                              device=dev)
                 elapsed = time.time() - t0
-                wr.writerow([stage, step, f"{lr:.3g}", f"{run_loss / max(1, run_n):.5f}", f"{v['val_loss']:.5f}",
+                wr.writerow([stage, step, f"{lr:.3g}", f"{train_loss:.5f}", f"{v['val_loss']:.5f}",
                              f"{v['val_add_0.1d']:.2f}", f"{elapsed:.0f}"])
                 fcsv.flush()
                 run_loss, run_n = 0.0, 0
@@ -412,10 +499,14 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
                     log.warning("plot failed", error=str(exc))
         if bar is not None:
             bar.close()
+        del net
         summary[f"stage{stage}_steps"] = step
         summary[f"stage{stage}_minutes"] = round((time.time() - t0) / 60, 1)
         state.update({"stage": stage + 1, "step": 0, "elapsed": 0.0})
-        (ck / "state.json").write_text(json.dumps(state))
+        if main:
+            (ck / "state.json").write_text(json.dumps(state))
+    if not main:
+        return summary
     fcsv.close()
     summary.update({"images": int(len(data.A["img_K"])), "val_images": int(len(split["val_imgs"])),
                     "train_instances": int(len(split["train_inst"])),
