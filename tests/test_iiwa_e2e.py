@@ -112,6 +112,19 @@ def test_modbus_tcp_gripper_answers_the_robotiq_register_protocol(emulator):  # 
         assert _mbap(s, 3, 9, struct.pack(">BHH", 4, 0x0000, 3)) == bytes([0x84, 0x02])   # illegal address
         assert _mbap(s, 4, 9, struct.pack(">BHH", 1, 0x0000, 1)) == bytes([0x81, 0x01])   # illegal function
         assert _mbap(s, 5, 10, struct.pack(">BHH", 4, reg.INPUT_ADDRESS, 3)) == bytes([0x84, 0x0B])  # other unit
+        # function 16: reset (rACT 0), then activate with a go-to at once: the request is echoed and
+        # the gripper reports the priority fault 0x05 (action delayed until the activation completes)
+        def write(tid: int, r: reg.Request) -> bytes:
+            return _mbap(s, tid, 9, struct.pack(">BHHB3H", 16, reg.OUTPUT_ADDRESS, 3, 6, *r.registers()))
+        assert write(6, reg.Request(act=False)) == struct.pack(">BHH", 16, reg.OUTPUT_ADDRESS, 3)
+        req = reg.Request(act=True, gto=True, position=100, speed=200, force=50)
+        assert write(7, req) == struct.pack(">BHH", 16, reg.OUTPUT_ADDRESS, 3)
+        echo = _mbap(s, 8, 9, struct.pack(">BHH", 3, reg.OUTPUT_ADDRESS, 3))
+        assert reg.Request.from_registers(list(struct.unpack(">3H", echo[2:]))) == req
+        st = reg.Status.from_registers(list(struct.unpack(">3H", _mbap(s, 9, 9, struct.pack(
+            ">BHH", 4, reg.INPUT_ADDRESS, 3))[2:])))
+        assert st.gflt == 0x05 and st.gsta in (reg.GSTA_ACTIVATING, reg.GSTA_ACTIVE) and st.gpr == 100
+        assert _mbap(s, 10, 9, struct.pack(">BHHB", 16, reg.OUTPUT_ADDRESS, 2, 4) + b"\0" * 4) == bytes([0x90, 0x02])
     # the real driver over Modbus TCP: activate, close on nothing (no grasp), open again
     from cell.core.data import GripperCommand
     from cell.plugins.hardware.robotiq import RobotiqConfig, RobotiqGripper
