@@ -21,6 +21,8 @@ def main() -> int:
     ap.add_argument("--runs", type=int, default=50)
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0 = torch default)")
     ap.add_argument("--seed", type=int, default=3, help="cell scene seed of the image")
+    ap.add_argument("--refine", default="translation", choices=["none", "translation", "rigid"],
+                    help="depth refinement (the observation carries the rendered depth)")
     args = ap.parse_args()
     import torch
     from cell.core.data import Camera, CameraIntrinsics, GroundedPhrase, GroundingResult, Observation
@@ -38,11 +40,12 @@ def main() -> int:
         K = world.intrinsics
     finally:
         world.close()
-    obs = Observation(rgb=rgbd.rgb, camera=Camera(K, np.eye(4)))
+    obs = Observation(rgb=rgbd.rgb, camera=Camera(K, np.eye(4)), depth=rgbd.depth)
     instruction = "insert the yellow peg into the blue block with the hole"
-    g = GroundingResult(GroundedPhrase(np.array([250.0, 200, 310, 260]), 1.0), GroundedPhrase(np.array([330.0, 210, 420, 300]), 1.0),
+    g = GroundingResult(GroundedPhrase(np.array([250.0, 200, 310, 260]), 1.0, "the yellow peg"),
+                        GroundedPhrase(np.array([330.0, 210, 420, 300]), 1.0, "the blue block with the hole"),
                         image_size=(obs.width, obs.height), instruction=instruction)
-    est = LanPoseEstimator(LanPoseConfig(weights=args.weights))
+    est = LanPoseEstimator(LanPoseConfig(weights=args.weights, refine=args.refine))
     est.setup()
     est.encoder.config = type(est.encoder.config)(model=est.encoder.config.model, max_tokens=est.encoder.config.max_tokens,
                                                    cache_size=0)
@@ -70,7 +73,7 @@ def main() -> int:
            "median_ms_total": round(1000 * float(np.median(times)), 2),
            "p90_ms_total": round(1000 * float(np.percentile(times, 90)), 2),
            "median_ms_network": round(1000 * float(np.median(net)), 2),
-           "target_ms": 36.0}
+           "refine": args.refine, "target_ms": 36.0}
     print(json.dumps(res))
     return 0
 
