@@ -189,3 +189,29 @@ def test_plugin_import_is_cheap() -> None:
             "print('torch' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.stdout.strip() == "False", out.stderr
+
+
+def test_canonical_rotation_is_symmetry_invariant_and_recomposes_the_assembly() -> None:
+    """The view-canonical frame of a symmetric base does not depend on which symmetric
+    equivalent the estimate is in, so ΔP to it composes back to the same assembly pose."""
+    from cell.plugins.pose.lanpose.geometry import symmetry_transforms
+    from cell.plugins.pose.lanpose.inference import decode_assembly
+    from cell.plugins.pose.lanpose.rotation import canonical_rotation, matrix_to_rot6d
+    for block in ("cube", "bar", "slot_block"):
+        S = torch.tensor(symmetry_transforms(block)[:, :3, :3], dtype=torch.float32)
+        R = _rots(4, seed=3)
+        t = torch.tensor([[0.05, -0.02, 0.4]]).repeat(4, 1)
+        syms = S[None].expand(4, -1, -1, -1)
+        C = canonical_rotation(R, t, syms)
+        for j in range(len(S)):
+            Cj = canonical_rotation(R @ S[j], t, syms)
+            assert torch.allclose(Cj, C, atol=1e-5), (block, j)
+        # assembly = base · (0.03 m along the canonical x) with the base's rotation
+        R_asm, t_asm = R, t + (C @ torch.tensor([0.03, 0.0, 0.0]))
+        r6 = matrix_to_rot6d(C.transpose(1, 2) @ R_asm)
+        o3 = (C.transpose(1, 2) @ (t_asm - t)[:, :, None])[:, :, 0] / 0.1
+        m = LanPose(ModelConfig(assembly_param="canonical"))
+        Ra, ta = decode_assembly(m, r6, o3, torch.eye(3)[None].expand(4, 3, 3), torch.zeros(4, 5),
+                                 R @ S[-1], t, syms)  # the base estimate in another symmetric frame
+        assert torch.allclose(ta, t_asm, atol=1e-5)
+        assert torch.allclose(Ra, C @ (C.transpose(1, 2) @ R_asm), atol=1e-4)

@@ -42,8 +42,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--text-model", default="minilm", help="text encoder: 'minilm' or a local Hugging Face folder")
     t.add_argument("--fusion", default="cross_attention", choices=["cross_attention", "concat"],
                    help="ablation: image–text fusion of the language branch")
-    t.add_argument("--assembly-param", default="absolute", choices=["absolute", "relative"],
-                   help="ablation: absolute P_assembly (camera frame) or relative ΔP to the base")
+    t.add_argument("--assembly-param", default="absolute", choices=["absolute", "relative", "canonical"],
+                   help="absolute P_assembly (camera frame, the paper), relative ΔP to the base (ablation) or ΔP to the base's view-canonical frame")
     t.add_argument("--refresh-every", type=int, default=0,
                    help="re-scan --data every N steps and add new scene folders (a dataset still being generated)")
     t.add_argument("--resume", action="store_true", help="continue from FILE.ckpt/")

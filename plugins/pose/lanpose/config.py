@@ -20,6 +20,10 @@ XYZ_SCALE = 0.1
 """Normalised object coordinates: x̃ = x / XYZ_SCALE + 0.5 (metres → [0, 1] for blocks ≤ 10 cm)."""
 
 
+ASSEMBLY_PARAMS = ("absolute", "relative", "canonical")
+"""Parametrisations of the assembly pose the language branch regresses."""
+
+
 @dataclass(frozen=True)
 class ModelConfig:
     """Architecture of the network.
@@ -30,8 +34,10 @@ class ModelConfig:
     conv channels; ``lang_dim``: cross-attention width; ``lang_heads``: attention heads;
     ``text_dim``: width of the text features (MiniLM: 384); ``fusion``: ``"cross_attention"``
     (the paper) or ``"concat"`` (ablation: pooled text broadcast and concatenated);
-    ``assembly_param``: ``"absolute"`` (P_assembly in the camera frame, the paper) or
-    ``"relative"`` (ablation: ΔP = T_base_assembly composed with the estimated base pose).
+    ``assembly_param``: ``"absolute"`` (P_assembly in the camera frame, the paper),
+    ``"relative"`` (ablation: ΔP = T_base_assembly composed with the estimated base pose) or
+    ``"canonical"`` (ΔP relative to the base's view-canonical symmetric frame, which the base
+    ROI determines even for symmetric bases; composed with the — depth-refined — base pose).
     """
 
     input_res: int = 64
@@ -48,8 +54,8 @@ class ModelConfig:
     def __post_init__(self) -> None:
         if self.fusion not in ("cross_attention", "concat"):
             raise ConfigError(f"fusion must be 'cross_attention' or 'concat', got {self.fusion!r}")
-        if self.assembly_param not in ("absolute", "relative"):
-            raise ConfigError(f"assembly_param must be 'absolute' or 'relative', got {self.assembly_param!r}")
+        if self.assembly_param not in ASSEMBLY_PARAMS:
+            raise ConfigError(f"assembly_param must be one of {ASSEMBLY_PARAMS}, got {self.assembly_param!r}")
         if self.input_res % 16 or self.input_res < 32:
             raise ConfigError(f"input_res must be a multiple of 16 and ≥ 32, got {self.input_res}")
         if self.geo_res not in (self.input_res // 2, self.input_res // 4):

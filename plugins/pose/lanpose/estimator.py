@@ -87,7 +87,11 @@ class LanPoseEstimator(PoseEstimator):
         K = torch.from_numpy(observation.camera.intrinsics.K).float()[None].expand(2, 3, 3)
         size = torch.tensor([[W, H]], dtype=torch.float32).expand(2, 2)
         tf = self.encoder.encode([instruction])
-        p = predict(model, x, rois, K, size, tf.features, tf.mask, base_index=1)
+        from cell.plugins.pose.lanpose.geometry import symmetry_transforms
+        types = [phrase_block_type(grounding.target.phrase), phrase_block_type(grounding.base.phrase)]
+        base_syms = None if types[1] is None else torch.from_numpy(
+            np.ascontiguousarray(symmetry_transforms(types[1])[:, :3, :3])).float()[None]
+        p = predict(model, x, rois, K, size, tf.features, tf.mask, base_index=1, base_syms=base_syms)
 
         def pose(R: torch.Tensor, t: torch.Tensor, what: str) -> np.ndarray:
             R_, t_ = R.double().numpy(), t.double().numpy()
@@ -99,17 +103,21 @@ class LanPoseEstimator(PoseEstimator):
             return T
 
         Rs, ts = [p["R"][0], p["R"][1]], [p["t"][0], p["t"][1]]
+        R_asm, t_asm = p["R_asm"][0], p["t_asm"][0]
         if self.config.refine != "none" and observation.depth is not None:
-            from cell.plugins.pose.lanpose.geometry import symmetry_transforms
             from cell.plugins.pose.lanpose.refine import refine_pose
-            types = [phrase_block_type(grounding.target.phrase), phrase_block_type(grounding.base.phrase)]
             for i in range(2):
                 r = refine_pose(Rs[i].double().numpy(), ts[i].double().numpy(), p["mask_prob"][i].numpy(),
                                 p["xyz"][i].numpy(), rois[i].double().numpy(), observation.camera.intrinsics.K,
                                 observation.depth, self.config.refine,
                                 symmetries=symmetry_transforms(types[i]) if types[i] else None)
                 Rs[i], ts[i] = torch.from_numpy(r.R), torch.from_numpy(r.t)
+        if model.cfg.assembly_param != "absolute":  # ΔP composed with the (refined) base pose
+            from cell.plugins.pose.lanpose.inference import decode_assembly
+            Ra, ta = decode_assembly(model, p["asm_rot6d"], p["asm_out3"], K[1:2], rois[1:2], Rs[1][None].float(),
+                                     ts[1][None].float(), base_syms)
+            R_asm, t_asm = Ra[0], ta[0]
         scores = [float(np.clip(v, 0.0, 1.0)) for v in p["mask_mean"].tolist()]
         return PoseResult(T_cam_target=pose(Rs[0], ts[0], "target"), T_cam_base=pose(Rs[1], ts[1], "base"),
-                          T_cam_assembly=pose(p["R_asm"][0], p["t_asm"][0], "assembly"),
+                          T_cam_assembly=pose(R_asm, t_asm, "assembly"),
                           target_score=scores[0], base_score=scores[1], assembly_score=scores[1])

@@ -70,6 +70,18 @@ def closest_symmetric(R_est: torch.Tensor, R_gt: torch.Tensor, syms: torch.Tenso
     return R_gt @ syms[torch.arange(len(k), device=syms.device), k]
 
 
+def canonical_rotation(R_ego: torch.Tensor, t: torch.Tensor, syms: torch.Tensor) -> torch.Tensor:
+    """The view-canonical symmetric equivalent R·S_k of egocentric rotations (B×3×3, at
+    translations B×3 m): the S_k (``syms`` B×K×3×3) whose allocentric R_allo·S_k is closest to
+    the identity — the frame the XYZ targets of symmetric blocks are expressed in, which the
+    ROI's appearance determines. No gradient flows through the choice of k."""
+    with torch.no_grad():
+        R_allo = ego_to_allo(R_ego.detach(), t.detach())
+        tr = (R_allo.transpose(-1, -2)[:, None] * syms).sum(dim=(-1, -2))  # trace(R_allo S_k)
+        k = tr.argmax(dim=1)
+    return R_ego @ syms[torch.arange(len(k), device=syms.device), k]
+
+
 def rotation_error_deg(R_a: np.ndarray, R_b: np.ndarray) -> float:
     """Angle of R_aᵀ R_b in degrees (BOP ``re``)."""
     c = (np.trace(R_a.T @ R_b) - 1.0) / 2.0

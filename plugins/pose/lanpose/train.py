@@ -34,7 +34,7 @@ from cell.plugins.pose.lanpose.data import build_cache, cache_path, load_cache
 from cell.plugins.pose.lanpose.geometry import padded_symmetry_rotations, surface_points
 from cell.plugins.pose.lanpose.losses import geometry_loss, pose_loss, relative_loss
 from cell.plugins.pose.lanpose.model import LanPose
-from cell.plugins.pose.lanpose.rotation import ego_to_allo
+from cell.plugins.pose.lanpose.rotation import canonical_rotation, ego_to_allo
 from cell.plugins.pose.lanpose.translation import site_targets_torch
 from cell.plugins.pose.lanpose.weights import load_optimizer, load_state, save_optimizer, save_weights
 
@@ -130,6 +130,7 @@ class Batcher:
         self.d = data
         self.A = data.A
         self.res = mcfg.input_res
+        self.assembly_param = mcfg.assembly_param
         pts = np.stack([surface_points(t, pm_points) for t in BLOCK_TYPES])
         self.points = torch.from_numpy(pts).float()  # T×N×3
         self.syms = torch.from_numpy(padded_symmetry_rotations()).float()  # T×K×3×3
@@ -167,12 +168,17 @@ class Batcher:
         T_asm = torch.from_numpy(A["img_T_asm"][img])
         T_base = torch.from_numpy(A["img_T_base"][img])
         tt = torch.from_numpy(A["img_target_type"][img])
+        bt = torch.from_numpy(A["img_base_type"][img])
         R_asm, t_asm = T_asm[:, :3, :3], T_asm[:, :3, 3]
+        R_ref = T_base[:, :3, :3]
+        if self.assembly_param == "canonical":
+            R_ref = canonical_rotation(R_ref, T_base[:, :3, 3], self.syms[bt])
         b.update({"text": self.d.text[img].float(), "text_mask": self.d.text_mask[img],
                   "R_asm": R_asm, "t_asm": t_asm, "R_asm_allo": ego_to_allo(R_asm, t_asm),
                   "site_asm": site_targets_torch(t_asm, b["K"], b["roi"], self.res),
-                  "R_rel": T_base[:, :3, :3].transpose(1, 2) @ R_asm,
-                  "t_rel": (T_base[:, :3, :3].transpose(1, 2) @ (t_asm - T_base[:, :3, 3])[:, :, None])[:, :, 0],
+                  "R_rel": R_ref.transpose(1, 2) @ R_asm,
+                  "t_rel": (R_ref.transpose(1, 2) @ (t_asm - T_base[:, :3, 3])[:, :, None])[:, :, 0],
+                  "base_syms": self.syms[bt],
                   "target_type": tt, "asm_points": self.points[tt], "asm_syms": self.syms[tt]})
         trim = int(b["text_mask"].any(0).nonzero().max()) + 1
         b["text"], b["text_mask"] = b["text"][:, :trim], b["text_mask"][:, :trim]
@@ -299,7 +305,7 @@ def quick_val(model: LanPose, batcher: Batcher, data_idx: np.ndarray, stage: int
                 out = model.direct(b["rgb"], b["roi"], b["size"])
                 Rb, tb = decode_direct(out.rot6d, out.site, b["K"], b["roi"], model.cfg.input_res)
                 r6, o3 = model.assembly(out.geo, b["text"], b["text_mask"])
-                R, t = decode_assembly(model, r6, o3, b["K"], b["roi"], Rb, tb)
+                R, t = decode_assembly(model, r6, o3, b["K"], b["roi"], Rb, tb, b["base_syms"])
                 Rg, tg, types = b["R_asm"], b["t_asm"], b["target_type"]
             losses.append(float(sum(L.values())) * len(idx))
             if device is not None and device.type != "cpu":
