@@ -78,16 +78,21 @@ def phrase_span(role_probs: Tensor, text_mask: Tensor, offsets: np.ndarray, role
     return int(min(offsets[j][0] for j in idx)), int(max(offsets[j][1] for j in idx))
 
 
-def _ranked(scores: Tensor, boxes_xyxy: Tensor, exclude: int | None, iou_dup: float = 0.5) -> list[RoleCandidate]:
-    order = torch.argsort(scores, descending=True).tolist()
+def _ranked(scores: Tensor, boxes_xyxy: Tensor, exclude: int | None, iou_dup: float = 0.5,
+            iou: np.ndarray | None = None) -> list[RoleCandidate]:
+    """Queries by decreasing score, skipping ``exclude`` and boxes overlapping a kept one by more
+    than ``iou_dup`` (``iou``: the Q×Q IoU matrix, computed when not given)."""
+    if iou is None:
+        iou = box_iou(boxes_xyxy, boxes_xyxy)[0].detach().cpu().numpy()
+    sc = scores.detach().cpu().numpy()
+    bx = boxes_xyxy.detach().cpu().numpy()
     kept: list[RoleCandidate] = []
-    for q in order:
-        if q == exclude:
+    kept_q: list[int] = []
+    for q in np.argsort(-sc, kind="stable").tolist():
+        if q == exclude or (kept_q and float(iou[q, kept_q].max()) > iou_dup):
             continue
-        b = boxes_xyxy[q]
-        if any(float(box_iou(b[None], torch.as_tensor(k.box_xyxy)[None])[0][0, 0]) > iou_dup for k in kept):
-            continue
-        kept.append(RoleCandidate(int(q), b.numpy().copy(), float(scores[q])))
+        kept.append(RoleCandidate(int(q), bx[q].copy(), float(sc[q])))
+        kept_q.append(q)
     return kept
 
 
@@ -97,10 +102,11 @@ def assign_roles(pred_logits: Tensor, pred_boxes: Tensor, role_probs: Tensor, te
     cxcywh). The base never reuses the target's query."""
     sc = role_scores(pred_logits, role_probs, text_mask)
     boxes = box_cxcywh_to_xyxy(pred_boxes).clamp(0, 1)
+    iou = box_iou(boxes, boxes)[0].detach().cpu().numpy()
     out: dict[str, RoleDecision] = {}
-    tgt = _ranked(sc[:, 0], boxes, None)
+    tgt = _ranked(sc[:, 0], boxes, None, iou=iou)
     out["target"] = RoleDecision(tgt[0], tuple(tgt[1:]), phrase_span(role_probs, text_mask, offsets, "target"))
-    base = _ranked(sc[:, 1], boxes, tgt[0].query)
+    base = _ranked(sc[:, 1], boxes, tgt[0].query, iou=iou)
     out["base"] = RoleDecision(base[0], tuple(base[1:]), phrase_span(role_probs, text_mask, offsets, "base"))
     return out
 
