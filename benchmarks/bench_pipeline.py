@@ -64,7 +64,8 @@ def attribute(learned: list[dict], oracle_pose: dict[int, dict] | None) -> dict[
         elif oracle_pose is not None and oracle_pose.get(r["seed"], {}).get("success"):
             blame[r["seed"]] = "pose"
         else:
-            blame[r["seed"]] = str(r["failure_stage"] or "execution")
+            stage = str(r["failure_stage"] or "execution")
+            blame[r["seed"]] = {"verify": "execution", "execute": "execution"}.get(stage, stage)
     return blame
 
 
