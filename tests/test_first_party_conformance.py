@@ -50,7 +50,7 @@ class TestLanPoseShippedConformance(PoseConformance):
 
     max_add_s = _LANPOSE["pose"]["max_add_s"]
     min_pass_rate = _LANPOSE["pose"]["min_pass_rate"]
-    expected_failures = _LANPOSE["pose"]["expected_failures"]
+    expected_failures = _LANPOSE["pose"].get("expected_failures", {})
 
     @pytest.fixture
     def stage_factory(self):

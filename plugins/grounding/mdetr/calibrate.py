@@ -4,8 +4,8 @@
 
 For the first N images, the score of the replaced role in each absent-referent caption
 (:func:`~cell.plugins.grounding.mdetr.data.absent_variant`) and the lower role score of each
-original caption are collected; the threshold maximising (absent refused − present refused)
-is written into the weights' metadata as ``min_score`` (the grounder's default).
+original caption are collected; the threshold is written into the weights' metadata as ``min_score`` (the grounder's default): by default the
+threshold refusing the most absent referents while refusing at most 2 % of the true captions.
 """
 
 from __future__ import annotations
@@ -43,13 +43,22 @@ def collect_scores(model: Any, data: Any, indices: list[int], batch_size: int = 
     return np.array(absent), np.array(present)
 
 
-def best_threshold(absent: np.ndarray, present: np.ndarray) -> tuple[float, float, float]:
-    """(threshold, absent refused, present refused) maximising their difference."""
-    best = (0.3, 0.0, 0.0, -1.0)
-    for t in np.linspace(0.02, 0.9, 89):
+def best_threshold(absent: np.ndarray, present: np.ndarray, max_present_refused: float | None = 0.02
+                   ) -> tuple[float, float, float]:
+    """(threshold, absent refused, present refused): the threshold refusing the most
+    absent-referent captions while refusing at most ``max_present_refused`` of the true ones
+    (a refused true instruction is a failed episode); ``None`` → maximise their difference."""
+    best = (0.0, 0.0, 0.0, -1.0)
+    for t in np.linspace(0.0, 0.9, 91):
         a, p = float((absent < t).mean()), float((present < t).mean())
-        if a - p > best[3]:
-            best = (float(t), a, p, a - p)
+        if max_present_refused is None:
+            score = a - p
+        elif p <= max_present_refused:
+            score = a - 1e-6 * t
+        else:
+            continue
+        if score > best[3]:
+            best = (float(t), a, p, score)
     return best[0], best[1], best[2]
 
 
@@ -59,6 +68,9 @@ def main() -> int:
     ap.add_argument("--data", required=True)
     ap.add_argument("--images", type=int, default=300)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--max-present-refused", type=float, default=0.02,
+                    help="largest fraction of true instructions the threshold may refuse (default 0.02; "
+                         "a negative value maximises absent refused − present refused instead)")
     args = ap.parse_args()
 
     import torch
@@ -73,7 +85,7 @@ def main() -> int:
     enc = TextEncoder(TextEncoderConfig(model=meta.get("text_model", "minilm"), max_tokens=cfg.num_token_slots)).load()
     data = GroundingData(load_examples(args.data, limit=args.images), cfg.image_size, enc, cfg.num_token_slots)
     absent, present = collect_scores(model, data, list(range(len(data))))
-    t, a, p = best_threshold(absent, present)
+    t, a, p = best_threshold(absent, present, None if args.max_present_refused < 0 else args.max_present_refused)
     meta = read_metadata(args.weights)
     meta["min_score"] = f"{t:.3f}"
     meta["min_score_calibration"] = json.dumps({"data": str(args.data), "images": len(data), "absent_refused": a,

@@ -6,9 +6,10 @@ depth image the same cells back-project to camera-frame points P = z·K⁻¹(u, 
 (X_i, P_i) are 3-D–3-D correspondences, so the pose follows in closed form:
 
 * ``"translation"``: keep the network's rotation R and set t = median_i(P_i − R'·X_i), where R' is
-  the symmetric equivalent R·S of R closest to a Kabsch fit (the coordinates X are predicted in
-  one canonical frame of a symmetric block, the rotation may be any equivalent); without the
-  block's symmetries (unknown type) t is the Kabsch fit's translation;
+  the symmetric equivalent R·S_k of R whose fit leaves the least median residual (the
+  coordinates X are predicted in one canonical frame of a symmetric block, the rotation may be
+  any equivalent); without the block's symmetries (unknown type) t is the Kabsch fit's
+  translation;
 * ``"rigid"``: a trimmed Kabsch / Umeyama fit of (R, t) to the correspondences (iterated,
   dropping pairs whose residual exceeds ``trim`` × the median residual), falling back to the
   translation-only fit when the rigid fit is poorly conditioned.
@@ -100,13 +101,17 @@ def refine_pose(R: np.ndarray, t: np.ndarray, mask_prob: np.ndarray, xyz_norm: n
     if ok and symmetries is None:  # unknown block type: the rotation may be another symmetric
         r = np.linalg.norm(P - X @ Rk.T - tk, axis=1)  # equivalent, so take the fit's translation
         return Refined(R, tk, "translation", len(X), float(np.median(r)))
-    Rs = R
-    if ok and len(symmetries) > 1:  # type: ignore[arg-type]
-        cand = R[None] @ np.asarray(symmetries)[:, :3, :3]
-        Rs = cand[int(np.argmax(np.einsum("ij,kij->k", Rk, cand)))]
-    d = P - X @ Rs.T
-    t_tr = np.median(d, axis=0)
-    return Refined(Rs, t_tr, "translation", len(X), float(np.median(np.linalg.norm(d - t_tr, axis=1))))
+    if symmetries is None or len(symmetries) < 2:
+        d = P - X @ R.T
+        t_tr = np.median(d, axis=0)
+        return Refined(R, t_tr, "translation", len(X), float(np.median(np.linalg.norm(d - t_tr, axis=1))))
+    # every symmetric equivalent R·S_k: the one whose translation fit leaves the least residual
+    cand = R[None] @ np.asarray(symmetries, dtype=np.float64)[:, :3, :3]  # K×3×3
+    d = P[None] - np.einsum("nj,kij->kni", X, cand)  # K×n×3
+    t_k = np.median(d, axis=1)  # K×3
+    res = np.median(np.linalg.norm(d - t_k[:, None], axis=2), axis=1)  # K
+    k = int(np.argmin(res))
+    return Refined(cand[k], t_k[k], "translation", len(X), float(res[k]))
 
 
 def _trimmed_kabsch(X: np.ndarray, P: np.ndarray, min_points: int, trim: float, iterations: int, min_cond: float
