@@ -311,10 +311,11 @@ class SunriseEmulator:
     def _abort(self, code: ErrorCode, text: str) -> None:
         """Abort the overlay: the arm holds the last good command; back to monitoring."""
         self._error(code, text)
+        good = self.quality.quality >= ConnectionQuality.GOOD
+        # state first, then the error: a thread that sees last_error also sees the aborted state
+        self._set_state(SessionState.MONITORING_READY if good else SessionState.MONITORING_WAIT, f"({code.name})")
         self.last_error, self.last_error_text = code, text
         log.warning("emulated overlay aborted", code=code.name, why=text)
-        good = self.quality.quality >= ConnectionQuality.GOOD
-        self._set_state(SessionState.MONITORING_READY if good else SessionState.MONITORING_WAIT, f"({code.name})")
         if self.config.restart_overlay:
             self._requests.append("start")
 
