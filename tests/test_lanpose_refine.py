@@ -107,3 +107,13 @@ def test_phrase_block_type() -> None:
     assert phrase_block_type("the cube that is red") == "cube"
     assert phrase_block_type("") is None
     assert phrase_block_type("that thing over there") is None
+
+
+def test_coordinates_that_do_not_fit_the_depth_leave_the_pose_unchanged(instances) -> None:
+    d = instances[0]
+    T = d["T"]
+    noise = np.random.default_rng(0).random(d["xyz"].shape).astype(np.float32)  # coordinates anywhere in ±5 cm
+    r = refine_pose(T[:3, :3], T[:3, 3] + 0.03, d["mask"], noise, d["roi"], d["K"], d["depth"], "translation",
+                    symmetries=symmetry_transforms(d["type"]))
+    assert r.mode == "none" and r.residual > 0.01
+    np.testing.assert_allclose(r.t, T[:3, 3] + 0.03)

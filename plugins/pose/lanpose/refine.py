@@ -15,7 +15,9 @@ depth image the same cells back-project to camera-frame points P = z·K⁻¹(u, 
   translation-only fit when the rigid fit is poorly conditioned.
 
 Cells without a depth measurement (0) or with a mask probability below ``mask_threshold`` are
-ignored; with fewer than ``min_points`` left the network's pose is returned unchanged. Frames:
+ignored; with fewer than ``min_points`` left, or when the fit's median residual exceeds
+``max_residual`` (1 cm: the predicted coordinates do not fit the measured surface), the
+network's pose is returned unchanged. Frames:
 OpenCV camera; lengths in metres. numpy only.
 """
 
@@ -82,9 +84,19 @@ def kabsch(X: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]
 def refine_pose(R: np.ndarray, t: np.ndarray, mask_prob: np.ndarray, xyz_norm: np.ndarray, roi: np.ndarray,
                 K: np.ndarray, depth: np.ndarray, mode: str = "rigid", *, mask_threshold: float = 0.5,
                 min_points: int = 12, trim: float = 2.5, iterations: int = 3, min_cond: float = 0.02,
-                symmetries: np.ndarray | None = None) -> Refined:
+                symmetries: np.ndarray | None = None, max_residual: float = 0.01) -> Refined:
     """Refine the network's pose (R 3×3, t (3,) m) with depth; see the module docstring.
     ``symmetries``: the block's K×4×4 symmetry transforms (identity first; None → none)."""
+    r = _refine(R, t, mask_prob, xyz_norm, roi, K, depth, mode, mask_threshold=mask_threshold, min_points=min_points,
+                trim=trim, iterations=iterations, min_cond=min_cond, symmetries=symmetries)
+    if r.mode != "none" and not r.residual <= max_residual:
+        return Refined(np.asarray(R, np.float64), np.asarray(t, np.float64), "none", r.n, r.residual)
+    return r
+
+
+def _refine(R: np.ndarray, t: np.ndarray, mask_prob: np.ndarray, xyz_norm: np.ndarray, roi: np.ndarray,
+            K: np.ndarray, depth: np.ndarray, mode: str, *, mask_threshold: float, min_points: int, trim: float,
+            iterations: int, min_cond: float, symmetries: np.ndarray | None) -> Refined:
     if mode not in MODES:
         raise ValueError(f"refine mode must be one of {MODES}, got {mode!r}")
     R = np.asarray(R, np.float64)
