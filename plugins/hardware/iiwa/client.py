@@ -24,7 +24,6 @@ work in other processes for 1–2 ms periods; 5 ms is the default.
 
 from __future__ import annotations
 
-import ipaddress
 import os
 import select
 import socket
@@ -41,18 +40,9 @@ from cell.core.safety.guard import SafetyGuard
 from cell.plugins.hardware.iiwa.codec import DecodeError
 from cell.plugins.hardware.iiwa.fri_schema import ConnectionQuality, SafetyState, SessionState
 from cell.plugins.hardware.iiwa.session import Command, FriSession
+from cell.plugins.hardware.loopback import is_loopback  # noqa: F401 - re-exported (driver, commands)
 
 log = get_logger(__name__)
-
-
-def is_loopback(host: str) -> bool:
-    """True for an address in 127.0.0.0/8 (or ::1) or the name ``localhost``."""
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
 
 
 def set_realtime(priority: int | None, what: str) -> bool:

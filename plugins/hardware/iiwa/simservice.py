@@ -51,7 +51,6 @@ arm, the emulated app restarts the overlay and the client rebases on the new ipo
 
 from __future__ import annotations
 
-import ipaddress
 import json
 import socket
 import struct
@@ -67,6 +66,8 @@ from cell.core.data import Camera, CameraIntrinsics, GroundedPhrase, GroundingRe
     Verification
 from cell.core.errors import ConfigError, DriverFault, NotConnected
 from cell.core.oracle import Task
+from cell.plugins.hardware.loopback import LoopbackTcpServer, recv_exact
+from cell.plugins.hardware.loopback import require_loopback as _require_loopback
 
 log = structlog.get_logger(__name__)
 
@@ -114,29 +115,10 @@ def arg_int(args: dict[str, Any], name: str, lo: int = 0, hi: int = (1 << 31) - 
 
 def require_loopback(host: str, what: str = "the sim service") -> str:
     """``host`` (``localhost`` → 127.0.0.1) if it is a loopback address, else :class:`ConfigError`."""
-    h = "127.0.0.1" if host == "localhost" else host
-    try:
-        ok = ipaddress.ip_address(h).is_loopback
-    except ValueError:
-        ok = False
-    if not ok:
-        raise ConfigError(f"{what} is loopback only (127.0.0.0/8 or ::1), not {host!r}")
-    return h
+    return _require_loopback(host, what)
 
 
 # --- framing ----------------------------------------------------------------------------------
-
-
-def _recv_exact(sock: socket.socket, n: int) -> bytes | None:
-    buf = bytearray(n)
-    view = memoryview(buf)
-    got = 0
-    while got < n:
-        k = sock.recv_into(view[got:], n - got)
-        if k == 0:
-            return None
-        got += k
-    return bytes(buf)
 
 
 def encode_frame(header: dict[str, Any], arrays: dict[str, np.ndarray] | None = None) -> bytes:
@@ -191,7 +173,7 @@ def decode_arrays(header: dict[str, Any], payload: bytes) -> dict[str, np.ndarra
 def read_frame(sock: socket.socket, max_payload: int) -> tuple[dict[str, Any], bytes] | None:
     """The next frame from ``sock`` (None on a clean end of stream). Raises
     :class:`_BadRequest` for wrong magic, sizes over the limits or a malformed header."""
-    pre = _recv_exact(sock, _PREFIX.size)
+    pre = recv_exact(sock, _PREFIX.size)
     if pre is None:
         return None
     magic, hlen, plen = _PREFIX.unpack(pre)
@@ -200,8 +182,8 @@ def read_frame(sock: socket.socket, max_payload: int) -> tuple[dict[str, Any], b
     if not 1 <= hlen <= MAX_HEADER or plen > max_payload:
         raise _BadRequest("bad_frame", f"header {hlen} B / payload {plen} B over the limits "
                                        f"({MAX_HEADER} B / {max_payload} B)", fatal=True)
-    head = _recv_exact(sock, hlen)
-    payload = _recv_exact(sock, plen) if plen else b""
+    head = recv_exact(sock, hlen)
+    payload = recv_exact(sock, plen) if plen else b""
     if head is None or payload is None:
         return None
     try:
@@ -287,81 +269,27 @@ def verification_from_json(d: dict[str, Any]) -> Verification:
 Handler = Callable[[dict[str, Any]], "tuple[dict[str, Any], dict[str, np.ndarray] | None]"]
 
 
-class SimService:
+class SimService(LoopbackTcpServer):
     """The server: ``handlers`` maps an op name to ``fn(args) -> (result, arrays | None)``;
     ``hello`` is answered from ``info``. Loopback only (:class:`ConfigError` otherwise);
     ``port`` 0 = any free port (see :attr:`address`). One thread per connection, at most
     ``max_connections``."""
 
+    what = "the sim service"
+
     def __init__(self, handlers: dict[str, Handler], *, info: dict[str, Any] | None = None, host: str = "127.0.0.1",
                  port: int = 0, max_connections: int = 4) -> None:
-        self.host = require_loopback(host)
-        if not 0 <= int(port) <= 65535:
-            raise ConfigError(f"sim service port {port} out of range")
-        self.port = int(port)
+        super().__init__(host, port, max_connections)
         self.handlers = dict(handlers)
         self.info = dict(info or {})
-        self.max_connections = int(max_connections)
-        self.address: tuple[str, int] | None = None
         self.requests = 0
         self.errors: dict[str, int] = {}
-        self._sock: socket.socket | None = None
-        self._conns: set[socket.socket] = set()
-        self._stop = threading.Event()
 
     def start(self) -> "SimService":
         """Bind (loopback), listen, and accept on a daemon thread."""
-        fam = socket.AF_INET6 if ":" in self.host else socket.AF_INET
-        s = socket.socket(fam, socket.SOCK_STREAM)
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            s.bind((self.host, self.port))
-        except OSError as exc:
-            s.close()
-            raise ConfigError(f"sim service: cannot bind {self.host}:{self.port}: {exc}") from None
-        s.listen(self.max_connections)
-        self._sock = s
-        self.address = s.getsockname()[:2]
-        threading.Thread(target=self._accept, name="sim-service", daemon=True).start()
+        super().start()
         log.info("sim service listening", address=self.address, ops=sorted(self.handlers))
         return self
-
-    def close(self) -> None:
-        """Stop accepting and close every connection. Idempotent."""
-        self._stop.set()
-        if self._sock is not None:
-            self._sock.close()
-            self._sock = None
-        for c in list(self._conns):
-            try:
-                c.shutdown(socket.SHUT_RDWR)
-            except OSError:
-                pass
-            c.close()
-        self._conns.clear()
-
-    def __enter__(self) -> "SimService":
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def _accept(self) -> None:
-        while not self._stop.is_set():
-            sock = self._sock
-            if sock is None:
-                return
-            try:
-                conn, peer = sock.accept()
-            except OSError:
-                return
-            if not ipaddress.ip_address(peer[0]).is_loopback or len(self._conns) >= self.max_connections:
-                log.warning("sim service connection refused", peer=peer[0], connections=len(self._conns))
-                conn.close()
-                continue
-            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            self._conns.add(conn)
-            threading.Thread(target=self._serve, args=(conn,), name="sim-service-conn", daemon=True).start()
 
     def _error_reply(self, rid: Any, code: str, message: str, etype: str = "") -> bytes:
         self.errors[code] = self.errors.get(code, 0) + 1
@@ -385,8 +313,7 @@ class SimService:
         except OSError:
             return
         finally:
-            self._conns.discard(conn)
-            conn.close()
+            self._drop(conn)
 
     def _handle(self, header: dict[str, Any], payload: bytes) -> bytes:
         self.requests += 1

@@ -29,6 +29,7 @@ from cell.core.devices import DeviceCheck, DeviceNotFound, DeviceProtocolError, 
 from cell.core.errors import ConfigError, NotConnected
 from cell.core.robot import gripper as grip
 from cell.plugins.hardware.robotiq import registers as reg
+from cell.plugins.hardware.loopback import is_loopback
 
 log = structlog.get_logger(__name__)
 
@@ -82,7 +83,7 @@ class RobotiqConfig:
         if self.transport == "tcp":
             if not 1 <= self.tcp_port <= 65535:
                 raise ConfigError(f"robotiq: Modbus TCP port {self.tcp_port} outside 1..65535")
-            if not self.allow_remote and not _is_loopback(self.host):
+            if not self.allow_remote and not is_loopback(self.host):
                 raise ConfigError(f"robotiq: Modbus TCP host {self.host} is not loopback: a real gripper behind a "
                                   f"gateway needs allow_remote (the iiwa driver: real = true)")
 
@@ -107,16 +108,6 @@ class RobotiqConfig:
         """Force request (0–255) for ``force`` (N), clipped to the unit's range."""
         f = (float(force) - self.force_min) / (self.force_max - self.force_min)
         return int(round(255 * min(max(f, 0.0), 1.0)))
-
-
-def _is_loopback(host: str) -> bool:
-    import ipaddress
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
 
 
 _CONTACT = {reg.GOBJ_CONTACT_CLOSING: "closing", reg.GOBJ_CONTACT_OPENING: "opening"}

@@ -19,7 +19,6 @@ pseudo-terminal emulator's timed model, or the PyBullet plant's simulated 2F-140
 
 from __future__ import annotations
 
-import ipaddress
 import socket
 import struct
 import threading
@@ -27,7 +26,7 @@ from typing import Protocol
 
 import structlog
 
-from cell.core.errors import ConfigError
+from cell.plugins.hardware.loopback import LoopbackTcpServer, recv_exact
 from cell.plugins.hardware.robotiq import registers as reg
 
 log = structlog.get_logger(__name__)
@@ -84,118 +83,33 @@ def reply_pdu(model: RegisterModel, pdu: bytes) -> bytes:
     return exception_pdu(fc, ILLEGAL_FUNCTION)
 
 
-def require_loopback_host(host: str, what: str) -> str:
-    """``host`` if it is a loopback address (``localhost`` → 127.0.0.1), else :class:`ConfigError`."""
-    h = "127.0.0.1" if host == "localhost" else host
-    try:
-        ok = ipaddress.ip_address(h).is_loopback
-    except ValueError:
-        ok = False
-    if not ok:
-        raise ConfigError(f"{what} binds loopback only (127.0.0.0/8 or ::1), not {host!r}")
-    return h
-
-
-def _recv_exact(sock: socket.socket, n: int) -> bytes | None:
-    buf = bytearray()
-    while len(buf) < n:
-        try:
-            chunk = sock.recv(n - len(buf))
-        except OSError:
-            return None
-        if not chunk:
-            return None
-        buf += chunk
-    return bytes(buf)
-
-
-class ModbusTcpServer:
+class ModbusTcpServer(LoopbackTcpServer):
     """A Modbus TCP server for one gripper ``model`` (unit ``unit_id``) on ``host``:``port``
     (loopback only; port 0 = any free port, see :attr:`address`). ``start()`` serves on daemon
     threads (one per connection, at most ``max_connections``); ``close()`` stops. Every request
     is answered under one lock, so the model sees one request at a time."""
 
+    what = "the Modbus TCP gripper server"
+
     def __init__(self, model: RegisterModel, *, host: str = "127.0.0.1", port: int = 0,
                  unit_id: int = reg.SLAVE_ID, max_connections: int = 4) -> None:
-        self.host = require_loopback_host(host, "the Modbus TCP gripper server")
-        if not 0 <= int(port) <= 65535:
-            raise ConfigError(f"Modbus TCP port {port} out of range")
-        self.port = int(port)
+        super().__init__(host, port, max_connections)
         self.model = model
         self.unit_id = int(unit_id)
-        self.max_connections = int(max_connections)
         self.lock = threading.Lock()
         self.requests = 0
         self.bad_frames = 0
-        self._sock: socket.socket | None = None
-        self._conns: set[socket.socket] = set()
-        self._threads: list[threading.Thread] = []
-        self._stop = threading.Event()
-        self.address: tuple[str, int] | None = None
 
     def start(self) -> "ModbusTcpServer":
         """Bind, listen and serve on a daemon thread."""
-        fam = socket.AF_INET6 if ":" in self.host else socket.AF_INET
-        s = socket.socket(fam, socket.SOCK_STREAM)
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            s.bind((self.host, self.port))
-        except OSError as exc:
-            s.close()
-            raise ConfigError(f"Modbus TCP gripper server: cannot bind {self.host}:{self.port}: {exc}") from None
-        s.listen(self.max_connections)
-        self._sock = s
-        self.address = s.getsockname()[:2]
-        t = threading.Thread(target=self._accept, name="robotiq-modbus-tcp", daemon=True)
-        t.start()
-        self._threads.append(t)
+        super().start()
         log.info("robotiq modbus tcp server", address=self.address, unit_id=self.unit_id)
         return self
-
-    def close(self) -> None:
-        """Stop serving and close every connection. Idempotent."""
-        self._stop.set()
-        if self._sock is not None:
-            try:
-                self._sock.close()
-            finally:
-                self._sock = None
-        for c in list(self._conns):
-            try:
-                c.shutdown(socket.SHUT_RDWR)
-            except OSError:
-                pass
-            c.close()
-        self._conns.clear()
-
-    def __enter__(self) -> "ModbusTcpServer":
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def _accept(self) -> None:
-        while not self._stop.is_set():
-            sock = self._sock
-            if sock is None:
-                return
-            try:
-                conn, peer = sock.accept()
-            except OSError:
-                return
-            if not ipaddress.ip_address(peer[0]).is_loopback or len(self._conns) >= self.max_connections:
-                log.warning("modbus tcp connection refused", peer=peer[0], connections=len(self._conns))
-                conn.close()
-                continue
-            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            self._conns.add(conn)
-            t = threading.Thread(target=self._serve, args=(conn,), name="robotiq-modbus-conn", daemon=True)
-            t.start()
 
     def _serve(self, conn: socket.socket) -> None:
         try:
             while not self._stop.is_set():
-                head = _recv_exact(conn, 7)
+                head = recv_exact(conn, 7)
                 if head is None:
                     return
                 tid, pid, length, unit = struct.unpack(">HHHB", head)
@@ -203,7 +117,7 @@ class ModbusTcpServer:
                     self.bad_frames += 1  # not Modbus TCP: framing cannot be trusted any more
                     log.warning("modbus tcp bad frame", protocol_id=pid, length=length)
                     return
-                pdu = _recv_exact(conn, length - 1)
+                pdu = recv_exact(conn, length - 1)
                 if pdu is None:
                     return
                 with self.lock:
@@ -216,5 +130,4 @@ class ModbusTcpServer:
         except OSError:
             return
         finally:
-            self._conns.discard(conn)
-            conn.close()
+            self._drop(conn)
