@@ -106,13 +106,14 @@ def _refine(R: np.ndarray, t: np.ndarray, mask_prob: np.ndarray, xyz_norm: np.nd
     X, P = correspondences(mask_prob, xyz_norm, roi, K, depth, mask_threshold)
     if len(X) < min_points:
         return Refined(R, t, "none", 0, float("nan"))
-    Rk, tk, ok = _trimmed_kabsch(X, P, min_points, trim, iterations, min_cond)
-    if mode == "rigid" and ok:
-        r = np.linalg.norm(P - X @ Rk.T - tk, axis=1)
-        return Refined(Rk, tk, "rigid", len(X), float(np.median(r)))
-    if ok and symmetries is None:  # unknown block type: the rotation may be another symmetric
-        r = np.linalg.norm(P - X @ Rk.T - tk, axis=1)  # equivalent, so take the fit's translation
-        return Refined(R, tk, "translation", len(X), float(np.median(r)))
+    if mode == "rigid" or symmetries is None:  # the Kabsch fit is only needed here
+        Rk, tk, ok = _trimmed_kabsch(X, P, min_points, trim, iterations, min_cond)
+        if ok:
+            r = np.linalg.norm(P - X @ Rk.T - tk, axis=1)
+            if mode == "rigid":
+                return Refined(Rk, tk, "rigid", len(X), float(np.median(r)))
+            # unknown block type: the rotation may be another symmetric equivalent, so take the fit's translation
+            return Refined(R, tk, "translation", len(X), float(np.median(r)))
     if symmetries is None or len(symmetries) < 2:
         d = P - X @ R.T
         t_tr = np.median(d, axis=0)
