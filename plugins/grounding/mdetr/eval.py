@@ -18,19 +18,12 @@ from typing import Any, Sequence
 import numpy as np
 import structlog
 
+from cell.core.data.grounding import box_iou
+
 log = structlog.get_logger(__name__)
 
 ROLES = ("target", "base")
 CATEGORY = {"target": 1, "base": 2}
-
-
-def iou_xyxy(a: np.ndarray, b: np.ndarray) -> float:
-    """IoU of two xyxy boxes."""
-    iw = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
-    ih = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
-    inter = iw * ih
-    ua = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
-    return float(inter / ua) if ua > 0 else 0.0
 
 
 def table_one(gts: Sequence[dict[str, np.ndarray]], preds: Sequence[dict[str, tuple[np.ndarray, float] | None]],
@@ -54,7 +47,7 @@ def table_one(gts: Sequence[dict[str, np.ndarray]], preds: Sequence[dict[str, tu
                 pb = np.asarray(pb, float)
                 dets.append({"image_id": i, "category_id": CATEGORY[r], "score": float(sc),
                              "bbox": [pb[0], pb[1], pb[2] - pb[0], pb[3] - pb[1]]})
-                if iou_xyxy(pb, b) >= 0.5:
+                if box_iou(pb, b) >= 0.5:
                     hits[r] += 1
     n = len(images)
     out = {"p_at_1_target": hits["target"] / max(n, 1), "p_at_1_base": hits["base"] / max(n, 1), "n_images": n}
