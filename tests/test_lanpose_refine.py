@@ -117,3 +117,25 @@ def test_coordinates_that_do_not_fit_the_depth_leave_the_pose_unchanged(instance
                     symmetries=symmetry_transforms(d["type"]))
     assert r.mode == "none" and r.residual > 0.01
     np.testing.assert_allclose(r.t, T[:3, 3] + 0.03)
+
+
+def test_block_types_phrase_first_then_the_type_head() -> None:
+    from cell.core.blocks.vocabulary import BLOCK_TYPES
+    from cell.core.data import Camera, CameraIntrinsics, GroundedPhrase, GroundingResult, Observation
+    from cell.plugins.pose.lanpose.estimator import resolve_block_types
+    obs = Observation(rgb=np.zeros((48, 64, 3), np.uint8),
+                      camera=Camera(CameraIntrinsics.from_K(np.array([[60.0, 0, 32], [0, 60, 24], [0, 0, 1]]), 64, 48),
+                                    np.eye(4)))
+    box = np.array([10.0, 10, 30, 30])
+    P = np.full((2, len(BLOCK_TYPES)), 0.01)
+    P[0, BLOCK_TYPES.index("tongue")] = 0.9
+    P[1, BLOCK_TYPES.index("cylinder")] = 0.9
+    g = GroundingResult(GroundedPhrase(box, 1.0, "the red piece"), GroundedPhrase(box, 1.0, "the blue block"),
+                        image_size=(64, 48))
+    eye = [np.eye(4), np.eye(4)]
+    assert resolve_block_types(obs, g, eye, P) == (["tongue", "cylinder"], ["network", "network"])
+    g2 = GroundingResult(GroundedPhrase(box, 1.0, "the red piece"), GroundedPhrase(box, 1.0, "the blue slotted block"),
+                         image_size=(64, 48))
+    assert resolve_block_types(obs, g2, eye, P) == (["tongue", "slot_block"], ["network", "phrase"])
+    # no type head and no depth: what the phrases do not name stays unknown
+    assert resolve_block_types(obs, g2, eye, None) == ([None, "slot_block"], ["unknown", "phrase"])

@@ -33,8 +33,8 @@ def tiny_weights(tiny_data, tmp_path_factory) -> tuple[Path, Path]:
     from cell.plugins.pose.lanpose.train import train
     torch.manual_seed(0)
     out = tmp_path_factory.mktemp("lanpose_run") / "tiny.safetensors"
-    tcfg = TrainConfig(stage1_steps=80, stage2_steps=20, batch=8, lr=2e-3, warmup=5, val_every=20, val_images=2,
-                       variants=2, threads=1)
+    tcfg = TrainConfig(stage1_steps=80, stage2_steps=20, stage3_steps=40, batch=8, lr=2e-3, warmup=5, val_every=20,
+                       val_images=2, variants=2, threads=1)
     train(tiny_data, out, mcfg=TINY, tcfg=tcfg, cache_dir=out.parent / "cache", progress=False)
     return out, out.parent / "cache"
 
@@ -44,8 +44,11 @@ def test_training_loss_goes_down_and_artifacts(tiny_weights) -> None:
     rows = list(csv.DictReader(out.with_suffix(".csv").open()))
     s1 = [float(r["train_loss"]) for r in rows if r["stage"] == "1"]
     s2 = [float(r["train_loss"]) for r in rows if r["stage"] == "2"]
-    assert len(s1) == 4 and len(s2) == 1
+    s3 = [r for r in rows if r["stage"] == "3"]
+    assert len(s1) == 4 and len(s2) == 1 and len(s3) == 2
     assert s1[-1] < s1[0] and (s1[-1] + s1[-2]) / 2 < 0.9 * s1[0], s1
+    assert float(s3[-1]["train_loss"]) < float(s3[0]["train_loss"]), s3  # the type head learns
+    assert all(0 <= float(r["val_type_acc"]) <= 100 for r in s3) and all(r["val_type_acc"] == "" for r in rows[:5])
     assert out.exists() and out.with_suffix(".png").exists()
     ck = Path(str(out) + ".ckpt")
     assert (ck / "model.safetensors").exists() and (ck / "opt.safetensors").exists() and (ck / "state.json").exists()
@@ -60,13 +63,18 @@ def test_resume_continues_from_checkpoint(tiny_data, tiny_weights, tmp_path) -> 
     shutil.copytree(str(out) + ".ckpt", str(dst) + ".ckpt")
     shutil.copy(out.with_suffix(".csv"), dst.with_suffix(".csv"))
     state = json.loads((Path(str(dst) + ".ckpt") / "state.json").read_text())
-    state.update({"stage": 2, "step": 20})  # pretend stage 2 was interrupted after its checkpoint
+    state.update({"stage": 3, "step": 40})  # pretend stage 3 was interrupted after its last checkpoint
     (Path(str(dst) + ".ckpt") / "state.json").write_text(json.dumps(state))
-    tcfg = TrainConfig(stage1_steps=80, stage2_steps=30, batch=8, warmup=5, val_every=10, val_images=2, variants=2)
+    tcfg = TrainConfig(stage1_steps=80, stage2_steps=20, stage3_steps=50, batch=8, warmup=5, val_every=10,
+                       val_images=2, variants=2)
     s = train(tiny_data, dst, mcfg=TINY, tcfg=tcfg, cache_dir=cache, resume=True, progress=False)
-    assert s["stage2_steps"] == 30 and "stage1_steps" not in s
-    rows = [r for r in csv.DictReader(dst.with_suffix(".csv").open()) if r["stage"] == "2"]
-    assert [int(r["step"]) for r in rows] == [20, 30]
+    assert s["stage3_steps"] == 50 and "stage1_steps" not in s and "stage2_steps" not in s
+    rows = [r for r in csv.DictReader(dst.with_suffix(".csv").open()) if r["stage"] == "3"]
+    assert [int(r["step"]) for r in rows] == [20, 40, 50]
+    state.update({"stage": 2, "step": 20})  # a state that does not match the saved optimiser
+    (Path(str(dst) + ".ckpt") / "state.json").write_text(json.dumps(state))
+    with pytest.raises(ValueError, match="optimiser of stage 3"):
+        train(tiny_data, dst, mcfg=TINY, tcfg=tcfg, cache_dir=cache, resume=True, progress=False)
 
 
 @pytest.fixture(scope="module")
@@ -138,3 +146,35 @@ def test_cli_eval_pose_json(tiny_data, tiny_weights, capsys, tmp_path) -> None:
         for v in res[part]["per_block"].values():
             assert set(v) == keys and all(0 <= x <= 100 for x in v.values())
     assert (tmp_path / "plots" / "accuracy_object.png").exists() and (tmp_path / "plots" / "overlay_0.png").exists()
+
+
+def test_stage3_from_weights_without_type_head(tiny_data, tiny_weights, tmp_path) -> None:
+    """Weights written before the type head existed load without it, and `--stages 3 --init`
+    adds a trained type head to them, leaving every other tensor as it was."""
+    import dataclasses
+    import torch
+    from safetensors.torch import load_file, save_file
+    from cell.plugins.pose.lanpose.train import train
+    from cell.plugins.pose.lanpose.weights import load_model, read_metadata
+    out, cache = tiny_weights
+    sd = {k: v for k, v in load_file(str(out)).items() if not k.startswith("type_head.")}
+    md = read_metadata(out)
+    cfg = json.loads(md["model_config"])
+    del cfg["type_head"]  # as the session-2 files were written
+    old = tmp_path / "old.safetensors"
+    save_file(sd, str(old), metadata={**md, "model_config": json.dumps(cfg)})
+    model, _ = load_model(old)
+    assert model.type_head is None and model.cfg.type_head is False
+    with pytest.raises(RuntimeError, match="no type head"):
+        model.block_type(torch.zeros(1, 3, 8, 8))
+    new = tmp_path / "new.safetensors"
+    s = train(tiny_data, new, mcfg=dataclasses.replace(TINY), tcfg=TrainConfig(stage3_steps=15, batch=8, val_every=15,
+              val_images=2, variants=2, warmup=2), cache_dir=cache, progress=False, stages=(3,), init=old)
+    assert s["stage3_steps"] == 15 and "stage1_steps" not in s
+    sd_new = load_file(str(new))
+    assert any(k.startswith("type_head.") for k in sd_new)
+    for k, v in sd.items():
+        assert torch.equal(sd_new[k], v), k
+    with pytest.raises(ValueError, match="type_head = False"):
+        train(tiny_data, tmp_path / "x.safetensors", mcfg=dataclasses.replace(TINY, type_head=False),
+              tcfg=TrainConfig(stage3_steps=1), cache_dir=cache, progress=False, stages=(3,))

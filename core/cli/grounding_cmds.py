@@ -48,6 +48,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="fraction of captions whose target or base phrase is replaced by an absent block")
     t.add_argument("--warmup", type=int, default=200, help="warm-up steps")
     t.add_argument("--resume", action="store_true", help="continue from OUT.state.safetensors")
+    t.add_argument("--init", default="", metavar="FILE",
+                   help="start from these weights (fine-tuning; the architecture is the file's, a fresh optimiser "
+                        "and schedule)")
     t.add_argument("--devices", type=int, default=1, metavar="N",
                    help="train with N processes (DistributedDataParallel under torchrun: one per GPU, else gloo "
                         "on CPUs); --batch-size stays the global batch (docs/scaling.md)")
@@ -83,7 +86,7 @@ def cmd_train_grounding(args: argparse.Namespace) -> int:
     cfg = TrainConfig(data=args.data, out=args.out, val_data=args.val_data, epochs=args.epochs,
                       max_minutes=args.max_minutes, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                       threads=args.threads, val_every=args.val_every, val_images=args.val_images,
-                      limit_images=args.limit, follow=args.follow, p_negative=args.p_negative, warmup_steps=args.warmup, text_model=args.text_model, resume=args.resume, model=model)
+                      limit_images=args.limit, follow=args.follow, p_negative=args.p_negative, warmup_steps=args.warmup, text_model=args.text_model, resume=args.resume, init=args.init, model=model)
     proc = ddp.init_process() if ddp.under_torchrun() else None
     res = train(cfg, dist=proc)
     if proc is not None:  # on success only: a failed rank exits, and torchrun stops the others

@@ -18,17 +18,22 @@ from cell.core.errors import CellError
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     """Add ``train pose`` and ``eval pose``."""
     t = verb_subparsers(sub, "train", "train a model").add_parser(
-        "pose", help="train the LanPose pose network (two stages) on a datagen folder",
+        "pose", help="train the LanPose pose network (two stages + the type head) on a datagen folder",
         description="Stage 1 trains the direct 6D pose branch, stage 2 the language-integrated assembly branch "
-                    "(direct branch frozen). Writes FILE (safetensors), FILE.md (model card), FILE.csv/.png "
+                    "(direct branch frozen), stage 3 the block-type head (direct branch frozen). Writes FILE (safetensors), FILE.md (model card), FILE.csv/.png "
                     "(training curves) and FILE.ckpt/ (resumable checkpoint).")
     t.add_argument("--data", type=Path, required=True, metavar="DIR", help="cell datagen dataset folder")
     t.add_argument("--out", type=Path, required=True, metavar="FILE", help="output weights (.safetensors)")
     t.add_argument("--stage1-minutes", type=float, default=40.0, help="wall-time budget of stage 1 (default 40)")
     t.add_argument("--stage2-minutes", type=float, default=20.0, help="wall-time budget of stage 2 (default 20)")
+    t.add_argument("--stage3-minutes", type=float, default=6.0, help="wall-time budget of stage 3, the type head (default 6)")
     t.add_argument("--stage1-steps", type=int, default=0, help="fixed step count of stage 1 (overrides minutes)")
     t.add_argument("--stage2-steps", type=int, default=0, help="fixed step count of stage 2 (overrides minutes)")
-    t.add_argument("--stages", default="1,2", help="stages to run (default 1,2; '2' with --init trains the language branch only)")
+    t.add_argument("--stage3-steps", type=int, default=0, help="fixed step count of stage 3 (overrides minutes)")
+    t.add_argument("--stages", default="1,2,3",
+                   help="stages to run (default 1,2,3; '2' or '3' with --init trains the language branch or the type "
+                        "head only)")
+    t.add_argument("--no-type-head", action="store_true", help="no block-type head (and no stage 3)")
     t.add_argument("--init", type=Path, default=None, metavar="FILE", help="start from these weights")
     t.add_argument("--batch", type=int, default=32, help="ROIs per step (default 32)")
     t.add_argument("--lr", type=float, default=1e-3, help="peak Adam learning rate (default 1e-3)")
@@ -68,6 +73,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--refine", default=None, choices=["none", "translation", "rigid"],
                    help="lanpose depth refinement (= --set lanpose.refine=…; 'none' = RGB only, as the paper)")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
+    e.add_argument("--parse-action", action="store_true",
+                   help="with ground-truth boxes, also pass the action the rule-based phrase matcher reads from the "
+                        "instruction (as the mdetr grounder does); lanpose then snaps to that action's assembly")
     e.set_defaults(func=cmd_eval_pose)
 
 
@@ -84,13 +92,16 @@ def cmd_train_pose(args: argparse.Namespace) -> int:
     from cell.plugins.pose.lanpose.train import train
     proc = ddp.init_process() if ddp.under_torchrun() else None
     try:
-        mcfg = ModelConfig(fusion=args.fusion, assembly_param=args.assembly_param)
+        mcfg = ModelConfig(fusion=args.fusion, assembly_param=args.assembly_param, type_head=not args.no_type_head)
         tcfg = TrainConfig(stage1_minutes=args.stage1_minutes, stage2_minutes=args.stage2_minutes,
-                           stage1_steps=args.stage1_steps, stage2_steps=args.stage2_steps, batch=args.batch, lr=args.lr,
+                           stage3_minutes=args.stage3_minutes, stage1_steps=args.stage1_steps,
+                           stage2_steps=args.stage2_steps, stage3_steps=args.stage3_steps, batch=args.batch, lr=args.lr,
                            variants=args.variants, val_every=args.val_every, val_images=args.val_images,
                            threads=args.threads, seed=args.seed, max_images=args.max_images,
                            refresh_every=args.refresh_every)
         stages = tuple(int(s) for s in args.stages.split(",") if s.strip())
+        if args.no_type_head:
+            stages = tuple(s for s in stages if s != 3)
         command = "cell " + " ".join(shlex.quote(a) for a in sys.argv[1:])
         summary = train(args.data, args.out, mcfg=mcfg, tcfg=tcfg, cache_dir=args.cache, text_model=args.text_model,
                         resume=args.resume, progress=not args.no_progress, command=command, stages=stages, init=args.init,
@@ -110,24 +121,19 @@ def cmd_train_pose(args: argparse.Namespace) -> int:
 def cmd_eval_pose(args: argparse.Namespace) -> int:
     """Evaluate a pose plugin on a datagen folder (Table II)."""
     from cell.plugins.pose.lanpose.eval import METRICS, evaluate
-    from cell.core.discovery import CellPlugins, parse_plugin_list
-    names = parse_plugin_list(args.plugins) or ["lanpose"]
+    from cell.core.session import open_session
     try:
-        plugins = CellPlugins()
-        plugins.load(names)
-        pose_names = [e.name for n in names for e in plugins.registry.by_plugin(n) if e.stage == "pose"]
-        if not pose_names:
-            err(f"none of the plugins {names} provides a pose stage")
-            return 2
-        entry = plugins.registry.get("pose", pose_names[0])
+        session = open_session(plugins=args.plugins or getattr(args, "global_plugins", None) or "lanpose", stages=args.stage, sets=args.sets,
+                               config_path=args.config, needed=["pose"])
+        entry = session.entries["pose"]
+        pose_names = [entry.plugin]
         import dataclasses
         overrides = {"weights": None if args.weights is None else str(args.weights),
                      "threads": args.threads or None, "refine": args.refine}
-        cfg = None
+        cfg = session.stage_configs["pose"]  # the config file and --set, then the dedicated flags
         for key, value in overrides.items():
             if value is None:
                 continue
-            cfg = cfg if cfg is not None else entry.config_cls()
             if not hasattr(cfg, key):
                 err(f"pose plugin {pose_names[0]!r} has no setting {key!r}")
                 return 2
@@ -139,7 +145,7 @@ def cmd_eval_pose(args: argparse.Namespace) -> int:
             from cell.plugins.pose.lanpose.eval import _make_grounder
             grounder = _make_grounder(args.grounding)
         res = evaluate(args.data, est, grounder=grounder, plots=args.plots, max_images=args.max_images,
-                       progress=not args.no_progress)
+                       progress=not args.no_progress, parse_action=args.parse_action)
         res["plugin"] = pose_names[0]
     except CellError as exc:
         err(str(exc))

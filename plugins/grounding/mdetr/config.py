@@ -132,4 +132,5 @@ class TrainConfig:
     limit_images: int = 0
     follow: bool = False
     p_negative: float = 0.15
+    init: str = ""
     model: MdetrModelConfig = field(default_factory=MdetrModelConfig)

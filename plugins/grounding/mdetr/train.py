@@ -194,6 +194,13 @@ def train(cfg: TrainConfig, dist: Any = None) -> dict[str, Any]:
     out = Path(cfg.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     mcfg = cfg.model
+    init_state = None
+    if cfg.init:  # fine-tune: the architecture is the init file's, not the command line's
+        from cell.plugins.grounding.mdetr.checkpoint import load_weights
+        init_model, mcfg, _ = load_weights(cfg.init)
+        init_state = init_model.state_dict()
+        del init_model
+        log.info("initialised from weights", path=cfg.init)
     t_load = time.time()
     encoder = TextEncoder(TextEncoderConfig(model=cfg.text_model, max_tokens=mcfg.num_token_slots)).load()
     if encoder.dim != mcfg.text_dim:
@@ -219,6 +226,8 @@ def train(cfg: TrainConfig, dist: Any = None) -> dict[str, Any]:
              seconds=round(time.time() - t_load, 1))
 
     model = MDETR(mcfg)
+    if init_state is not None:
+        model.load_state_dict(init_state)
     model = ddp.sync_batchnorm(model, proc)  # statistics over the global batch, as one process
     if dev.type != "cpu":
         model.to(dev)

@@ -82,9 +82,11 @@ class PyBulletOracle(SimOracle):
         w = self.world
         T_cam_world = invert(w.last_render_pose if w.last_render_pose is not None else w.robot.camera_pose())
         t = self.task
+        spec = w.scene.spec
         return PoseResult(T_cam_world @ w.scene.T_world_block(w.client, t.target_id),
                           T_cam_world @ w.scene.T_world_block(w.client, t.base_id),
-                          T_cam_world @ w.T_world_assembly_now())
+                          T_cam_world @ w.T_world_assembly_now(),
+                          target_type=spec.block(t.target_id).type, base_type=spec.block(t.base_id).type)
 
     def verify(self) -> Verification:
         """Let the scene settle ``settle_time`` s, then measure the target against its

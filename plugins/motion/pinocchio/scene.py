@@ -18,11 +18,11 @@ from cell.core.blocks.catalog import BlockSpec, get_block
 from cell.core.blocks.vocabulary import BLOCK_TYPES
 from cell.core.data import GraspRequest, Observation
 from cell.core.errors import NoGraspFound
+from cell.core.blocks.identify import UP, canonical_pose, measure_type, type_from_phrase
 from cell.plugins.motion.pinocchio.collision import Plane
 
 log = structlog.get_logger(__name__)
 
-UP = np.array([0.0, 0.0, 1.0])
 
 
 @dataclass(frozen=True)
@@ -56,85 +56,10 @@ class SceneEstimate:
         return self.action in SIDE_ACTIONS
 
 
-def canonical_pose(spec: BlockSpec, T_world_block: np.ndarray, up: np.ndarray = UP) -> np.ndarray:
-    """``T_world_block · S`` for the symmetry S (identity included) whose +z is closest to ``up``."""
-    best, best_s = T_world_block, float(T_world_block[:3, 2] @ up)
-    for S in spec.symmetries.discrete:
-        T = T_world_block @ S
-        s = float(T[:3, 2] @ up)
-        if s > best_s + 1e-9:
-            best, best_s = T, s
-    return np.array(best)
-
-
-def type_from_phrase(phrase: str) -> str | None:
-    """The block type a grounded phrase names ("the red peg …" → ``peg``), or None when it
-    uses a generic noun or cannot be parsed."""
-    from cell.core.language.parsing import parse_expression
-
-    try:
-        return parse_expression(phrase).type if phrase else None
-    except Exception:  # noqa: BLE001 - free text the rule parser does not know
-        return None
-
-
-def _block_points(obs: Observation, box: np.ndarray, T_world_block: np.ndarray, stride: int = 2) -> np.ndarray | None:
-    """Depth pixels inside ``box`` (xyxy px) as points (N×3, m) in the block frame."""
-    if obs.depth is None:
-        return None
-    K = obs.camera.intrinsics
-    x1, y1, x2, y2 = (int(np.floor(box[0])), int(np.floor(box[1])), int(np.ceil(box[2])), int(np.ceil(box[3])))
-    d = np.asarray(obs.depth)[y1:y2:stride, x1:x2:stride]
-    vv, uu = np.mgrid[y1:y2:stride, x1:x2:stride]
-    ok = np.isfinite(d) & (d > 0.05)
-    z = d[ok]
-    if z.size < 20:
-        return None
-    pc = np.stack([(uu[ok] + 0.5 - K.cx) / K.fx * z, (vv[ok] + 0.5 - K.cy) / K.fy * z, z], axis=1)
-    T = np.linalg.inv(T_world_block) @ obs.camera.T_world_cam
-    return pc @ T[:3, :3].T + T[:3, 3]
-
-
-def measure_type(obs: Observation, box: np.ndarray, T_world_block_est: np.ndarray,
-                 candidates: list[str]) -> str | None:
-    """The candidate type whose shape best explains the depth pixels in ``box`` around the
-    estimated pose (height from the top face — the frame origin is the box centre —, footprint
-    extents, and empty corners for round blocks). None without usable depth."""
-    best, best_err = None, np.inf
-    for t in candidates:
-        spec = get_block(t)
-        T = canonical_pose(spec, T_world_block_est)
-        P = _block_points(obs, box, T)
-        if P is None:
-            return None
-        h = spec.half_extents
-        win = np.abs(P[:, 0]) < h[0] + 0.006
-        win &= np.abs(P[:, 1]) < h[1] + 0.006
-        win &= P[:, 2] > -h[2] + 0.004
-        Q = P[win]
-        if Q.shape[0] < 15:
-            continue
-        top = float(np.percentile(Q[:, 2], 97))
-        ex = float(np.percentile(np.abs(Q[:, 0]), 97))
-        ey = float(np.percentile(np.abs(Q[:, 1]), 97))
-        err = abs(top - h[2]) + abs(ex - h[0]) + abs(ey - h[1])
-        # footprint occupancy: points well above the plane outside the candidate's box
-        out = (np.abs(P[:, 0]) > h[0] + 0.003) | (np.abs(P[:, 1]) > h[1] + 0.003)
-        out &= (P[:, 2] > -h[2] + 0.006) & (np.abs(P[:, 0]) < 0.05) & (np.abs(P[:, 1]) < 0.05)
-        err += 0.05 * float(np.mean(out)) if P.shape[0] else 0.0
-        round_ = bool(spec.symmetries.continuous)
-        corner = (np.abs(Q[:, 0]) > 0.8 * h[0]) & (np.abs(Q[:, 1]) > 0.8 * h[1]) & (Q[:, 2] > 0.0)
-        frac = float(np.mean(corner))
-        err += 0.01 * frac / 0.1 if round_ else 0.01 * max(0.0, 0.05 - frac) / 0.05
-        log.debug("type fit", type=t, err=round(err, 5))
-        if err < best_err:
-            best, best_err = t, err
-    return best
-
-
 def resolve_types(request: GraspRequest, world: dict[str, np.ndarray]) -> tuple[str, str, dict[str, str]]:
-    """(target type, base type, how each was found). Phrases first; depth measurement for a
-    generic phrase; the action restricts the candidates to valid assemblies."""
+    """(target type, base type, how each was found). Phrases first; then the types the pose
+    stage reported (``PoseResult.target_type`` / ``base_type``); depth measurement for the rest,
+    the action restricting the candidates to valid assemblies."""
     g = request.grounding
     action = g.action
     src: dict[str, str] = {}
@@ -144,6 +69,11 @@ def resolve_types(request: GraspRequest, world: dict[str, np.ndarray]) -> tuple[
         types[role] = t
         if t is not None:
             src[role] = "phrase"
+        else:
+            t = getattr(request.poses, f"{role}_type", None)
+            types[role] = t
+            if t is not None:
+                src[role] = "pose"
     for role in ("target", "base"):
         if types[role] is not None:
             continue
@@ -155,7 +85,9 @@ def resolve_types(request: GraspRequest, world: dict[str, np.ndarray]) -> tuple[
             else:
                 cands = [c for c in cands if why_invalid(c, str(types[other]), action) is None]
             cands = cands or list(BLOCK_TYPES)
-        t = measure_type(request.observation, getattr(g, role).box_xyxy, world[f"T_world_{role}"], cands)
+        obs = request.observation
+        t = measure_type(obs.depth, obs.camera.intrinsics.K, obs.camera.T_world_cam, getattr(g, role).box_xyxy,
+                         world[f"T_world_{role}"], cands)
         if t is None:
             raise NoGraspFound(f"the {role} block's type is not named by the phrase "
                                f"{getattr(g, role).phrase!r} and could not be measured from depth")

@@ -37,7 +37,9 @@ class ModelConfig:
     ``assembly_param``: ``"absolute"`` (P_assembly in the camera frame, the paper),
     ``"relative"`` (ablation: ΔP = T_base_assembly composed with the estimated base pose) or
     ``"canonical"`` (ΔP relative to the base's view-canonical symmetric frame, which the base
-    ROI determines even for symmetric bases; composed with the — depth-refined — base pose).
+    ROI determines even for symmetric bases; composed with the — depth-refined — base pose);
+    ``type_head``: a block-type classifier on the geometric maps (stage 3; weights written
+    before it existed load with ``False``).
     """
 
     input_res: int = 64
@@ -50,6 +52,7 @@ class ModelConfig:
     text_dim: int = 384
     fusion: str = "cross_attention"
     assembly_param: str = "absolute"
+    type_head: bool = True
 
     def __post_init__(self) -> None:
         if self.fusion not in ("cross_attention", "concat"):
@@ -74,6 +77,8 @@ class ModelConfig:
         unknown = set(d) - names
         if unknown:
             raise ConfigError(f"unknown model config keys: {sorted(unknown)}")
+        d = dict(d)
+        d.setdefault("type_head", False)  # files written before the type head existed
         return cls(**d)
 
 
@@ -91,8 +96,9 @@ class ZoomConfig:
 class TrainConfig:
     """Training of both stages.
 
-    ``stage1_minutes`` / ``stage2_minutes``: wall-time budgets (the step counts are derived
-    from them when ``stage1_steps`` / ``stage2_steps`` are 0); ``batch``: ROIs per step; ``lr``:
+    ``stage1_minutes`` / ``stage2_minutes`` / ``stage3_minutes``: wall-time budgets (the step
+    counts are derived from them when ``stage1_steps`` / ``stage2_steps`` / ``stage3_steps``
+    are 0; stage 3 trains the block-type head); ``batch``: ROIs per step; ``lr``:
     peak Adam learning rate (flat then cosine from ``anneal_from`` of training, with ``warmup``
     steps); ``variants``: DZI crops cached per instance (augmentation); ``val_every``: steps
     between validations; ``threads``: torch intra-op threads; ``max_images``: 0 = all.
@@ -100,8 +106,10 @@ class TrainConfig:
 
     stage1_minutes: float = 40.0
     stage2_minutes: float = 20.0
+    stage3_minutes: float = 6.0
     stage1_steps: int = 0
     stage2_steps: int = 0
+    stage3_steps: int = 0
     batch: int = 32
     lr: float = 1e-3
     weight_decay: float = 0.0
@@ -130,6 +138,15 @@ class LanPoseConfig:
     depth image — ``"translation"`` (default: the network's rotation, the translation from the
     predicted object coordinates and the measured depth), ``"rigid"`` (a trimmed Kabsch fit of
     both) or ``"none"`` (RGB only, as the paper); see :mod:`cell.plugins.pose.lanpose.refine`.
+    ``support``: ``"plane"`` (default) fits the table plane to the depth around each box and
+    turns and moves the block to rest on it (:mod:`cell.plugins.pose.lanpose.support`; needs
+    depth), ``"none"`` leaves the poses as estimated.
+    ``snap``: ``"catalog"`` (default) snaps the regressed assembly pose onto the nearest valid
+    assembly of the two blocks' types composed with the (refined) base pose, when both types are
+    known (phrase or depth) and the nearest candidate lies within ``snap_gate`` m; ``"none"``
+    keeps the network's pose as regressed (the paper); see :mod:`cell.core.assembly.snap`.
+    ``snap_action``: when the grounding stage parsed the instruction's action, only that
+    action's catalogue entry is a candidate (else the network's pose chooses among all).
     """
 
     weights: str = ""
@@ -137,7 +154,17 @@ class LanPoseConfig:
     threads: int = 0
     pad_scale: float = 1.5
     refine: str = "translation"
+    support: str = "plane"
+    snap: str = "catalog"
+    snap_gate: float = 0.04
+    snap_action: bool = True
 
     def __post_init__(self) -> None:
+        if self.support not in ("none", "plane"):
+            raise ConfigError(f"lanpose.support must be 'none' or 'plane', got {self.support!r}")
+        if self.snap not in ("none", "catalog"):
+            raise ConfigError(f"lanpose.snap must be 'none' or 'catalog', got {self.snap!r}")
+        if not (self.snap_gate >= 0 and self.snap_gate < float("inf")):
+            raise ConfigError(f"lanpose.snap_gate must be a finite distance ≥ 0 m, got {self.snap_gate!r}")
         if self.refine not in ("none", "translation", "rigid"):
             raise ConfigError(f"lanpose.refine must be 'none', 'translation' or 'rigid', got {self.refine!r}")

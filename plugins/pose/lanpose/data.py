@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
@@ -47,6 +47,7 @@ class ImageRecord:
     action: str
     T_cam_assembly: np.ndarray
     instances: list[dict]  # {gt_id, type, role, box_xyxy, T, visib_fract}
+    T_world_cam: np.ndarray = field(default_factory=lambda: np.eye(4))
 
 
 def find_split_dirs(root: Path) -> list[Path]:
@@ -90,12 +91,19 @@ def read_records(root: Path, max_images: int = 0, scenes: list[Path] | None = No
                 insts.append({"gt_id": a["gt_id"], "type": BLOCK_TYPES[g["obj_id"] - 1], "role": a["role"],
                               "box_xyxy": np.array([x, y, x + w, y + h], float), "T": T,
                               "visib_fract": float(a["visib_fract"]), "phrase": str(a.get("phrase") or "")})
+            T_wc = np.eye(4)
+            if "cam_R_w2c" in cams[key]:  # BOP: world → camera, mm
+                T_cw = np.eye(4)
+                T_cw[:3, :3] = np.asarray(cams[key]["cam_R_w2c"], float).reshape(3, 3)
+                T_cw[:3, 3] = np.asarray(cams[key]["cam_t_w2c"], float) / 1000.0
+                T_wc = np.linalg.inv(T_cw)
             rgbs = list((sd / "rgb").glob(f"{img['im_id']:06d}.*"))
             out.append(ImageRecord(index=int(img["id"]), rgb_path=rgbs[0], depth_path=sd / "depth" / f"{img['im_id']:06d}.png",
                                    mask_dir=sd / "mask_visib", im_id=int(img["im_id"]),
                                    K=np.asarray(img["K"], float), width=int(img["width"]), height=int(img["height"]),
                                    instruction=img["caption"], action=img.get("action") or "",
-                                   T_cam_assembly=np.asarray(img["T_cam_assembly"], float), instances=insts))
+                                   T_cam_assembly=np.asarray(img["T_cam_assembly"], float), instances=insts,
+                                   T_world_cam=T_wc))
             out[-1].instances.sort(key=lambda d: d["gt_id"])
             object.__setattr__(out[-1], "_depth_scale", depth_scale)
             if max_images and len(out) >= max_images:

@@ -35,15 +35,56 @@ def check_box(box: np.ndarray, role: str, width: int, height: int) -> np.ndarray
 
 def phrase_block_type(phrase: str) -> str | None:
     """The block type a grounded phrase names ("the yellow peg" → ``"peg"``), or None when the
-    phrase is empty, generic or not parseable (depth refinement then needs no symmetries)."""
-    from cell.core.errors import CellError
-    from cell.core.language.parsing import parse_expression
-    if not phrase:
-        return None
-    try:
-        return parse_expression(phrase).type
-    except CellError:
-        return None
+    phrase is empty, generic or not parseable."""
+    from cell.core.blocks.identify import type_from_phrase
+    return type_from_phrase(phrase)
+
+
+def resolve_block_types(observation: Observation, grounding: GroundingResult, T_cam_rgb: list[np.ndarray],
+                        type_prob: np.ndarray | None = None) -> tuple[list[str | None], list[str]]:
+    """Types of the (target, base) blocks and where each came from (``"phrase"``, ``"network"``,
+    ``"depth"`` or ``"unknown"``).
+
+    The grounded phrase first. For a generic phrase, with the network's type head
+    (``type_prob`` 2×T, BLOCK_TYPES order): the most probable pair that makes a valid assembly,
+    the phrase-named types held fixed. Without it, the type whose shape best explains the depth
+    pixels in the box around the RGB pose ``T_cam_rgb[i]`` (camera frame), among the types
+    that make a valid assembly with the other block when that one is known.
+    """
+    from cell.core.assembly.catalog import valid_actions
+    from cell.core.blocks.identify import measure_type
+    from cell.core.blocks.vocabulary import BLOCK_TYPES
+    roles = (grounding.target, grounding.base)
+    types: list[str | None] = [phrase_block_type(r.phrase) for r in roles]
+    src = ["phrase" if t else "unknown" for t in types]
+    if None not in types:
+        return types, src
+    if type_prob is not None:
+        P = np.asarray(type_prob, dtype=np.float64)
+        opts = [[types[i]] if types[i] else list(BLOCK_TYPES) for i in range(2)]
+        pairs = [(a, b) for a in opts[0] for b in opts[1] if valid_actions(b, a)]
+        if pairs:
+            a, b = max(pairs, key=lambda ab: P[0, BLOCK_TYPES.index(ab[0])] * P[1, BLOCK_TYPES.index(ab[1])])
+            for i, t in enumerate((a, b)):
+                if types[i] is None:
+                    types[i], src[i] = t, "network"
+            return types, src
+    if observation.depth is None:
+        return types, src
+    T_wc = observation.camera.T_world_cam
+    for i in range(2):
+        if types[i] is not None:
+            continue
+        other = types[1 - i]
+        cands = list(BLOCK_TYPES)
+        if other is not None:
+            pair = (lambda c: (other, c)) if i == 0 else (lambda c: (c, other))
+            cands = [c for c in cands if valid_actions(*pair(c))] or list(BLOCK_TYPES)
+        t = measure_type(observation.depth, observation.camera.intrinsics.K, T_wc, roles[i].box_xyxy,
+                         T_wc @ T_cam_rgb[i], cands)
+        if t is not None:
+            types[i], src[i] = t, "depth"
+    return types, src
 
 
 class LanPoseEstimator(PoseEstimator):
@@ -88,10 +129,7 @@ class LanPoseEstimator(PoseEstimator):
         size = torch.tensor([[W, H]], dtype=torch.float32).expand(2, 2)
         tf = self.encoder.encode([instruction])
         from cell.plugins.pose.lanpose.geometry import symmetry_transforms
-        types = [phrase_block_type(grounding.target.phrase), phrase_block_type(grounding.base.phrase)]
-        base_syms = None if types[1] is None else torch.from_numpy(
-            np.ascontiguousarray(symmetry_transforms(types[1])[:, :3, :3])).float()[None]
-        p = predict(model, x, rois, K, size, tf.features, tf.mask, base_index=1, base_syms=base_syms)
+        p = predict(model, x, rois, K, size, tf.features, tf.mask, base_index=1)
 
         def pose(R: torch.Tensor, t: torch.Tensor, what: str) -> np.ndarray:
             R_, t_ = R.double().numpy(), t.double().numpy()
@@ -103,21 +141,50 @@ class LanPoseEstimator(PoseEstimator):
             return T
 
         Rs, ts = [p["R"][0], p["R"][1]], [p["t"][0], p["t"][1]]
+        types, type_src = resolve_block_types(observation, grounding, [pose(Rs[i], ts[i], "RGB") for i in range(2)],
+                                              p["type_prob"].numpy() if "type_prob" in p else None)
+        base_syms = None if types[1] is None else torch.from_numpy(
+            np.ascontiguousarray(symmetry_transforms(types[1])[:, :3, :3])).float()[None]
         R_asm, t_asm = p["R_asm"][0], p["t_asm"][0]
+        planes: list = [None, None]
+        axes: list = [None, None]
+        if self.config.support == "plane" and observation.depth is not None:
+            from cell.plugins.pose.lanpose.support import align_to_plane, fit_plane, ring_points
+            for i in range(2):
+                planes[i] = fit_plane(ring_points(observation.depth, observation.camera.intrinsics.K, boxes[i]))
+                if planes[i] is not None:
+                    R_al, axes[i] = align_to_plane(Rs[i].double().numpy(), planes[i])
+                    Rs[i] = torch.from_numpy(R_al)
         if self.config.refine != "none" and observation.depth is not None:
             from cell.plugins.pose.lanpose.refine import refine_pose
             for i in range(2):
                 r = refine_pose(Rs[i].double().numpy(), ts[i].double().numpy(), p["mask_prob"][i].numpy(),
                                 p["xyz"][i].numpy(), rois[i].double().numpy(), observation.camera.intrinsics.K,
-                                observation.depth, self.config.refine,
+                                observation.depth, "translation" if axes[i] is not None else self.config.refine,
                                 symmetries=symmetry_transforms(types[i]) if types[i] else None)
                 Rs[i], ts[i] = torch.from_numpy(r.R), torch.from_numpy(r.t)
+        for i in range(2):  # rest on the support plane (needs the type for the half extent)
+            if axes[i] is not None and types[i] is not None:
+                from cell.core.blocks.catalog import get_block
+                from cell.plugins.pose.lanpose.support import lift_to_plane
+                ts[i] = torch.from_numpy(lift_to_plane(ts[i].double().numpy(), get_block(types[i]).half_extents[axes[i]],
+                                                       planes[i]))
         if model.cfg.assembly_param != "absolute":  # ΔP composed with the (refined) base pose
             from cell.plugins.pose.lanpose.inference import decode_assembly
             Ra, ta = decode_assembly(model, p["asm_rot6d"], p["asm_out3"], K[1:2], rois[1:2], Rs[1][None].float(),
                                      ts[1][None].float(), base_syms)
             R_asm, t_asm = Ra[0], ta[0]
+        T_base = pose(Rs[1], ts[1], "base")
+        T_asm = pose(R_asm, t_asm, "assembly")
+        if self.config.snap == "catalog" and types[0] is not None and types[1] is not None:
+            from cell.core.assembly.snap import snap_assembly
+            up_cam = np.linalg.inv(observation.camera.T_world_cam)[:3, :3] @ np.array([0.0, 0.0, 1.0])
+            sn = snap_assembly(T_asm, T_base, types[1], types[0], up_cam, gate=self.config.snap_gate,
+                               action=grounding.action if self.config.snap_action else None)
+            log.debug("assembly snap", snapped=sn.snapped, action=sn.action, face=sn.face,
+                      distance_mm=round(sn.distance * 1000, 1), types=types, type_source=type_src)
+            T_asm = sn.T_cam_assembly
         scores = [float(np.clip(v, 0.0, 1.0)) for v in p["mask_mean"].tolist()]
-        return PoseResult(T_cam_target=pose(Rs[0], ts[0], "target"), T_cam_base=pose(Rs[1], ts[1], "base"),
-                          T_cam_assembly=pose(R_asm, t_asm, "assembly"),
-                          target_score=scores[0], base_score=scores[1], assembly_score=scores[1])
+        return PoseResult(T_cam_target=pose(Rs[0], ts[0], "target"), T_cam_base=T_base, T_cam_assembly=T_asm,
+                          target_score=scores[0], base_score=scores[1], assembly_score=scores[1],
+                          target_type=types[0], base_type=types[1])

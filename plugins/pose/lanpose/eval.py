@@ -89,11 +89,13 @@ def summarise(rows: list[tuple[str, dict[str, Any]]]) -> dict[str, Any]:
 
 
 def evaluate(data_dir: Path, estimator: Any, *, grounder: Any = None, plots: Path | None = None,
-             max_images: int = 0, progress: bool = True) -> dict[str, Any]:
+             max_images: int = 0, progress: bool = True, parse_action: bool = False) -> dict[str, Any]:
     """Table II on a datagen folder through the :class:`PoseEstimator` contract: ``estimator``
     (set up) gets each image with the ground-truth boxes (or ``grounder``'s) and the
-    instruction. Returns {"object": …, "assembly": …, "images": n, "failures": n}; a failed
-    estimate or grounding counts as wrong for every metric."""
+    instruction. ``parse_action``: the ground-truth-box grounding also carries the action the
+    rule-based phrase matcher reads from the instruction (as the mdetr grounder reports it).
+    Returns {"object": …, "assembly": …, "images": n, "failures": n}; a failed estimate or
+    grounding counts as wrong for every metric."""
     import cv2
     from cell.core.data import Camera, CameraIntrinsics, GroundedPhrase, GroundingResult, Observation
     from cell.core.errors import CellError
@@ -118,7 +120,7 @@ def evaluate(data_dir: Path, estimator: Any, *, grounder: Any = None, plots: Pat
         rgb = cv2.cvtColor(cv2.imread(str(rec.rgb_path), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
         raw = cv2.imread(str(rec.depth_path), cv2.IMREAD_UNCHANGED) if rec.depth_path.exists() else None
         depth = None if raw is None else raw.astype(np.float32) * np.float32(getattr(rec, "_depth_scale") / 1000.0)
-        obs = Observation(rgb=rgb, camera=Camera(CameraIntrinsics.from_K(rec.K, rec.width, rec.height), np.eye(4)),
+        obs = Observation(rgb=rgb, camera=Camera(CameraIntrinsics.from_K(rec.K, rec.width, rec.height), rec.T_world_cam),
                           depth=depth)
         try:
             if grounder is not None:
@@ -126,7 +128,8 @@ def evaluate(data_dir: Path, estimator: Any, *, grounder: Any = None, plots: Pat
             else:
                 g = GroundingResult(target=GroundedPhrase(roles["target"]["box_xyxy"], 1.0, roles["target"].get("phrase", "")),
                                     base=GroundedPhrase(roles["base"]["box_xyxy"], 1.0, roles["base"].get("phrase", "")),
-                                    image_size=(rec.width, rec.height), instruction=rec.instruction)
+                                    image_size=(rec.width, rec.height), instruction=rec.instruction,
+                                    action=_parsed_action(rec.instruction) if parse_action else None)
             p = estimator.estimate(obs, g, rec.instruction)
         except CellError as exc:
             log.debug("estimate failed", image=rec.index, error=str(exc))
@@ -143,13 +146,23 @@ def evaluate(data_dir: Path, estimator: Any, *, grounder: Any = None, plots: Pat
                              "est": [(tt, p.T_cam_target), (bt, p.T_cam_base), (tt, p.T_cam_assembly)],
                              "gt": [(tt, Tt), (bt, Tb), (tt, Ta)]})
     result = {"object": summarise(obj_rows), "assembly": summarise(asm_rows), "images": len(recs) - skipped,
-              "failures": failures, "boxes": "grounding" if grounder is not None else "ground_truth"}
+              "failures": failures, "boxes": "grounding" if grounder is not None else "ground_truth",
+              "parsed_action": bool(parse_action and grounder is None)}
     if plots is not None:
         from cell.plugins.pose.lanpose.plots import accuracy_curves, overlays
         Path(plots).mkdir(parents=True, exist_ok=True)
         accuracy_curves(obj_rows, asm_rows, Path(plots))
         overlays(examples, Path(plots))
     return result
+
+
+def _parsed_action(instruction: str) -> str | None:
+    """The action the rule-based phrase matcher reads from ``instruction`` (None if it cannot)."""
+    from cell.core.language import match_action
+    try:
+        return match_action(instruction).action
+    except Exception:  # noqa: BLE001 - UnknownPhraseError and friends: the action is unknown
+        return None
 
 
 def _make_grounder(name: str):  # type: ignore[no-untyped-def]

@@ -62,12 +62,14 @@ def predict(model: LanPose, roi_imgs: torch.Tensor, rois: torch.Tensor, K: torch
     plus ``mask_mean`` (B,) the peak visible-mask probability (a confidence proxy), ``mask_prob``
     (B×G×G) and ``xyz`` (B×3×G×G normalised object coordinates) for depth refinement, and the
     language branch's raw outputs ``asm_rot6d``, ``asm_out3`` (to re-decode a relative assembly
-    pose on a refined base pose). ``base_syms``: 1×K×3×3 symmetry rotations of the base type."""
+    pose on a refined base pose), and with a type head ``type_prob`` (B×T, BLOCK_TYPES order). ``base_syms``: 1×K×3×3 symmetry rotations of the base type."""
     out = model.direct(roi_imgs, rois, image_size)
     R, t = decode_direct(out.rot6d, out.site, K, rois, model.cfg.input_res)
     prob = torch.sigmoid(out.mask)
     res: dict[str, torch.Tensor] = {"R": R, "t": t, "mask_mean": prob.flatten(1).amax(1), "mask_prob": prob[:, 0],
                                     "xyz": out.xyz}
+    if model.type_head is not None:
+        res["type_prob"] = torch.softmax(model.block_type(out.geo), 1)
     if text is not None and base_index is not None:
         b = slice(base_index, base_index + 1)
         r6, o3 = model.assembly(out.geo[b], text, text_mask)

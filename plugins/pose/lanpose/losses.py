@@ -3,7 +3,8 @@
 L_geom = L1(mask) + L1(XYZ on visible pixels) + CE(regions on visible pixels);
 L_pose = point matching of R against the closest symmetric ground truth (model points scaled by
 1 / XYZ_SCALE so the loss is in units of 10 cm) + L1(δx, δy) + L1(δz);
-L_assembly = the same three pose terms for the assembly pose (paper eq. 2–3).
+L_assembly = the same three pose terms for the assembly pose (paper eq. 2–3);
+L_type = cross-entropy of the block-type head (stage 3, not in the paper).
 """
 
 from __future__ import annotations
@@ -52,3 +53,8 @@ def relative_loss(rot6d: torch.Tensor, trans: torch.Tensor, R_rel_gt: torch.Tens
     R = rot6d_to_matrix(rot6d)
     return {"pm": point_matching_loss(R, R_rel_gt, points, syms),
             "center": (trans - t_rel_gt / XYZ_SCALE).abs().sum(-1).mean(), "z": trans.new_zeros(())}
+
+
+def type_loss(logits: torch.Tensor, types: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Cross-entropy of the type head: ``logits`` B×T, ``types`` B long. Returns {"type"}."""
+    return {"type": F.cross_entropy(logits, types.long())}

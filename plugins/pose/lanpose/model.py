@@ -2,7 +2,8 @@
 
 ``direct(roi, roi_params, image_size)``: the direct 6D pose regression branch (backbone →
 geometric head → Patch-PnP) for any block ROI. ``assembly(geo, text, text_mask)``: the
-language-integrated pose mapping branch on the base ROI's geometric maps.
+language-integrated pose mapping branch on the base ROI's geometric maps. ``block_type(geo)``:
+the optional block-type head.
 """
 
 from __future__ import annotations
@@ -12,11 +13,14 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from cell.core.blocks.vocabulary import BLOCK_TYPES
+
 from cell.plugins.pose.lanpose.backbone import Backbone
 from cell.plugins.pose.lanpose.config import ModelConfig
 from cell.plugins.pose.lanpose.geo_head import GeoHead
 from cell.plugins.pose.lanpose.language import LanguageBranch
 from cell.plugins.pose.lanpose.patch_pnp import PatchPnP
+from cell.plugins.pose.lanpose.type_head import TypeHead
 
 
 @dataclass
@@ -54,6 +58,7 @@ class LanPose(nn.Module):
         self.patch_pnp = PatchPnP(cfg.n_regions, cfg.pnp_dim, cfg.geo_res)
         geo_ch = 3 + 2 + cfg.n_regions + 1 + cfg.width
         self.language = LanguageBranch(geo_ch, cfg.geo_res, cfg.text_dim, cfg.lang_dim, cfg.lang_heads, cfg.fusion)
+        self.type_head = TypeHead(geo_ch, len(BLOCK_TYPES)) if cfg.type_head else None
 
     def direct(self, roi_img: torch.Tensor, roi: torch.Tensor, image_size: torch.Tensor) -> DirectOutput:
         """``roi_img`` B×3×R×R in [0, 1]; ``roi`` B×5 px; ``image_size`` B×2 px."""
@@ -67,6 +72,13 @@ class LanPose(nn.Module):
     def assembly(self, geo: torch.Tensor, text: torch.Tensor, text_mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Language branch on the base ROI's geometric maps → (rot6d B×6, B×3)."""
         return self.language(geo, text, text_mask)
+
+    def block_type(self, geo: torch.Tensor) -> torch.Tensor:
+        """Type head on an ROI's geometric maps → logits B×T (order of BLOCK_TYPES). Raises
+        RuntimeError when the model has no type head."""
+        if self.type_head is None:
+            raise RuntimeError("this LanPose model has no type head (cfg.type_head is False)")
+        return self.type_head(geo)
 
     def direct_modules(self) -> list[nn.Module]:
         """The modules stage 1 trains and stage 2 freezes."""

@@ -2,7 +2,8 @@
 
 Stage 1 trains the direct 6D pose regression branch (backbone, geometric head, Patch-PnP) on
 every cached block ROI with L_geom + L_pose. Stage 2 freezes those modules and trains the
-language-integrated pose mapping branch on the base ROIs with L_assembly. Both stages use Adam
+language-integrated pose mapping branch on the base ROIs with L_assembly. Stage 3 (not in the
+paper) trains the block-type head on every ROI, the direct branch still frozen. All stages use Adam
 with warm-up, a flat phase and a cosine anneal, wall-time or step budgets, periodic validation on
 held-out images, checkpoints (safetensors + JSON) every validation and resume.
 
@@ -32,7 +33,7 @@ from cell.core.blocks.vocabulary import BLOCK_TYPES
 from cell.plugins.pose.lanpose.config import ModelConfig, TrainConfig
 from cell.plugins.pose.lanpose.data import build_cache, cache_path, load_cache
 from cell.plugins.pose.lanpose.geometry import padded_symmetry_rotations, surface_points
-from cell.plugins.pose.lanpose.losses import geometry_loss, pose_loss, relative_loss
+from cell.plugins.pose.lanpose.losses import geometry_loss, pose_loss, relative_loss, type_loss
 from cell.plugins.pose.lanpose.model import LanPose
 from cell.plugins.pose.lanpose.rotation import canonical_rotation, ego_to_allo
 from cell.plugins.pose.lanpose.translation import site_targets_torch
@@ -218,6 +219,25 @@ def assembly_losses(model: LanPose, b: dict[str, torch.Tensor], autocast: Callab
     return relative_loss(r6, o3, b["R_rel"], b["t_rel"], b["asm_points"], b["asm_syms"])
 
 
+def type_losses(model: LanPose, b: dict[str, torch.Tensor], autocast: Callable[[], Any] | None = None
+                ) -> dict[str, torch.Tensor]:
+    """Stage-3 loss of one instance batch (direct branch frozen, run without gradients)."""
+    if autocast is None:
+        with torch.no_grad():
+            geo = model.direct(b["rgb"], b["roi"], b["size"]).geo
+        logits = model.block_type(geo)
+    else:
+        from cell.core.distributed.ddp import to_float
+        with autocast():
+            with torch.no_grad():
+                geo = model.direct(b["rgb"], b["roi"], b["size"]).geo
+            logits = to_float(model.block_type(geo))
+    return type_loss(logits, b["type"])
+
+
+STAGE_LOSSES = {1: direct_losses, 2: assembly_losses, 3: type_losses}
+
+
 class StageLosses(torch.nn.Module):
     """The losses of one stage as a module's ``forward`` (what DistributedDataParallel wraps:
     it synchronises the gradients of what ``forward`` used)."""
@@ -229,8 +249,7 @@ class StageLosses(torch.nn.Module):
         self.autocast = autocast
 
     def forward(self, b: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:  # noqa: D102
-        fn = direct_losses if self.stage == 1 else assembly_losses
-        return fn(self.model, b, self.autocast)
+        return STAGE_LOSSES[self.stage](self.model, b, self.autocast)
 
 
 def git_commit() -> str:
@@ -249,8 +268,9 @@ def _plot_curves(csv_path: Path, png: Path) -> None:
     rows = list(csv.DictReader(csv_path.open()))
     if not rows:
         return
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    for stage, ax in zip(("1", "2"), axes):
+    present = [s for s in ("1", "2", "3") if any(x["stage"] == s for x in rows)] or ["1"]
+    fig, axes = plt.subplots(1, len(present), figsize=(5.5 * len(present), 4), squeeze=False)
+    for stage, ax in zip(present, axes[0]):
         r = [x for x in rows if x["stage"] == stage]
         if not r:
             continue
@@ -258,10 +278,11 @@ def _plot_curves(csv_path: Path, png: Path) -> None:
             pts = [(int(x["step"]), float(x[key])) for x in r if x[key] not in ("", "nan")]
             if pts:
                 ax.plot(*zip(*pts), label=key)
-        acc = [(int(x["step"]), float(x["val_add_0.1d"])) for x in r if x.get("val_add_0.1d") not in (None, "", "nan")]
+        key, label = ("val_type_acc", "val type accuracy %") if stage == "3" else ("val_add_0.1d", "val ADD(-S)-0.1d %")
+        acc = [(int(x["step"]), float(x[key])) for x in r if x.get(key) not in (None, "", "nan")]
         if acc:
             ax2 = ax.twinx()
-            ax2.plot(*zip(*acc), "g--", label="val ADD(-S)-0.1d %")
+            ax2.plot(*zip(*acc), "g--", label=label)
             ax2.set_ylim(0, 100)
             ax2.legend(loc="upper center")
         ax.set_yscale("log")
@@ -275,8 +296,9 @@ def _plot_curves(csv_path: Path, png: Path) -> None:
 
 def quick_val(model: LanPose, batcher: Batcher, data_idx: np.ndarray, stage: int, batch: int = 64,
               device: torch.device | None = None) -> dict[str, float]:
-    """Mean loss and ADD(-S)-0.1d (%) on held-out instances (stage 1) or images (stage 2);
-    ``device``: where the model is (batches are moved there, results back to the CPU)."""
+    """Mean loss and ADD(-S)-0.1d (%) on held-out instances (stage 1) or images (stage 2), or
+    the type accuracy (%, ``val_type_acc``) on held-out instances (stage 3); ``device``: where
+    the model is (batches are moved there, results back to the CPU)."""
     from cell.plugins.pose.lanpose.eval import add_s_error
     from cell.plugins.pose.lanpose.inference import decode_assembly, decode_direct
     from cell.core.blocks.catalog import get_block
@@ -287,6 +309,16 @@ def quick_val(model: LanPose, batcher: Batcher, data_idx: np.ndarray, stage: int
     with torch.no_grad():
         for i in range(0, len(data_idx), batch):
             idx = data_idx[i:i + batch]
+            if stage == 3:
+                b = batcher.instances(idx)
+                if device is not None and device.type != "cpu":
+                    from cell.core.distributed.ddp import to_device
+                    b = to_device(b, device)
+                L = type_losses(model, b)
+                pred = model.block_type(model.direct(b["rgb"], b["roi"], b["size"]).geo).argmax(1)
+                losses.append(float(sum(L.values())) * len(idx))
+                ok += (pred.cpu() == b["type"].cpu()).tolist()
+                continue
             if stage == 1:
                 b = batcher.instances(idx)
                 if device is not None and device.type != "cpu":
@@ -315,7 +347,10 @@ def quick_val(model: LanPose, batcher: Batcher, data_idx: np.ndarray, stage: int
                 e = add_s_error(R[j].numpy(), t[j].numpy(), Rg[j].numpy(), tg[j].numpy(), ty)
                 ok.append(e < 0.1 * get_block(ty).diameter)
     model.train()
-    return {"val_loss": sum(losses) / max(1, len(data_idx)), "val_add_0.1d": 100.0 * float(np.mean(ok)) if ok else float("nan")}
+    score = 100.0 * float(np.mean(ok)) if ok else float("nan")
+    if stage == 3:
+        return {"val_loss": sum(losses) / max(1, len(data_idx)), "val_type_acc": score}
+    return {"val_loss": sum(losses) / max(1, len(data_idx)), "val_add_0.1d": score}
 
 
 def _freeze_direct(model: LanPose) -> None:
@@ -327,16 +362,21 @@ def _freeze_direct(model: LanPose) -> None:
 
 def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg: TrainConfig = TrainConfig(),
           cache_dir: Path | None = None, text_model: str = "minilm", resume: bool = False, progress: bool = True,
-          command: str = "", stages: tuple[int, ...] = (1, 2), init: Path | None = None,
+          command: str = "", stages: tuple[int, ...] = (1, 2, 3), init: Path | None = None,
           dist: Any = None) -> dict[str, Any]:
     """Train LanPose on a datagen folder and write ``out`` (safetensors), its model card
     (``out`` with ``.md``), the curves (``.csv``, ``.png``) and resumable checkpoints
     (``<out>.ckpt/``). ``init``: start from these weights (e.g. stage 2 only). ``dist``: this
     process's :class:`~cell.core.distributed.ddp.ProcessInfo` under torchrun (None: one CPU
-    process). Returns the summary (steps, times, validation metrics)."""
+    process). Stage 3 needs ``mcfg.type_head``. Returns the summary (steps, times, validation
+    metrics)."""
     from cell.core.distributed import ddp
     info = dist if dist is not None else ddp.SINGLE
     main = info.is_main
+    if any(s not in (1, 2, 3) for s in stages):
+        raise ValueError(f"stages must be among 1, 2, 3, got {stages}")
+    if 3 in stages and not mcfg.type_head:
+        raise ValueError("stage 3 trains the type head, but the model config has type_head = False")
     dev = torch.device(info.device)
     amp = ddp.Amp(info.device)
     lo, hi = ddp.batch_slice(tcfg.batch, info)
@@ -373,7 +413,10 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
     model = LanPose(mcfg)
     if init is not None:
         from safetensors.torch import load_file
-        load_state(model, load_file(str(init)), str(init))
+        sd = load_file(str(init))
+        if mcfg.type_head and not any(k.startswith("type_head.") for k in sd):  # weights from before stage 3
+            sd.update({k: v for k, v in model.state_dict().items() if k.startswith("type_head.")})
+        load_state(model, sd, str(init))
     csv_path = out.with_suffix(".csv")
     state: dict[str, Any] = {"stage": stages[0], "step": 0, "elapsed": 0.0, "history": {}}
     if resume and (ck / "model.safetensors").exists():
@@ -391,17 +434,20 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
         fcsv = csv_path.open("a", newline="")
         wr = csv.writer(fcsv)
         if new_csv:
-            wr.writerow(["stage", "step", "lr", "train_loss", "val_loss", "val_add_0.1d", "elapsed_s"])
+            wr.writerow(["stage", "step", "lr", "train_loss", "val_loss", "val_add_0.1d", "elapsed_s", "val_type_acc"])
     summary: dict[str, Any] = {"history": state.get("history", {})}
     t_start = time.time()
     for stage in stages:
         if stage < state["stage"]:
             continue
-        budget_min = tcfg.stage1_minutes if stage == 1 else tcfg.stage2_minutes
-        steps_fixed = tcfg.stage1_steps if stage == 1 else tcfg.stage2_steps
+        budget_min = {1: tcfg.stage1_minutes, 2: tcfg.stage2_minutes, 3: tcfg.stage3_minutes}[stage]
+        steps_fixed = {1: tcfg.stage1_steps, 2: tcfg.stage2_steps, 3: tcfg.stage3_steps}[stage]
         if stage == 2:
             _freeze_direct(model)
             params = list(model.language.parameters())
+        elif stage == 3:
+            _freeze_direct(model)
+            params = list(model.type_head.parameters())
         else:
             params = [p for m in model.direct_modules() for p in m.parameters()]
         opt = torch.optim.Adam(params, lr=tcfg.lr, weight_decay=tcfg.weight_decay)
@@ -413,6 +459,10 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
         step = 0
         elapsed = 0.0
         if resume and state["stage"] == stage and state["step"] > 0 and (ck / "opt.safetensors").exists():
+            saved_stage = json.loads((ck / "opt.json").read_text()).get("stage", stage)
+            if int(saved_stage) != stage:
+                raise ValueError(f"checkpoint {ck} holds the optimiser of stage {saved_stage}, not of stage {stage} "
+                                 "that its state.json says was interrupted")
             load_optimizer(opt, ck / "opt.safetensors")
             step, elapsed = int(state["step"]), float(state["elapsed"])
             rng = np.random.default_rng(tcfg.seed + 1000 * stage + step)
@@ -442,14 +492,13 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
             for g in opt.param_groups:
                 g["lr"] = lr
             if net is None:
-                if stage == 1:
+                if stage in (1, 3):
                     b = batcher.instances(rng.choice(split["train_inst"], tcfg.batch))
-                    L = direct_losses(model, b)
                 else:
                     b = batcher.images(rng.choice(split["train_imgs"], tcfg.batch), rng)
-                    L = assembly_losses(model, b)
+                L = STAGE_LOSSES[stage](model, b)
             else:  # every rank draws the same global batch (same rng use) and takes its slice
-                if stage == 1:
+                if stage in (1, 3):
                     b = batcher.instances(rng.choice(split["train_inst"], tcfg.batch)[lo:hi])
                 else:
                     b = batcher.images(rng.choice(split["train_imgs"], tcfg.batch), rng)
@@ -486,11 +535,12 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
                     model.train()
                     run_loss, run_n = 0.0, 0
                     continue
-                v = quick_val(model, batcher, split["val_inst"] if stage == 1 else split["val_imgs"], stage,
+                v = quick_val(model, batcher, split["val_imgs"] if stage == 2 else split["val_inst"], stage,
                               device=dev)
                 elapsed = time.time() - t0
                 wr.writerow([stage, step, f"{lr:.3g}", f"{train_loss:.5f}", f"{v['val_loss']:.5f}",
-                             f"{v['val_add_0.1d']:.2f}", f"{elapsed:.0f}"])
+                             f"{v.get('val_add_0.1d', float('nan')):.2f}", f"{elapsed:.0f}",
+                             f"{v['val_type_acc']:.2f}" if "val_type_acc" in v else ""])
                 fcsv.flush()
                 run_loss, run_n = 0.0, 0
                 summary["history"][f"stage{stage}"] = {"step": step, **v}

@@ -1,0 +1,98 @@
+"""Which block type a detected block is: from the grounded phrase, else measured from depth.
+
+Shared by every stage that needs block types without privileged knowledge (the pose stage's
+catalogue snapping, the grasp planner). Frames: world = robot base (m); a block's canonical pose
+is the representative (under its symmetries) whose +z is closest to world up.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import structlog
+
+from cell.core.blocks.catalog import BlockSpec, get_block
+
+log = structlog.get_logger(__name__)
+
+UP = np.array([0.0, 0.0, 1.0])
+"""World up (the robot base's +z)."""
+
+
+def canonical_pose(spec: BlockSpec, T_world_block: np.ndarray, up: np.ndarray = UP) -> np.ndarray:
+    """``T_world_block · S`` for the symmetry S (identity included) whose +z is closest to ``up``."""
+    best, best_s = T_world_block, float(T_world_block[:3, 2] @ up)
+    for S in spec.symmetries.discrete:
+        T = T_world_block @ S
+        s = float(T[:3, 2] @ up)
+        if s > best_s + 1e-9:
+            best, best_s = T, s
+    return np.array(best)
+
+
+def type_from_phrase(phrase: str) -> str | None:
+    """The block type a grounded phrase names ("the red peg …" → ``peg``), or None when it
+    is empty, uses a generic noun ("the green block", "the piece") or cannot be parsed."""
+    from cell.core.language.parsing import parse_expression
+
+    if not phrase:
+        return None
+    try:
+        return parse_expression(phrase).type
+    except Exception:  # noqa: BLE001 - free text the rule parser does not know
+        return None
+
+
+def block_points(depth: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray, box: np.ndarray,
+                 T_world_block: np.ndarray, stride: int = 2) -> np.ndarray | None:
+    """Depth pixels (``depth`` H×W m, 0 = none; ``K`` 3×3) inside ``box`` (xyxy px) as points
+    (N×3, m) in the block frame ``T_world_block``; None with fewer than 20 valid pixels."""
+    x1, y1, x2, y2 = (int(np.floor(box[0])), int(np.floor(box[1])), int(np.ceil(box[2])), int(np.ceil(box[3])))
+    x1, y1 = max(x1, 0), max(y1, 0)
+    d = np.asarray(depth)[y1:y2:stride, x1:x2:stride]
+    vv, uu = np.mgrid[y1:y1 + d.shape[0] * stride:stride, x1:x1 + d.shape[1] * stride:stride]
+    ok = np.isfinite(d) & (d > 0.05)
+    z = d[ok]
+    if z.size < 20:
+        return None
+    pc = np.stack([(uu[ok] + 0.5 - K[0, 2]) / K[0, 0] * z, (vv[ok] + 0.5 - K[1, 2]) / K[1, 1] * z, z], axis=1)
+    T = np.linalg.inv(T_world_block) @ T_world_cam
+    return pc @ T[:3, :3].T + T[:3, 3]
+
+
+def measure_type(depth: np.ndarray | None, K: np.ndarray, T_world_cam: np.ndarray, box: np.ndarray,
+                 T_world_block_est: np.ndarray, candidates: list[str]) -> str | None:
+    """The candidate type whose shape best explains the depth pixels in ``box`` around the
+    estimated pose (height from the top face — the frame origin is the box centre —, footprint
+    extents, and empty corners for round blocks). None without usable depth."""
+    if depth is None:
+        return None
+    best, best_err = None, np.inf
+    for t in candidates:
+        spec = get_block(t)
+        T = canonical_pose(spec, T_world_block_est)
+        P = block_points(depth, K, T_world_cam, box, T)
+        if P is None:
+            return None
+        h = spec.half_extents
+        win = np.abs(P[:, 0]) < h[0] + 0.006
+        win &= np.abs(P[:, 1]) < h[1] + 0.006
+        win &= P[:, 2] > -h[2] + 0.004
+        Q = P[win]
+        if Q.shape[0] < 15:
+            continue
+        top = float(np.percentile(Q[:, 2], 97))
+        ex = float(np.percentile(np.abs(Q[:, 0]), 97))
+        ey = float(np.percentile(np.abs(Q[:, 1]), 97))
+        err = abs(top - h[2]) + abs(ex - h[0]) + abs(ey - h[1])
+        # footprint occupancy: points well above the plane outside the candidate's box
+        out = (np.abs(P[:, 0]) > h[0] + 0.003) | (np.abs(P[:, 1]) > h[1] + 0.003)
+        out &= (P[:, 2] > -h[2] + 0.006) & (np.abs(P[:, 0]) < 0.05) & (np.abs(P[:, 1]) < 0.05)
+        err += 0.05 * float(np.mean(out)) if P.shape[0] else 0.0
+        round_ = bool(spec.symmetries.continuous)
+        corner = (np.abs(Q[:, 0]) > 0.8 * h[0]) & (np.abs(Q[:, 1]) > 0.8 * h[1]) & (Q[:, 2] > 0.0)
+        frac = float(np.mean(corner))
+        err += 0.01 * frac / 0.1 if round_ else 0.01 * max(0.0, 0.05 - frac) / 0.05
+        log.debug("type fit", type=t, err=round(err, 5))
+        if err < best_err:
+            best, best_err = t, err
+    return best

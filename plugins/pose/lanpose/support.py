@@ -1,0 +1,111 @@
+"""Support-plane refinement (RGB-D; not in the paper): blocks rest on the table, so one of a
+block's axes is the table's normal and its centre lies half the block's extent along that axis
+above the table.
+
+The plane is fitted to the depth pixels around the block's box (a ring the box's size wide,
+the box itself left out) by RANSAC and a least-squares refit of the inliers; its normal points
+toward the camera. The block axis (±x, ±y, ±z of the estimated rotation) closest to the normal
+is turned onto it by the smallest rotation, leaving the rotation about the normal (the yaw) as
+estimated, and the centre is moved along the normal to rest on the plane. Nothing changes when
+the plane is not found (too few depth pixels, too few inliers), when the closest axis is more
+than ``max_tilt`` from the normal, or when the centre is more than ``max_lift`` from resting
+height (the block may lie on another). Frames: OpenCV camera; lengths in metres. numpy only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Plane:
+    """``n·x = d`` (camera frame): unit normal ``n`` toward the camera, offset ``d`` m;
+    ``inliers`` the number of depth points within the RANSAC threshold."""
+
+    n: np.ndarray
+    d: float
+    inliers: int
+
+
+def ring_points(depth: np.ndarray, K: np.ndarray, box: np.ndarray, margin: float = 1.0, max_points: int = 3000
+                ) -> np.ndarray:
+    """Camera-frame points (N×3 m) of the depth pixels in the ring around ``box`` (xyxy px),
+    ``margin`` × the box's size wide each side, the box excluded; subsampled to ≤ ``max_points``."""
+    H, W = depth.shape
+    x1, y1, x2, y2 = (float(v) for v in box)
+    mw, mh = margin * (x2 - x1), margin * (y2 - y1)
+    X1, Y1 = int(max(0, np.floor(x1 - mw))), int(max(0, np.floor(y1 - mh)))
+    X2, Y2 = int(min(W, np.ceil(x2 + mw))), int(min(H, np.ceil(y2 + mh)))
+    if X2 <= X1 or Y2 <= Y1:
+        return np.zeros((0, 3))
+    vv, uu = np.mgrid[Y1:Y2, X1:X2]
+    z = depth[Y1:Y2, X1:X2]
+    keep = (z > 0.05) & np.isfinite(z) & ~((uu >= x1) & (uu < x2) & (vv >= y1) & (vv < y2))
+    u, v, z = uu[keep] + 0.5, vv[keep] + 0.5, z[keep].astype(np.float64)
+    if len(z) > max_points:
+        idx = np.linspace(0, len(z) - 1, max_points).astype(int)
+        u, v, z = u[idx], v[idx], z[idx]
+    return np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], axis=1)
+
+
+def fit_plane(P: np.ndarray, threshold: float = 0.002, iterations: int = 150, min_inliers: int = 150,
+              min_ratio: float = 0.3, seed: int = 0) -> Plane | None:
+    """RANSAC plane through ``P`` (N×3 m) with a least-squares refit of the inliers; None when
+    fewer than ``min_inliers`` or ``min_ratio`` of the points agree. Deterministic (``seed``)."""
+    N = len(P)
+    if N < max(3, min_inliers):
+        return None
+    rng = np.random.default_rng(seed)
+    best, best_n = None, 0
+    for _ in range(iterations):
+        a, b, c = P[rng.choice(N, 3, replace=False)]
+        n = np.cross(b - a, c - a)
+        nn = np.linalg.norm(n)
+        if nn < 1e-9:
+            continue
+        n /= nn
+        inl = np.abs(P @ n - n @ a) < threshold
+        k = int(inl.sum())
+        if k > best_n:
+            best, best_n = inl, k
+    if best is None or best_n < min_inliers or best_n < min_ratio * N:
+        return None
+    Q = P[best]
+    c = Q.mean(0)
+    n = np.linalg.svd(Q - c, full_matrices=False)[2][2]
+    if n @ c > 0:  # toward the camera (the camera is at the origin, in front of the plane)
+        n = -n
+    inl = np.abs(P @ n - n @ c) < threshold
+    return Plane(n=n, d=float(n @ c), inliers=int(inl.sum()))
+
+
+def _align(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking unit vector ``a`` onto unit vector ``b``."""
+    v = np.cross(a, b)
+    c = float(a @ b)
+    s = np.linalg.norm(v)
+    if s < 1e-12:
+        return np.eye(3)
+    Vx = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    return np.eye(3) + Vx + Vx @ Vx * ((1 - c) / s ** 2)
+
+
+def align_to_plane(R: np.ndarray, plane: Plane, max_tilt_deg: float = 20.0) -> tuple[np.ndarray, int | None]:
+    """(R', axis index): ``R`` turned so its axis closest to the plane normal lies on it, or
+    (``R``, None) when that axis is more than ``max_tilt_deg`` off."""
+    R = np.asarray(R, float)
+    dots = R.T @ plane.n
+    i = int(np.argmax(np.abs(dots)))
+    if np.degrees(np.arccos(np.clip(abs(dots[i]), -1.0, 1.0))) > max_tilt_deg:
+        return R, None
+    return _align(R[:, i] * np.sign(dots[i]), plane.n) @ R, i
+
+
+def lift_to_plane(t: np.ndarray, half_extent: float, plane: Plane, max_lift: float = 0.015) -> np.ndarray:
+    """``t`` moved along the normal so the centre is ``half_extent`` m above the plane, or
+    unchanged when that move would exceed ``max_lift`` m."""
+    t = np.asarray(t, float)
+    lift = float(half_extent) - float(plane.n @ t - plane.d)
+    return t if abs(lift) > max_lift else t + lift * plane.n
