@@ -6,10 +6,11 @@ The plane is fitted to the depth pixels around the block's box (a ring the box's
 the box itself left out) by RANSAC and a least-squares refit of the inliers; its normal points
 toward the camera. The block axis (±x, ±y, ±z of the estimated rotation) closest to the normal
 is turned onto it by the smallest rotation, leaving the rotation about the normal (the yaw) as
-estimated, and the centre is moved along the normal to rest on the plane. Nothing changes when
-the plane is not found (too few depth pixels, too few inliers), when the closest axis is more
-than ``max_tilt`` from the normal, or when the centre is more than ``max_lift`` from resting
-height (the block may lie on another). Frames: OpenCV camera; lengths in metres. numpy only.
+estimated, and the centre is moved to rest on the plane: along the normal for a small
+correction, along the camera ray (a wrong depth) for a large one. Nothing changes when the plane
+is not found (too few depth pixels, too few inliers), when the closest axis is more than
+``max_tilt`` from the normal, or when resting would move the centre along its ray by more than
+a factor ``max_scale``. Frames: OpenCV camera; lengths in metres. numpy only.
 """
 
 from __future__ import annotations
@@ -103,9 +104,19 @@ def align_to_plane(R: np.ndarray, plane: Plane, max_tilt_deg: float = 20.0) -> t
     return _align(R[:, i] * np.sign(dots[i]), plane.n) @ R, i
 
 
-def lift_to_plane(t: np.ndarray, half_extent: float, plane: Plane, max_lift: float = 0.015) -> np.ndarray:
-    """``t`` moved along the normal so the centre is ``half_extent`` m above the plane, or
-    unchanged when that move would exceed ``max_lift`` m."""
+def lift_to_plane(t: np.ndarray, half_extent: float, plane: Plane, max_lift: float = 0.015,
+                  max_scale: float = 1.6) -> np.ndarray:
+    """``t`` (camera frame, m) moved so the centre is ``half_extent`` m above the plane: along
+    the normal when that is at most ``max_lift`` m away (a depth-refined centre is right but for
+    millimetres); else along the camera ray through the centre, which keeps its image projection
+    and corrects a wrong depth, when the ray's scale factor lies in [1/``max_scale``,
+    ``max_scale``]; else unchanged."""
     t = np.asarray(t, float)
     lift = float(half_extent) - float(plane.n @ t - plane.d)
-    return t if abs(lift) > max_lift else t + lift * plane.n
+    if abs(lift) <= max_lift:
+        return t + lift * plane.n
+    nt = float(plane.n @ t)
+    if abs(nt) < 1e-9:
+        return t
+    scale = (plane.d + float(half_extent)) / nt
+    return t * scale if 1.0 / max_scale <= scale <= max_scale else t
