@@ -95,7 +95,9 @@ class MdetrConfig:
     and stored in the weights' metadata (``min_score``), else 0.3; ``ambiguity_ratio``: a second, non-overlapping
     candidate scoring at least this fraction of the best one (and ≥ ``min_score``) makes the
     reference ambiguous; ``num_threads``: torch intra-op threads (0 = leave torch's default);
-    ``resize``: resize images of another size with the same aspect ratio (else refuse).
+    ``resize``: resize images of another size with the same aspect ratio (else refuse);
+    ``verify_color``: re-rank each role's candidates by the colour its phrase names
+    (:mod:`cell.plugins.grounding.mdetr.attributes`; False = MDETR's ranking alone).
     """
 
     weights: str = ""
@@ -105,6 +107,7 @@ class MdetrConfig:
     num_threads: int = 0
     resize: bool = True
     aspect_tolerance: float = 0.02
+    verify_color: bool = True
 
 
 @dataclass

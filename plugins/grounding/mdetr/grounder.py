@@ -103,7 +103,12 @@ class MdetrGrounder(Grounder):
         with torch.no_grad():
             x = self.model.normalize_images(torch.from_numpy(img)[None])
             out = self.model(x, tf.features, tf.mask)
-        return predict_roles(out, 0, tf.offsets[0]), tf.offsets[0]
+        decisions = predict_roles(out, 0, tf.offsets[0])
+        if self.config.verify_color:
+            from cell.core.data.grounding import box_iou
+            from cell.plugins.grounding.mdetr.attributes import verify_colors
+            decisions = verify_colors(decisions, rgb, instruction, lambda a, b: box_iou(np.asarray(a), np.asarray(b)))
+        return decisions, tf.offsets[0]
 
     def ground(self, observation: Observation, instruction: str) -> GroundingResult:
         t0 = time.perf_counter()
