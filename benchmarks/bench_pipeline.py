@@ -36,6 +36,13 @@ CONFIGS = {
 
 def run_config(name: str, plugins: str, args: argparse.Namespace) -> list[dict]:
     out = Path(args.out) / name
+    done = out / "episodes.jsonl"
+    if name in args.reuse and done.exists():
+        rows = [json.loads(line) for line in done.read_text().splitlines() if line.strip()]
+        if len(rows) == args.episodes and {r["seed"] for r in rows} == set(range(args.seed, args.seed + args.episodes)):
+            sys.stderr.write(f"{name}: reused {done} ({sum(r['success'] for r in rows)}/{len(rows)})\n")
+            return rows
+        raise SystemExit(f"{name}: {done} does not hold episodes {args.seed}..{args.seed + args.episodes - 1}")
     cmd = [sys.executable, "-m", "cell.core.cli.main", "--plugins", plugins, "eval", "episodes",
            "--episodes", str(args.episodes), "--seed", str(args.seed), "--out", str(out), "--no-progress",
            "--executor", args.executor]
@@ -85,6 +92,8 @@ def main() -> int:
     ap.add_argument("--executor", choices=["local", "ray"], default="local")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
+    ap.add_argument("--reuse", default="", type=lambda v: [x for x in v.split(",") if x],
+                    help="configs whose OUT/<config>/episodes.jsonl (same seeds) is taken as it is, not rerun")
     args = ap.parse_args()
     names = [n for n in args.configs.split(",") if n]
     unknown = [n for n in names if n not in CONFIGS]

@@ -68,6 +68,18 @@ def test_suites_catch_defective_stages(tmp_path):
             def stage_factory(self):
                 return d.BareExceptionOnEmpty
 
+        class TestRefuses(GroundingConformance):
+            @pytest.fixture
+            def stage_factory(self):
+                return d.AlwaysRefuses
+
+        class TestRefusesDeclared(GroundingConformance):
+            max_refusals = 3
+            min_iou = 0.0
+            @pytest.fixture
+            def stage_factory(self):
+                return d.AlwaysRefuses
+
         class TestNan(PoseConformance):
             @pytest.fixture
             def stage_factory(self):
@@ -100,6 +112,9 @@ def test_suites_catch_defective_stages(tmp_path):
     assert by[("TestOutside", "check_valid_result_on_scenes")] == "fail"
     assert by[("TestBare", "check_empty_instruction_typed_error")] == "fail"
     assert by[("TestBare", "check_valid_result_on_scenes")] == "pass"
+    assert by[("TestRefuses", "check_valid_result_on_scenes")] == "fail"
+    assert by[("TestRefuses", "check_accuracy")] == "fail"
+    assert by[("TestRefusesDeclared", "check_valid_result_on_scenes")] == "pass"
     assert by[("TestNan", "check_valid_result_on_scenes")] == "fail"
     assert by[("TestSkew", "check_valid_result_on_scenes")] == "fail"
     assert by[("TestLimits", "check_plans_respect_limits")] == "fail"

@@ -49,6 +49,7 @@ def test_training_loss_goes_down_and_artifacts(tiny_weights) -> None:
     assert s1[-1] < s1[0] and (s1[-1] + s1[-2]) / 2 < 0.9 * s1[0], s1
     assert float(s3[-1]["train_loss"]) < float(s3[0]["train_loss"]), s3  # the type head learns
     assert all(0 <= float(r["val_type_acc"]) <= 100 for r in s3) and all(r["val_type_acc"] == "" for r in rows[:5])
+    assert all(0 <= float(r["val_action_acc"]) <= 100 for r in s3)
     assert out.exists() and out.with_suffix(".png").exists()
     ck = Path(str(out) + ".ckpt")
     assert (ck / "model.safetensors").exists() and (ck / "opt.safetensors").exists() and (ck / "state.json").exists()
@@ -157,14 +158,14 @@ def test_stage3_from_weights_without_type_head(tiny_data, tiny_weights, tmp_path
     from cell.plugins.pose.lanpose.train import train
     from cell.plugins.pose.lanpose.weights import load_model, read_metadata
     out, cache = tiny_weights
-    sd = {k: v for k, v in load_file(str(out)).items() if not k.startswith("type_head.")}
+    sd = {k: v for k, v in load_file(str(out)).items() if not k.startswith(("type_head.", "action_head."))}
     md = read_metadata(out)
     cfg = json.loads(md["model_config"])
-    del cfg["type_head"]  # as the session-2 files were written
+    del cfg["type_head"], cfg["action_head"]  # as the session-2 files were written
     old = tmp_path / "old.safetensors"
     save_file(sd, str(old), metadata={**md, "model_config": json.dumps(cfg)})
     model, _ = load_model(old)
-    assert model.type_head is None and model.cfg.type_head is False
+    assert model.type_head is None and model.cfg.type_head is False and model.action_head is None
     with pytest.raises(RuntimeError, match="no type head"):
         model.block_type(torch.zeros(1, 3, 8, 8))
     new = tmp_path / "new.safetensors"
@@ -172,9 +173,9 @@ def test_stage3_from_weights_without_type_head(tiny_data, tiny_weights, tmp_path
               val_images=2, variants=2, warmup=2), cache_dir=cache, progress=False, stages=(3,), init=old)
     assert s["stage3_steps"] == 15 and "stage1_steps" not in s
     sd_new = load_file(str(new))
-    assert any(k.startswith("type_head.") for k in sd_new)
+    assert any(k.startswith("type_head.") for k in sd_new) and any(k.startswith("action_head.") for k in sd_new)
     for k, v in sd.items():
         assert torch.equal(sd_new[k], v), k
     with pytest.raises(ValueError, match="type_head = False"):
-        train(tiny_data, tmp_path / "x.safetensors", mcfg=dataclasses.replace(TINY, type_head=False),
+        train(tiny_data, tmp_path / "x.safetensors", mcfg=dataclasses.replace(TINY, type_head=False, action_head=False),
               tcfg=TrainConfig(stage3_steps=1), cache_dir=cache, progress=False, stages=(3,))

@@ -13,6 +13,9 @@ pytestmark = pytest.mark.skipif(not DEFAULT_WEIGHTS.exists(), reason="no shipped
 
 class TestMdetrGroundingConformance(GroundingConformance):
     min_iou = 0.5
+    # scene 102 swaps the roles in the network's ranking; colour verification then finds no
+    # green base candidate it believes in and refuses (NothingGrounded) instead of acting on it
+    max_refusals = 1
     max_init_seconds = 2.0
 
     @pytest.fixture

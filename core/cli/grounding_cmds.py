@@ -133,14 +133,8 @@ def evaluate_stage(stage: Any, data_dir: str, limit: int = 0, absent: bool = Fal
             dec, _ = stage.infer(rgb, ex.caption)
             scale = np.array([ex.width, ex.height, ex.width, ex.height], float)
             preds.append({r: (dec[r].best.box_xyxy * scale, dec[r].best.score) for r in ("target", "base")})
-            cfg = stage.config
-            for r in ("target", "base"):
-                d = dec[r]
-                if d.best.score < stage.min_score or any(a.score >= stage.min_score and
-                                                       a.score >= cfg.ambiguity_ratio * d.best.score
-                                                       for a in d.alternatives):
-                    refused += 1
-                    break
+            if any(stage.refuses(dec[r]) for r in ("target", "base")):
+                refused += 1
             continue
         try:
             g = stage.ground(obs, ex.caption)

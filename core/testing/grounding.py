@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from cell.core.data import Camera, GroundingResult, Observation
-from cell.core.errors import CellError
+from cell.core.errors import AmbiguousReference, CellError, NothingGrounded
 from cell.core.testing._util import fingerprint, iou, median_seconds
 from cell.core.testing.base import StageConformance, call_typed
 
@@ -17,25 +17,39 @@ class GroundingConformance(StageConformance):
     """Checks for :class:`cell.core.stages.Grounder` implementations.
 
     ``min_iou``: the mean IoU of target and base boxes against ground truth the
-    implementation promises on the rendered scenes (declare your own)."""
+    implementation promises on the rendered scenes (declare your own); ``max_refusals``: how
+    many of those scenes it may refuse with :class:`~cell.core.errors.NothingGrounded` or
+    :class:`~cell.core.errors.AmbiguousReference` (a refusal scores IoU 0 in the accuracy check)."""
 
     stage = "grounding"
     min_iou: ClassVar[float] = 0.5
+    max_refusals: ClassVar[int] = 0
 
     def test_check_valid_result_on_scenes(self, stage_obj, scenes) -> None:
+        refused = []
         for case in scenes.cases():
-            res = stage_obj.ground(case.observation, case.task.instruction)
+            try:
+                res = stage_obj.ground(case.observation, case.task.instruction)
+            except (NothingGrounded, AmbiguousReference) as e:
+                refused.append(f"scene {case.seed}: {e}")
+                continue
             assert isinstance(res, GroundingResult)
             assert res.image_size == (case.observation.width, case.observation.height)
             for role in ("target", "base"):
                 x1, y1, x2, y2 = getattr(res, role).box_xyxy
                 assert 0 <= x1 < x2 <= case.observation.width and 0 <= y1 < y2 <= case.observation.height
                 assert 0.0 <= getattr(res, role).score <= 1.0
+        assert len(refused) <= self.max_refusals, (f"{len(refused)} scenes refused (declared at most "
+                                                   f"{self.max_refusals}): " + "; ".join(refused))
 
     def test_check_accuracy(self, stage_obj, scenes, record_property) -> None:
         ious = []
         for case in scenes.cases():
-            res = stage_obj.ground(case.observation, case.task.instruction)
+            try:
+                res = stage_obj.ground(case.observation, case.task.instruction)
+            except (NothingGrounded, AmbiguousReference):
+                ious += [0.0, 0.0]
+                continue
             ious += [iou(res.target.box_xyxy, case.grounding.target.box_xyxy),
                      iou(res.base.box_xyxy, case.grounding.base.box_xyxy)]
         record_property("mean_iou", float(np.mean(ious)))

@@ -67,13 +67,15 @@ def phrase_color(phrase: str) -> str | None:
         return None
 
 
-def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, min_fraction: float = MIN_FRACTION
-                  ) -> dict:
+def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, min_fraction: float = MIN_FRACTION,
+                  min_score: float = 0.02) -> dict:
     """Re-rank the role decisions (``roles.RoleDecision``; boxes normalised xyxy) of one image
     by colour: per role, the candidates whose box shows ``min_fraction`` of the phrase's colour
-    are kept, in score order (the best of them first, the others as the alternatives the
-    ambiguity rule weighs); the base never takes the target's box (``iou_fn(a, b)`` > 0.5).
-    Unchanged where no candidate fits."""
+    and scores at least ``min_score`` are kept, in score order (the best of them first, the
+    others as the alternatives the ambiguity rule weighs); the base never takes the target's box
+    (``iou_fn(a, b)`` > 0.5). ``color_fit`` records the verdict: True (kept), False (no candidate
+    shows the colour: the grounder refuses it as not in view), None (not verified: no colour
+    named, or only boxes scoring below ``min_score`` show it; the order is unchanged)."""
     H, W = rgb.shape[:2]
     scale = np.array([W, H, W, H], float)
     out = dict(decisions)
@@ -86,9 +88,15 @@ def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, mi
         color = phrase_color(instruction[d.span[0]:d.span[1]] if d.span else "")
         if color is not None:
             fits = [c for c in cands if color_fraction(rgb, c.box_xyxy * scale, color) >= min_fraction]
-            if fits:  # blocks of another colour are no referents (nor rivals for the ambiguity rule)
-                cands = fits
-        out[role] = replace(d, best=cands[0], alternatives=tuple(cands[1:]))
+            eligible = [c for c in fits if c.score >= min_score]
+            if eligible:  # blocks of another colour are no referents (nor rivals for the ambiguity rule)
+                out[role] = replace(d, best=eligible[0], alternatives=tuple(eligible[1:]), color=color, color_fit=True)
+            elif fits:  # the colour is there, but only on boxes the network does not believe in: no verdict
+                out[role] = replace(d, best=cands[0], alternatives=tuple(cands[1:]), color=color)
+            else:
+                out[role] = replace(d, best=cands[0], alternatives=tuple(cands[1:]), color=color, color_fit=False)
+        else:
+            out[role] = replace(d, best=cands[0], alternatives=tuple(cands[1:]))
         if role == "target":
-            chosen_target = cands[0]
+            chosen_target = out["target"].best
     return out

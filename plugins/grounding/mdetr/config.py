@@ -97,7 +97,9 @@ class MdetrConfig:
     reference ambiguous; ``num_threads``: torch intra-op threads (0 = leave torch's default);
     ``resize``: resize images of another size with the same aspect ratio (else refuse);
     ``verify_color``: re-rank each role's candidates by the colour its phrase names
-    (:mod:`cell.plugins.grounding.mdetr.attributes`; False = MDETR's ranking alone).
+    (:mod:`cell.plugins.grounding.mdetr.attributes`; False = MDETR's ranking alone): a colour no
+    candidate shows is refused as not in view, and a candidate showing it is grounded down to
+    the role score ``color_min_score``.
     """
 
     weights: str = ""
@@ -108,6 +110,7 @@ class MdetrConfig:
     resize: bool = True
     aspect_tolerance: float = 0.02
     verify_color: bool = True
+    color_min_score: float = 0.02
 
 
 @dataclass

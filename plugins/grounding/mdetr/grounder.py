@@ -107,8 +107,23 @@ class MdetrGrounder(Grounder):
         if self.config.verify_color:
             from cell.core.data.grounding import box_iou
             from cell.plugins.grounding.mdetr.attributes import verify_colors
-            decisions = verify_colors(decisions, rgb, instruction, lambda a, b: box_iou(np.asarray(a), np.asarray(b)))
+            decisions = verify_colors(decisions, rgb, instruction, lambda a, b: box_iou(np.asarray(a), np.asarray(b)),
+                                      min_score=self.config.color_min_score)
         return decisions, tf.offsets[0]
+
+    def score_floor(self, d: Any) -> float:
+        """The lowest role score grounded: ``min_score``, or ``color_min_score`` for a candidate
+        whose box shows the colour its phrase names."""
+        return min(self.min_score, self.config.color_min_score) if d.color_fit else self.min_score
+
+    def rivals(self, d: Any) -> list:
+        """Alternatives that make the reference ambiguous (see the module docstring)."""
+        floor = self.score_floor(d)
+        return [a for a in d.alternatives if a.score >= floor and a.score >= self.config.ambiguity_ratio * d.best.score]
+
+    def refuses(self, d: Any) -> bool:
+        """Whether :meth:`ground` refuses this role decision (not in view, or ambiguous)."""
+        return d.color_fit is False or d.best.score < self.score_floor(d) or bool(self.rivals(d))
 
     def ground(self, observation: Observation, instruction: str) -> GroundingResult:
         t0 = time.perf_counter()
@@ -119,11 +134,14 @@ class MdetrGrounder(Grounder):
         for role in ROLES:
             d = decisions[role]
             phrase = instruction[d.span[0]:d.span[1]] if d.span else ""
-            if d.best.score < self.min_score:
+            if d.color_fit is False:
                 raise NothingGrounded(f"no block in view matches the {role} phrase {phrase!r} "
-                                      f"(best score {d.best.score:.2f} < {self.min_score:.2f})")
-            rivals = [a for a in d.alternatives
-                      if a.score >= self.min_score and a.score >= self.config.ambiguity_ratio * d.best.score]
+                                      f"(no candidate box shows {d.color})")
+            floor = self.score_floor(d)
+            if d.best.score < floor:
+                raise NothingGrounded(f"no block in view matches the {role} phrase {phrase!r} "
+                                      f"(best score {d.best.score:.2f} < {floor:.2f})")
+            rivals = self.rivals(d)
             if rivals:
                 cands = [(tuple(float(v) for v in (c.box_xyxy * scale)), float(c.score)) for c in [d.best] + rivals]
                 raise AmbiguousReference(f"the {role} phrase {phrase!r} fits {len(cands)} blocks "

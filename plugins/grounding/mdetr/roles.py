@@ -40,11 +40,15 @@ class RoleCandidate:
 @dataclass(frozen=True)
 class RoleDecision:
     """The chosen candidate of a role, the ranked alternatives (distinct boxes, best first),
-    and the character span of the role's phrase as the tagger read it (None if no token)."""
+    and the character span of the role's phrase as the tagger read it (None if no token).
+    ``color`` / ``color_fit``: the colour the phrase names and whether a candidate shows it
+    (None when not verified, see :mod:`cell.plugins.grounding.mdetr.attributes`)."""
 
     best: RoleCandidate
     alternatives: tuple[RoleCandidate, ...]
     span: tuple[int, int] | None
+    color: str | None = None
+    color_fit: bool | None = None
 
 
 def role_probs_from_spans(offsets: np.ndarray, spans: dict[str, tuple[int, int]], L: int) -> Tensor:

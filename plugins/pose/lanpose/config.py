@@ -38,8 +38,9 @@ class ModelConfig:
     ``"relative"`` (ablation: ΔP = T_base_assembly composed with the estimated base pose) or
     ``"canonical"`` (ΔP relative to the base's view-canonical symmetric frame, which the base
     ROI determines even for symmetric bases; composed with the — depth-refined — base pose);
-    ``type_head``: a block-type classifier on the geometric maps (stage 3; weights written
-    before it existed load with ``False``).
+    ``type_head``: a block-type classifier on the geometric maps; ``action_head``: an action
+    classifier on the text features (both trained in stage 3; weights written before they
+    existed load with ``False``).
     """
 
     input_res: int = 64
@@ -53,6 +54,7 @@ class ModelConfig:
     fusion: str = "cross_attention"
     assembly_param: str = "absolute"
     type_head: bool = True
+    action_head: bool = True
 
     def __post_init__(self) -> None:
         if self.fusion not in ("cross_attention", "concat"):
@@ -78,7 +80,8 @@ class ModelConfig:
         if unknown:
             raise ConfigError(f"unknown model config keys: {sorted(unknown)}")
         d = dict(d)
-        d.setdefault("type_head", False)  # files written before the type head existed
+        d.setdefault("type_head", False)  # files written before the heads existed
+        d.setdefault("action_head", False)
         return cls(**d)
 
 
@@ -145,8 +148,9 @@ class LanPoseConfig:
     assembly of the two blocks' types composed with the (refined) base pose, when both types are
     known (phrase or depth) and the nearest candidate lies within ``snap_gate`` m; ``"none"``
     keeps the network's pose as regressed (the paper); see :mod:`cell.core.assembly.snap`.
-    ``snap_action``: when the grounding stage parsed the instruction's action, only that
-    action's catalogue entry is a candidate (else the network's pose chooses among all).
+    ``snap_action``: only the instruction's action's catalogue entry is a candidate — the
+    action the grounding stage parsed, else the one the network's action head reads (without
+    either, or with ``False``, the regressed pose chooses among all).
     """
 
     weights: str = ""

@@ -179,8 +179,11 @@ class LanPoseEstimator(PoseEstimator):
         if self.config.snap == "catalog" and types[0] is not None and types[1] is not None:
             from cell.core.assembly.snap import snap_assembly
             up_cam = np.linalg.inv(observation.camera.T_world_cam)[:3, :3] @ np.array([0.0, 0.0, 1.0])
-            sn = snap_assembly(T_asm, T_base, types[1], types[0], up_cam, gate=self.config.snap_gate,
-                               action=grounding.action if self.config.snap_action else None)
+            action = grounding.action if self.config.snap_action else None
+            if action is None and self.config.snap_action and "action_prob" in p:
+                from cell.core.data.actions import ACTIONS
+                action = ACTIONS[int(p["action_prob"][0].argmax())]
+            sn = snap_assembly(T_asm, T_base, types[1], types[0], up_cam, gate=self.config.snap_gate, action=action)
             log.debug("assembly snap", snapped=sn.snapped, action=sn.action, face=sn.face,
                       distance_mm=round(sn.distance * 1000, 1), types=types, type_source=type_src)
             T_asm = sn.T_cam_assembly

@@ -62,7 +62,8 @@ def predict(model: LanPose, roi_imgs: torch.Tensor, rois: torch.Tensor, K: torch
     plus ``mask_mean`` (B,) the peak visible-mask probability (a confidence proxy), ``mask_prob``
     (B×G×G) and ``xyz`` (B×3×G×G normalised object coordinates) for depth refinement, and the
     language branch's raw outputs ``asm_rot6d``, ``asm_out3`` (to re-decode a relative assembly
-    pose on a refined base pose), and with a type head ``type_prob`` (B×T, BLOCK_TYPES order). ``base_syms``: 1×K×3×3 symmetry rotations of the base type."""
+    pose on a refined base pose), with a type head ``type_prob`` (B×T, BLOCK_TYPES order) and
+    with an action head and text ``action_prob`` (1×A, ACTIONS order). ``base_syms``: 1×K×3×3 symmetry rotations of the base type."""
     out = model.direct(roi_imgs, rois, image_size)
     R, t = decode_direct(out.rot6d, out.site, K, rois, model.cfg.input_res)
     prob = torch.sigmoid(out.mask)
@@ -74,5 +75,7 @@ def predict(model: LanPose, roi_imgs: torch.Tensor, rois: torch.Tensor, K: torch
         b = slice(base_index, base_index + 1)
         r6, o3 = model.assembly(out.geo[b], text, text_mask)
         res["asm_rot6d"], res["asm_out3"] = r6, o3
+        if model.action_head is not None:
+            res["action_prob"] = torch.softmax(model.action(text, text_mask), 1)
         res["R_asm"], res["t_asm"] = decode_assembly(model, r6, o3, K[b], rois[b], R[b], t[b], base_syms)
     return res

@@ -4,7 +4,7 @@ L_geom = L1(mask) + L1(XYZ on visible pixels) + CE(regions on visible pixels);
 L_pose = point matching of R against the closest symmetric ground truth (model points scaled by
 1 / XYZ_SCALE so the loss is in units of 10 cm) + L1(δx, δy) + L1(δz);
 L_assembly = the same three pose terms for the assembly pose (paper eq. 2–3);
-L_type = cross-entropy of the block-type head (stage 3, not in the paper).
+L_type, L_action = cross-entropies of the block-type and action heads (stage 3, not in the paper).
 """
 
 from __future__ import annotations
@@ -58,3 +58,8 @@ def relative_loss(rot6d: torch.Tensor, trans: torch.Tensor, R_rel_gt: torch.Tens
 def type_loss(logits: torch.Tensor, types: torch.Tensor) -> dict[str, torch.Tensor]:
     """Cross-entropy of the type head: ``logits`` B×T, ``types`` B long. Returns {"type"}."""
     return {"type": F.cross_entropy(logits, types.long())}
+
+
+def action_loss(logits: torch.Tensor, actions: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Cross-entropy of the action head: ``logits`` B×A, ``actions`` B long. Returns {"action"}."""
+    return {"action": F.cross_entropy(logits, actions.long())}

@@ -3,7 +3,7 @@
 ``direct(roi, roi_params, image_size)``: the direct 6D pose regression branch (backbone →
 geometric head → Patch-PnP) for any block ROI. ``assembly(geo, text, text_mask)``: the
 language-integrated pose mapping branch on the base ROI's geometric maps. ``block_type(geo)``:
-the optional block-type head.
+the optional block-type head; ``action(text, text_mask)``: the optional action head.
 """
 
 from __future__ import annotations
@@ -14,12 +14,14 @@ import torch
 from torch import nn
 
 from cell.core.blocks.vocabulary import BLOCK_TYPES
+from cell.core.data.actions import ACTIONS
 
 from cell.plugins.pose.lanpose.backbone import Backbone
 from cell.plugins.pose.lanpose.config import ModelConfig
 from cell.plugins.pose.lanpose.geo_head import GeoHead
 from cell.plugins.pose.lanpose.language import LanguageBranch
 from cell.plugins.pose.lanpose.patch_pnp import PatchPnP
+from cell.plugins.pose.lanpose.action_head import ActionHead
 from cell.plugins.pose.lanpose.type_head import TypeHead
 
 
@@ -59,6 +61,7 @@ class LanPose(nn.Module):
         geo_ch = 3 + 2 + cfg.n_regions + 1 + cfg.width
         self.language = LanguageBranch(geo_ch, cfg.geo_res, cfg.text_dim, cfg.lang_dim, cfg.lang_heads, cfg.fusion)
         self.type_head = TypeHead(geo_ch, len(BLOCK_TYPES)) if cfg.type_head else None
+        self.action_head = ActionHead(cfg.text_dim, len(ACTIONS)) if cfg.action_head else None
 
     def direct(self, roi_img: torch.Tensor, roi: torch.Tensor, image_size: torch.Tensor) -> DirectOutput:
         """``roi_img`` B×3×R×R in [0, 1]; ``roi`` B×5 px; ``image_size`` B×2 px."""
@@ -79,6 +82,13 @@ class LanPose(nn.Module):
         if self.type_head is None:
             raise RuntimeError("this LanPose model has no type head (cfg.type_head is False)")
         return self.type_head(geo)
+
+    def action(self, text: torch.Tensor, text_mask: torch.Tensor) -> torch.Tensor:
+        """Action head on the instruction's token features → logits B×A (order of ACTIONS).
+        Raises RuntimeError when the model has no action head."""
+        if self.action_head is None:
+            raise RuntimeError("this LanPose model has no action head (cfg.action_head is False)")
+        return self.action_head(text, text_mask)
 
     def direct_modules(self) -> list[nn.Module]:
         """The modules stage 1 trains and stage 2 freezes."""

@@ -30,10 +30,11 @@ import structlog
 import torch
 
 from cell.core.blocks.vocabulary import BLOCK_TYPES
+from cell.core.data.actions import ACTIONS
 from cell.plugins.pose.lanpose.config import ModelConfig, TrainConfig
 from cell.plugins.pose.lanpose.data import build_cache, cache_path, load_cache
 from cell.plugins.pose.lanpose.geometry import padded_symmetry_rotations, surface_points
-from cell.plugins.pose.lanpose.losses import geometry_loss, pose_loss, relative_loss, type_loss
+from cell.plugins.pose.lanpose.losses import action_loss, geometry_loss, pose_loss, relative_loss, type_loss
 from cell.plugins.pose.lanpose.model import LanPose
 from cell.plugins.pose.lanpose.rotation import canonical_rotation, ego_to_allo
 from cell.plugins.pose.lanpose.translation import site_targets_torch
@@ -44,11 +45,13 @@ log = structlog.get_logger(__name__)
 
 @dataclass
 class TrainData:
-    """Cached arrays + encoded instructions (text B_img×L×D float16, mask B_img×L bool)."""
+    """Cached arrays + encoded instructions (text B_img×L×D float16, mask B_img×L bool) and
+    each image's action (index into ACTIONS, −1 when the annotation has none)."""
 
     A: dict[str, np.ndarray]
     text: torch.Tensor
     text_mask: torch.Tensor
+    action: torch.Tensor | None = None
 
 
 def encode_instructions(texts: list[str], model: str = "minilm", batch: int = 64) -> tuple[torch.Tensor, torch.Tensor]:
@@ -82,7 +85,7 @@ def prepare_data(root: Path, cache_dir: Path, mcfg: ModelConfig, tcfg: TrainConf
     params = dict(res=mcfg.input_res, G=mcfg.geo_res, n_regions=mcfg.n_regions, variants=variants,
                   zoom=tcfg.zoom, min_visib_fract=tcfg.min_visib_fract, plain_first=plain_first)
     scenes = find_split_dirs(Path(root))
-    parts, texts = [], []
+    parts, texts, actions = [], [], []
     n = 0
     it = scenes
     if progress:
@@ -102,6 +105,9 @@ def prepare_data(root: Path, cache_dir: Path, mcfg: ModelConfig, tcfg: TrainConf
             save_file(t, str(tp))
         parts.append(A)
         texts.append(t)
+        amap = {int(im["id"]): im.get("action") for im in json.loads((Path(sd) / "scene_grounding.json").read_text())["images"]}
+        actions.append(np.array([ACTIONS.index(amap[int(i)]) if amap.get(int(i)) in ACTIONS else -1
+                                 for i in A["img_index"]], np.int64))
         n += len(A["img_K"])
         if max_images and n >= max_images:
             break
@@ -111,7 +117,7 @@ def prepare_data(root: Path, cache_dir: Path, mcfg: ModelConfig, tcfg: TrainConf
     text = torch.cat([torch.nn.functional.pad(t["text"], (0, 0, 0, L - t["text"].shape[1])) for t in texts])
     mask = torch.cat([torch.nn.functional.pad(t["mask"], (0, L - t["mask"].shape[1])) for t in texts])
     log.info("lanpose data", scenes=len(parts), images=n)
-    return TrainData(concat_caches(parts), text, mask)
+    return TrainData(concat_caches(parts), text, mask, torch.from_numpy(np.concatenate(actions)))
 
 
 def lr_at(step: int, total: int, cfg: TrainConfig) -> float:
@@ -159,6 +165,13 @@ class Batcher:
                 "site": torch.from_numpy(A["site"][idx]), "type": ty,
                 "K": torch.from_numpy(A["img_K"][img]), "size": torch.from_numpy(A["img_size"][img]),
                 "points": self.points[ty], "syms": self.syms[ty]}
+
+    def texts(self, img: np.ndarray) -> dict[str, torch.Tensor]:
+        """Instruction batch of image indices: token features, mask (trimmed) and action labels."""
+        text, mask = self.d.text[img].float(), self.d.text_mask[img]
+        trim = int(mask.any(0).nonzero().max()) + 1
+        act = self.d.action[img] if self.d.action is not None else torch.full((len(img),), -1, dtype=torch.long)
+        return {"text": text[:, :trim], "text_mask": mask[:, :trim], "action": act}
 
     def images(self, img: np.ndarray, rng: np.random.Generator | None) -> dict[str, torch.Tensor]:
         """Language-branch batch of image indices: a (random, or the first) base ROI variant,
@@ -221,18 +234,23 @@ def assembly_losses(model: LanPose, b: dict[str, torch.Tensor], autocast: Callab
 
 def type_losses(model: LanPose, b: dict[str, torch.Tensor], autocast: Callable[[], Any] | None = None
                 ) -> dict[str, torch.Tensor]:
-    """Stage-3 loss of one instance batch (direct branch frozen, run without gradients)."""
-    if autocast is None:
-        with torch.no_grad():
-            geo = model.direct(b["rgb"], b["roi"], b["size"]).geo
-        logits = model.block_type(geo)
-    else:
-        from cell.core.distributed.ddp import to_float
-        with autocast():
+    """Stage-3 losses: the type head on an instance batch (direct branch frozen, run without
+    gradients) and the action head on an instruction batch (``text``, ``text_mask``,
+    ``action``; rows labelled −1 are left out)."""
+    from contextlib import nullcontext
+    from cell.core.distributed.ddp import to_float
+    L: dict[str, torch.Tensor] = {}
+    with (autocast() if autocast is not None else nullcontext()):
+        if model.type_head is not None:
             with torch.no_grad():
                 geo = model.direct(b["rgb"], b["roi"], b["size"]).geo
-            logits = to_float(model.block_type(geo))
-    return type_loss(logits, b["type"])
+            L.update(type_loss(to_float(model.block_type(geo)), b["type"]))
+        if model.action_head is not None and "action" in b:
+            keep = b["action"] >= 0
+            if bool(keep.any()):
+                logits = to_float(model.action(b["text"][keep], b["text_mask"][keep]))
+                L.update(action_loss(logits, b["action"][keep]))
+    return L
 
 
 STAGE_LOSSES = {1: direct_losses, 2: assembly_losses, 3: type_losses}
@@ -295,7 +313,7 @@ def _plot_curves(csv_path: Path, png: Path) -> None:
 
 
 def quick_val(model: LanPose, batcher: Batcher, data_idx: np.ndarray, stage: int, batch: int = 64,
-              device: torch.device | None = None) -> dict[str, float]:
+              device: torch.device | None = None, val_imgs: np.ndarray | None = None) -> dict[str, float]:
     """Mean loss and ADD(-S)-0.1d (%) on held-out instances (stage 1) or images (stage 2), or
     the type accuracy (%, ``val_type_acc``) on held-out instances (stage 3); ``device``: where
     the model is (batches are moved there, results back to the CPU)."""
@@ -315,9 +333,10 @@ def quick_val(model: LanPose, batcher: Batcher, data_idx: np.ndarray, stage: int
                     from cell.core.distributed.ddp import to_device
                     b = to_device(b, device)
                 L = type_losses(model, b)
-                pred = model.block_type(model.direct(b["rgb"], b["roi"], b["size"]).geo).argmax(1)
+                if model.type_head is not None:
+                    pred = model.block_type(model.direct(b["rgb"], b["roi"], b["size"]).geo).argmax(1)
+                    ok += (pred.cpu() == b["type"].cpu()).tolist()
                 losses.append(float(sum(L.values())) * len(idx))
-                ok += (pred.cpu() == b["type"].cpu()).tolist()
                 continue
             if stage == 1:
                 b = batcher.instances(idx)
@@ -349,7 +368,14 @@ def quick_val(model: LanPose, batcher: Batcher, data_idx: np.ndarray, stage: int
     model.train()
     score = 100.0 * float(np.mean(ok)) if ok else float("nan")
     if stage == 3:
-        return {"val_loss": sum(losses) / max(1, len(data_idx)), "val_type_acc": score}
+        res = {"val_loss": sum(losses) / max(1, len(data_idx)), "val_type_acc": score}
+        if model.action_head is not None and val_imgs is not None and len(val_imgs):
+            t = batcher.texts(val_imgs)
+            keep = t["action"] >= 0
+            with torch.no_grad():
+                pred = model.action(t["text"][keep].to(device or "cpu"), t["text_mask"][keep].to(device or "cpu")).argmax(1)
+            res["val_action_acc"] = 100.0 * float((pred.cpu() == t["action"][keep]).float().mean()) if bool(keep.any()) else float("nan")
+        return res
     return {"val_loss": sum(losses) / max(1, len(data_idx)), "val_add_0.1d": score}
 
 
@@ -375,8 +401,9 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
     main = info.is_main
     if any(s not in (1, 2, 3) for s in stages):
         raise ValueError(f"stages must be among 1, 2, 3, got {stages}")
-    if 3 in stages and not mcfg.type_head:
-        raise ValueError("stage 3 trains the type head, but the model config has type_head = False")
+    if 3 in stages and not (mcfg.type_head or mcfg.action_head):
+        raise ValueError("stage 3 trains the type and action heads, but the model config has type_head = False "
+                         "and action_head = False")
     dev = torch.device(info.device)
     amp = ddp.Amp(info.device)
     lo, hi = ddp.batch_slice(tcfg.batch, info)
@@ -414,8 +441,9 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
     if init is not None:
         from safetensors.torch import load_file
         sd = load_file(str(init))
-        if mcfg.type_head and not any(k.startswith("type_head.") for k in sd):  # weights from before stage 3
-            sd.update({k: v for k, v in model.state_dict().items() if k.startswith("type_head.")})
+        for head in ("type_head", "action_head"):  # weights from before stage 3: the head starts fresh
+            if getattr(mcfg, head) and not any(k.startswith(head + ".") for k in sd):
+                sd.update({k: v for k, v in model.state_dict().items() if k.startswith(head + ".")})
         load_state(model, sd, str(init))
     csv_path = out.with_suffix(".csv")
     state: dict[str, Any] = {"stage": stages[0], "step": 0, "elapsed": 0.0, "history": {}}
@@ -434,7 +462,8 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
         fcsv = csv_path.open("a", newline="")
         wr = csv.writer(fcsv)
         if new_csv:
-            wr.writerow(["stage", "step", "lr", "train_loss", "val_loss", "val_add_0.1d", "elapsed_s", "val_type_acc"])
+            wr.writerow(["stage", "step", "lr", "train_loss", "val_loss", "val_add_0.1d", "elapsed_s", "val_type_acc",
+                         "val_action_acc"])
     summary: dict[str, Any] = {"history": state.get("history", {})}
     t_start = time.time()
     for stage in stages:
@@ -447,7 +476,7 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
             params = list(model.language.parameters())
         elif stage == 3:
             _freeze_direct(model)
-            params = list(model.type_head.parameters())
+            params = [p for h in (model.type_head, model.action_head) if h is not None for p in h.parameters()]
         else:
             params = [p for m in model.direct_modules() for p in m.parameters()]
         opt = torch.optim.Adam(params, lr=tcfg.lr, weight_decay=tcfg.weight_decay)
@@ -494,12 +523,16 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
             if net is None:
                 if stage in (1, 3):
                     b = batcher.instances(rng.choice(split["train_inst"], tcfg.batch))
+                    if stage == 3:
+                        b.update(batcher.texts(rng.choice(split["train_imgs"], tcfg.batch)))
                 else:
                     b = batcher.images(rng.choice(split["train_imgs"], tcfg.batch), rng)
                 L = STAGE_LOSSES[stage](model, b)
             else:  # every rank draws the same global batch (same rng use) and takes its slice
                 if stage in (1, 3):
                     b = batcher.instances(rng.choice(split["train_inst"], tcfg.batch)[lo:hi])
+                    if stage == 3:
+                        b.update({k: v[lo:hi] for k, v in batcher.texts(rng.choice(split["train_imgs"], tcfg.batch)).items()})
                 else:
                     b = batcher.images(rng.choice(split["train_imgs"], tcfg.batch), rng)
                     b = {k: v[lo:hi] for k, v in b.items()}
@@ -536,11 +569,12 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
                     run_loss, run_n = 0.0, 0
                     continue
                 v = quick_val(model, batcher, split["val_imgs"] if stage == 2 else split["val_inst"], stage,
-                              device=dev)
+                              device=dev, val_imgs=split["val_imgs"])
                 elapsed = time.time() - t0
                 wr.writerow([stage, step, f"{lr:.3g}", f"{train_loss:.5f}", f"{v['val_loss']:.5f}",
                              f"{v.get('val_add_0.1d', float('nan')):.2f}", f"{elapsed:.0f}",
-                             f"{v['val_type_acc']:.2f}" if "val_type_acc" in v else ""])
+                             f"{v['val_type_acc']:.2f}" if "val_type_acc" in v else "",
+                             f"{v['val_action_acc']:.2f}" if "val_action_acc" in v else ""])
                 fcsv.flush()
                 run_loss, run_n = 0.0, 0
                 summary["history"][f"stage{stage}"] = {"step": step, **v}

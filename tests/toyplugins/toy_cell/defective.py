@@ -20,6 +20,12 @@ class BoxOutsideImage(OracleGrounder):
         return GroundingResult(far, g.base, g.image_size, g.instruction, g.action)
 
 
+class AlwaysRefuses(OracleGrounder):
+    def ground(self, observation, instruction):
+        from cell.core.errors import NothingGrounded
+        raise NothingGrounded("refuses every instruction")
+
+
 class BareExceptionOnEmpty(OracleGrounder):
     def ground(self, observation, instruction):
         if not instruction:
