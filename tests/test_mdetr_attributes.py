@@ -70,3 +70,30 @@ def test_no_colour_or_no_fitting_box_leaves_the_decision() -> None:
     assert out["target"].best.query == 0
     assert phrase_color("the golden cube") == "yellow" and phrase_color("the cube") is None
     assert phrase_color("") is None and phrase_color("something odd") is None
+
+
+def test_a_swapped_pair_is_corrected_jointly() -> None:
+    # the network gives the red block to the target phrase "the cube" (no colour) and would leave
+    # the base "the red block" with the blue one; the joint decision swaps them
+    text = "put the cube on the red block"
+    red_t, blue_t = _cand(0, RED, 0.9), _cand(1, BLUE, 0.4)
+    red_b, blue_b = _cand(0, RED, 0.3), _cand(1, BLUE, 0.2)
+    dec = {"target": RoleDecision(red_t, (blue_t,), (4, 12), pool=(red_t, blue_t)),
+           "base": RoleDecision(blue_b, (), (16, 29), pool=(red_b, blue_b))}
+    out = verify_colors(dec, _image(), text, _iou)
+    assert out["target"].best.query == 1 and out["base"].best.query == 0
+    assert out["base"].color_fit is True
+    assert out["target"].alternatives == ()  # the base's block is no rival of the target
+
+
+def test_mention_score_lets_a_block_linked_to_the_wrong_phrase_take_its_colour_role() -> None:
+    text = "put the white piece on the red block"
+    red_t, white_t = _cand(0, RED, 0.95), _cand(2, WHITE, 0.03)
+    red_b, white_b = _cand(0, RED, 0.005), _cand(2, WHITE, 0.6)
+    dec = {"target": RoleDecision(red_t, (white_t,), (4, 19), pool=(red_t, white_t)),
+           "base": RoleDecision(white_b, (), (23, 36), pool=(white_b, red_b))}
+    out = verify_colors(dec, _image(), text, _iou, min_score=0.02)
+    assert out["target"].best.query == 2 and out["base"].best.query == 0  # red's mention 0.955
+    assert out["base"].color_fit is True
+    strict = verify_colors(dec, _image(), text, _iou, min_score=0.02, mention=False)
+    assert strict["base"].color_fit is None  # its base score alone (0.005) is below min_score

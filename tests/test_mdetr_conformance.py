@@ -13,9 +13,7 @@ pytestmark = pytest.mark.skipif(not DEFAULT_WEIGHTS.exists(), reason="no shipped
 
 class TestMdetrGroundingConformance(GroundingConformance):
     min_iou = 0.5
-    # scene 102 swaps the roles in the network's ranking; colour verification then finds no
-    # green base candidate it believes in and refuses (NothingGrounded) instead of acting on it
-    max_refusals = 1
+    max_refusals = 0  # the joint role decision recovers scene 102, where the network swaps the roles
     max_init_seconds = 2.0
 
     @pytest.fixture

@@ -68,35 +68,65 @@ def phrase_color(phrase: str) -> str | None:
 
 
 def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, min_fraction: float = MIN_FRACTION,
-                  min_score: float = 0.02) -> dict:
-    """Re-rank the role decisions (``roles.RoleDecision``; boxes normalised xyxy) of one image
-    by colour: per role, the candidates whose box shows ``min_fraction`` of the phrase's colour
-    and scores at least ``min_score`` are kept, in score order (the best of them first, the
-    others as the alternatives the ambiguity rule weighs); the base never takes the target's box
-    (``iou_fn(a, b)`` > 0.5). ``color_fit`` records the verdict: True (kept), False (no candidate
-    shows the colour: the grounder refuses it as not in view), None (not verified: no colour
-    named, or only boxes scoring below ``min_score`` show it; the order is unchanged)."""
+                  min_score: float = 0.02, top_k: int = 8, mention: bool = True) -> dict:
+    """Re-decide target and base of one image (``roles.RoleDecision``; boxes normalised xyxy)
+    jointly, with the colours their phrases name as constraints.
+
+    A candidate *satisfies* its role when the role's phrase names no colour, or when its box
+    shows ``min_fraction`` of that colour and it scores at least ``min_score``. Over the pairs of
+    distinct blocks (``iou_fn(a, b)`` ≤ 0.5) from each role's ``top_k`` pool, the pair with the
+    most satisfied roles wins, then the highest product of role scores: a network that gives the
+    base's block to the target (a common error of the tiny model) is corrected by the base's
+    colour. The alternatives a role keeps for the ambiguity rule are its other candidates that
+    satisfy it, never the other role's block. ``color_fit`` records the verdict: True (the
+    chosen box satisfies the colour), False (no candidate but the other role's block shows it:
+    the grounder refuses it as not in view), None (not verified: no colour named, or only boxes
+    scoring below ``min_score`` show it). ``mention``: the score a candidate needs is its
+    *mention* score (its target plus base role score: the mass on either phrase's tokens), so a
+    block the network links to the wrong phrase can still take the role its colour names."""
     H, W = rgb.shape[:2]
     scale = np.array([W, H, W, H], float)
-    out = dict(decisions)
-    chosen_target = None
+    pools, colors, shows = {}, {}, {}
     for role in ("target", "base"):
         d = decisions[role]
-        cands = [d.best, *d.alternatives]
-        if role == "base" and chosen_target is not None:
-            cands = [c for c in cands if iou_fn(c.box_xyxy, chosen_target.box_xyxy) <= 0.5] or cands
-        color = phrase_color(instruction[d.span[0]:d.span[1]] if d.span else "")
+        pools[role] = list(d.pool or (d.best, *d.alternatives))[:top_k]
+        colors[role] = phrase_color(instruction[d.span[0]:d.span[1]] if d.span else "")
+        c = colors[role]
+        shows[role] = {id(x): c is None or color_fraction(rgb, x.box_xyxy * scale, c) >= min_fraction for x in pools[role]}
+
+    role_score = {role: {x.query: x.score for x in (decisions[role].pool or (decisions[role].best, *decisions[role].alternatives))}
+                  for role in ("target", "base")}
+
+    def evidence(x) -> float:  # type: ignore[no-untyped-def]
+        if not mention:
+            return x.score
+        return role_score["target"].get(x.query, 0.0) + role_score["base"].get(x.query, 0.0)
+
+    def ok(role: str, x) -> bool:  # type: ignore[no-untyped-def]
+        return shows[role][id(x)] and (colors[role] is None or evidence(x) >= min_score)
+
+    def apart(a, b) -> bool:  # type: ignore[no-untyped-def]
+        return a.query != b.query and iou_fn(a.box_xyxy, b.box_xyxy) <= 0.5
+
+    pair, key = None, None
+    for t in pools["target"]:
+        for b in pools["base"]:
+            if not apart(t, b):
+                continue
+            k = (ok("target", t) + ok("base", b), t.score * b.score)
+            if key is None or k > key:
+                pair, key = (t, b), k
+    if pair is None:  # a single block in view: nothing to decide jointly
+        return dict(decisions)
+    out = dict(decisions)
+    for role, chosen, other in (("target", pair[0], pair[1]), ("base", pair[1], pair[0])):
+        rest = [x for x in pools[role] if x is not chosen and apart(x, other)]
+        color, fit = colors[role], None
         if color is not None:
-            fits = [c for c in cands if color_fraction(rgb, c.box_xyxy * scale, color) >= min_fraction]
-            eligible = [c for c in fits if c.score >= min_score]
-            if eligible:  # blocks of another colour are no referents (nor rivals for the ambiguity rule)
-                out[role] = replace(d, best=eligible[0], alternatives=tuple(eligible[1:]), color=color, color_fit=True)
-            elif fits:  # the colour is there, but only on boxes the network does not believe in: no verdict
-                out[role] = replace(d, best=cands[0], alternatives=tuple(cands[1:]), color=color)
-            else:
-                out[role] = replace(d, best=cands[0], alternatives=tuple(cands[1:]), color=color, color_fit=False)
-        else:
-            out[role] = replace(d, best=cands[0], alternatives=tuple(cands[1:]))
-        if role == "target":
-            chosen_target = out["target"].best
+            if ok(role, chosen):
+                fit = True
+                rest = [x for x in rest if ok(role, x)]  # other colours are no referents, nor rivals
+            elif not any(shows[role][id(x)] for x in [chosen, *rest]):
+                fit = False
+        out[role] = replace(decisions[role], best=chosen, alternatives=tuple(rest), color=color, color_fit=fit)
     return out

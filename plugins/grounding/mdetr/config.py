@@ -105,7 +105,7 @@ class MdetrConfig:
     weights: str = ""
     text_model: str = "minilm"
     min_score: float | None = None
-    ambiguity_ratio: float = 0.6
+    ambiguity_ratio: float = 0.75
     num_threads: int = 0
     resize: bool = True
     aspect_tolerance: float = 0.02

@@ -112,9 +112,10 @@ class MdetrGrounder(Grounder):
         return decisions, tf.offsets[0]
 
     def score_floor(self, d: Any) -> float:
-        """The lowest role score grounded: ``min_score``, or ``color_min_score`` for a candidate
-        whose box shows the colour its phrase names."""
-        return min(self.min_score, self.config.color_min_score) if d.color_fit else self.min_score
+        """The lowest role score grounded: ``min_score``; none for a candidate whose box shows
+        the colour its phrase names (the colour check already demanded a mention score of
+        ``color_min_score``, :func:`~cell.plugins.grounding.mdetr.attributes.verify_colors`)."""
+        return 0.0 if d.color_fit else self.min_score
 
     def rivals(self, d: Any) -> list:
         """Alternatives that make the reference ambiguous (see the module docstring)."""

@@ -13,9 +13,7 @@ CELL_CONFORMANCE = {"grounding": {
     # (weights/MODEL_CARD.md), so the suite runs with it relaxed, as tests/test_mdetr_conformance.py
     "config": {"ambiguity_ratio": 2.0},
     "min_iou": 0.5,
-    # one of the three scenes (102) is refused: the network swaps its roles and the colour check
-    # finds no believed-in green base candidate
-    "max_refusals": 1,
+    "max_refusals": 0,
     "max_init_seconds": 2.0,
 }}
 """What the shipped weights promise to ``cell plugins check mdetr --conformance``."""

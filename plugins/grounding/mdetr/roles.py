@@ -42,13 +42,16 @@ class RoleDecision:
     """The chosen candidate of a role, the ranked alternatives (distinct boxes, best first),
     and the character span of the role's phrase as the tagger read it (None if no token).
     ``color`` / ``color_fit``: the colour the phrase names and whether a candidate shows it
-    (None when not verified, see :mod:`cell.plugins.grounding.mdetr.attributes`)."""
+    (None when not verified, see :mod:`cell.plugins.grounding.mdetr.attributes`). ``pool``: all
+    distinct boxes ranked by this role's score, the other role's choice included (empty = best
+    and alternatives), for a joint re-decision of both roles."""
 
     best: RoleCandidate
     alternatives: tuple[RoleCandidate, ...]
     span: tuple[int, int] | None
     color: str | None = None
     color_fit: bool | None = None
+    pool: tuple[RoleCandidate, ...] = ()
 
 
 def role_probs_from_spans(offsets: np.ndarray, spans: dict[str, tuple[int, int]], L: int) -> Tensor:
@@ -109,9 +112,11 @@ def assign_roles(pred_logits: Tensor, pred_boxes: Tensor, role_probs: Tensor, te
     iou = box_iou(boxes, boxes)[0].detach().cpu().numpy()
     out: dict[str, RoleDecision] = {}
     tgt = _ranked(sc[:, 0], boxes, None, iou=iou)
-    out["target"] = RoleDecision(tgt[0], tuple(tgt[1:]), phrase_span(role_probs, text_mask, offsets, "target"))
+    out["target"] = RoleDecision(tgt[0], tuple(tgt[1:]), phrase_span(role_probs, text_mask, offsets, "target"),
+                                 pool=tuple(tgt))
     base = _ranked(sc[:, 1], boxes, tgt[0].query, iou=iou)
-    out["base"] = RoleDecision(base[0], tuple(base[1:]), phrase_span(role_probs, text_mask, offsets, "base"))
+    out["base"] = RoleDecision(base[0], tuple(base[1:]), phrase_span(role_probs, text_mask, offsets, "base"),
+                               pool=tuple(_ranked(sc[:, 1], boxes, None, iou=iou)))
     return out
 
 
