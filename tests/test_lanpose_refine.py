@@ -139,3 +139,41 @@ def test_block_types_phrase_first_then_the_type_head() -> None:
     assert resolve_block_types(obs, g2, eye, P) == (["tongue", "slot_block"], ["network", "phrase"])
     # no type head and no depth: what the phrases do not name stays unknown
     assert resolve_block_types(obs, g2, eye, None) == ([None, "slot_block"], ["unknown", "phrase"])
+
+
+def test_the_network_action_is_the_most_probable_one_the_pair_allows() -> None:
+    from cell.core.data.actions import ACTIONS
+    from cell.plugins.pose.lanpose.estimator import choose_action
+    p = [0.0] * len(ACTIONS)
+    p[ACTIONS.index("insert")], p[ACTIONS.index("stack")], p[ACTIONS.index("left")] = 0.6, 0.3, 0.1
+    assert choose_action(p, "hole_block", "peg") == "insert"
+    assert choose_action(p, "cube", "peg") == "stack"  # no hole in a cube
+    assert choose_action(p, "peg", "cube") == "left"  # nothing stacks on a peg
+    with pytest.raises(ValueError):
+        choose_action([1.0, 0.0], "cube", "peg")
+
+
+def test_shipped_action_head_reads_the_action_of_plain_instructions() -> None:
+    import torch
+
+    from cell.core.data.actions import ACTIONS
+    from cell.core.text.encoder import TextEncoder, TextEncoderConfig
+    from cell.plugins.pose.lanpose.config import DEFAULT_WEIGHTS
+    from cell.plugins.pose.lanpose.weights import load_model
+    if not DEFAULT_WEIGHTS.exists():
+        pytest.skip("no shipped lanpose weights")
+    model, _ = load_model(DEFAULT_WEIGHTS)
+    if model.action_head is None:
+        pytest.skip("the shipped weights have no action head")
+    said = {"insert": "insert the yellow peg into the blue block with the hole",
+            "combine": "slide the red tongue into the slot of the green slotted block",
+            "stack": "put the red cube on top of the green cube",
+            "front": "place the cylinder in front of the white bar",
+            "right": "put the peg to the right of the blue cube",
+            "left": "place the orange cube left of the yellow bar",
+            "back": "put the green bar behind the red cylinder"}
+    tf = TextEncoder(TextEncoderConfig(model="minilm")).load().encode(list(said.values()))
+    with torch.no_grad():
+        pred = model.action(tf.features, tf.mask).argmax(1).tolist()
+    right = sum(ACTIONS[i] == a for i, a in zip(pred, said))
+    assert right >= 6, dict(zip(said, (ACTIONS[i] for i in pred)))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 from pathlib import Path
 from typing import ClassVar
 
@@ -38,6 +40,20 @@ def phrase_block_type(phrase: str) -> str | None:
     phrase is empty, generic or not parseable."""
     from cell.core.blocks.identify import type_from_phrase
     return type_from_phrase(phrase)
+
+
+def choose_action(action_prob: Sequence[float], base_type: str, target_type: str) -> str | None:
+    """The most probable action (``action_prob``: one probability per
+    :data:`~cell.core.data.actions.ACTIONS` entry, from the action head) that the catalogue
+    allows for putting a ``target_type`` block on a ``base_type`` block; None if it allows none."""
+    from cell.core.assembly.catalog import valid_actions
+    from cell.core.data.actions import ACTIONS
+
+    if len(action_prob) != len(ACTIONS):
+        raise ValueError(f"action_prob has {len(action_prob)} entries, expected {len(ACTIONS)}")
+    valid = set(valid_actions(base_type, target_type))
+    ranked = sorted(range(len(ACTIONS)), key=lambda i: -float(action_prob[i]))
+    return next((ACTIONS[i] for i in ranked if ACTIONS[i] in valid), None)
 
 
 def resolve_block_types(observation: Observation, grounding: GroundingResult, T_cam_rgb: list[np.ndarray],
@@ -181,8 +197,7 @@ class LanPoseEstimator(PoseEstimator):
             up_cam = np.linalg.inv(observation.camera.T_world_cam)[:3, :3] @ np.array([0.0, 0.0, 1.0])
             action = grounding.action if self.config.snap_action else None
             if action is None and self.config.snap_action and "action_prob" in p:
-                from cell.core.data.actions import ACTIONS
-                action = ACTIONS[int(p["action_prob"][0].argmax())]
+                action = choose_action(p["action_prob"][0].tolist(), types[1], types[0])
             sn = snap_assembly(T_asm, T_base, types[1], types[0], up_cam, gate=self.config.snap_gate, action=action)
             log.debug("assembly snap", snapped=sn.snapped, action=sn.action, face=sn.face,
                       distance_mm=round(sn.distance * 1000, 1), types=types, type_source=type_src)
