@@ -137,6 +137,14 @@ def test_block_types_phrase_first_then_the_type_head() -> None:
     g2 = GroundingResult(GroundedPhrase(box, 1.0, "the red piece"), GroundedPhrase(box, 1.0, "the blue slotted block"),
                          image_size=(64, 48))
     assert resolve_block_types(obs, g2, eye, P) == (["tongue", "slot_block"], ["network", "phrase"])
+    # the parsed action constrains the pair: "into" the hole needs a peg, whatever the head prefers
+    P3 = np.full((2, len(BLOCK_TYPES)), 0.01)
+    P3[0, BLOCK_TYPES.index("cylinder")], P3[0, BLOCK_TYPES.index("peg")] = 0.7, 0.2
+    g3 = GroundingResult(GroundedPhrase(box, 1.0, "the red piece"), GroundedPhrase(box, 1.0, "the blue block with the hole"),
+                         image_size=(64, 48), action="insert")
+    assert resolve_block_types(obs, g3, eye, P3)[0][1] == "hole_block"
+    assert resolve_block_types(obs, g3, eye, P3, action="insert")[0] == ["peg", "hole_block"]
+    assert resolve_block_types(obs, g3, eye, P3)[0][0] == "cylinder"
     # no type head and no depth: what the phrases do not name stays unknown
     assert resolve_block_types(obs, g2, eye, None) == ([None, "slot_block"], ["unknown", "phrase"])
 

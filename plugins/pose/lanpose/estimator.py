@@ -57,7 +57,8 @@ def choose_action(action_prob: Sequence[float], base_type: str, target_type: str
 
 
 def resolve_block_types(observation: Observation, grounding: GroundingResult, T_cam_rgb: list[np.ndarray],
-                        type_prob: np.ndarray | None = None) -> tuple[list[str | None], list[str]]:
+                        type_prob: np.ndarray | None = None, action: str | None = None
+                        ) -> tuple[list[str | None], list[str]]:
     """Types of the (target, base) blocks and where each came from (``"phrase"``, ``"network"``,
     ``"depth"`` or ``"unknown"``).
 
@@ -65,7 +66,9 @@ def resolve_block_types(observation: Observation, grounding: GroundingResult, T_
     (``type_prob`` 2×T, BLOCK_TYPES order): the most probable pair that makes a valid assembly,
     the phrase-named types held fixed. Without it, the type whose shape best explains the depth
     pixels in the box around the RGB pose ``T_cam_rgb[i]`` (camera frame), among the types
-    that make a valid assembly with the other block when that one is known.
+    that make a valid assembly with the other block when that one is known. ``action`` (the
+    one the grounding stage parsed): the pair must also allow it ("put it into the hole" needs a
+    peg), unless no pair does.
     """
     from cell.core.assembly.catalog import valid_actions
     from cell.core.blocks.identify import measure_type
@@ -79,6 +82,8 @@ def resolve_block_types(observation: Observation, grounding: GroundingResult, T_
         P = np.asarray(type_prob, dtype=np.float64)
         opts = [[types[i]] if types[i] else list(BLOCK_TYPES) for i in range(2)]
         pairs = [(a, b) for a in opts[0] for b in opts[1] if valid_actions(b, a)]
+        if action is not None:
+            pairs = [ab for ab in pairs if action in valid_actions(ab[1], ab[0])] or pairs
         if pairs:
             a, b = max(pairs, key=lambda ab: P[0, BLOCK_TYPES.index(ab[0])] * P[1, BLOCK_TYPES.index(ab[1])])
             for i, t in enumerate((a, b)):
@@ -96,6 +101,8 @@ def resolve_block_types(observation: Observation, grounding: GroundingResult, T_
         if other is not None:
             pair = (lambda c: (other, c)) if i == 0 else (lambda c: (c, other))
             cands = [c for c in cands if valid_actions(*pair(c))] or list(BLOCK_TYPES)
+            if action is not None:
+                cands = [c for c in cands if action in valid_actions(*pair(c))] or cands
         t = measure_type(observation.depth, observation.camera.intrinsics.K, T_wc, roles[i].box_xyxy,
                          T_wc @ T_cam_rgb[i], cands)
         if t is not None:
@@ -158,7 +165,8 @@ class LanPoseEstimator(PoseEstimator):
 
         Rs, ts = [p["R"][0], p["R"][1]], [p["t"][0], p["t"][1]]
         types, type_src = resolve_block_types(observation, grounding, [pose(Rs[i], ts[i], "RGB") for i in range(2)],
-                                              p["type_prob"].numpy() if "type_prob" in p else None)
+                                              p["type_prob"].numpy() if "type_prob" in p else None,
+                                              action=grounding.action if self.config.snap_action else None)
         base_syms = None if types[1] is None else torch.from_numpy(
             np.ascontiguousarray(symmetry_transforms(types[1])[:, :3, :3])).float()[None]
         R_asm, t_asm = p["R_asm"][0], p["t_asm"][0]
