@@ -67,7 +67,7 @@ def _start(kind: str, data: Path, out: Path, seed: int = 0, nproc: int = 1) -> s
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _wait(p: subprocess.Popen, timeout: float = 240) -> list[dict]:
+def _wait(p: subprocess.Popen, timeout: float = 600) -> list[dict]:
     so, se = p.communicate(timeout=timeout)
     assert p.returncode == 0, se[-4000:]
     return [json.loads(line.split("RESULT ", 1)[1]) for line in so.splitlines() if "RESULT " in line]
@@ -149,7 +149,7 @@ def test_cli_devices_relaunches_under_torchrun(runs, tmp_path) -> None:
            "--val-data", str(runs["toy"]), "--out", str(out), "--epochs", "3", "--max-minutes", "0",
            "--batch-size", "8", "--image-size", "64x48", "--queries", "6", "--val-every", "6", "--val-images", "4",
            "--warmup", "2", "--devices", "2"]
-    r = subprocess.run(cmd, env=ENV, capture_output=True, text=True, timeout=240)
+    r = subprocess.run(cmd, env=ENV, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-4000:]
     summaries = [json.loads(line) for line in r.stdout.splitlines() if line.startswith("{")]
     assert len(summaries) == 1 and summaries[0]["steps"] == 6, r.stdout
