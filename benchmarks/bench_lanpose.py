@@ -1,7 +1,9 @@
 """Latency of LanPose for one instruction: both branches (target ROI + base ROI through the
 direct branch, the base ROI's geometric maps + the instruction's token features through the
 language branch), including ROI cropping and the text encoder (its per-text cache disabled),
-median over N runs on this CPU.
+median over N runs on this CPU. Also: the same with the instruction already encoded by the
+grounding stage (``median_ms_text_shared``: the pose stage's cost inside ``cell run``, where
+both stages share one MiniLM and its cache), and the network alone.
 
     python benchmarks/bench_lanpose.py [--weights FILE] [--runs 50] [--threads 2]
 """
@@ -59,6 +61,16 @@ def main() -> int:
         t0 = time.perf_counter()
         est.estimate(obs, g, text)
         times.append(time.perf_counter() - t0)
+    # in the pipeline: the grounding stage (mdetr, same language model) already encoded the
+    # instruction, and encoders of one process share their cache
+    shared = []
+    est.encoder.config = type(est.encoder.config)(model=est.encoder.config.model, max_tokens=est.encoder.config.max_tokens)
+    for i in range(args.runs):
+        text = f"{instruction} {i}"
+        est.encoder.encode([text])  # what the grounder did
+        t0 = time.perf_counter()
+        est.estimate(obs, g, text)
+        shared.append(time.perf_counter() - t0)
     # network only (both branches, text features precomputed)
     from cell.plugins.pose.lanpose.inference import predict, prepare_rois
     x, rois = prepare_rois(obs.rgb, [g.target.box_xyxy, g.base.box_xyxy], est.model.cfg.input_res)
@@ -72,6 +84,7 @@ def main() -> int:
     res = {"runs": args.runs, "threads": torch.get_num_threads(),
            "median_ms_total": round(1000 * float(np.median(times)), 2),
            "p90_ms_total": round(1000 * float(np.percentile(times, 90)), 2),
+           "median_ms_text_shared": round(1000 * float(np.median(shared)), 2),
            "median_ms_network": round(1000 * float(np.median(net)), 2),
            "refine": args.refine, "target_ms": 36.0}
     print(json.dumps(res))

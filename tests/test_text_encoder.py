@@ -35,3 +35,16 @@ def test_bad_inputs(enc):
         enc.encode(["   "])
     with pytest.raises(ConfigError, match="config.json"):
         TextEncoder(TextEncoderConfig(model="/nonexistent/roberta")).load()
+
+
+def test_encoders_of_one_process_share_the_model_and_the_cache() -> None:
+    from cell.core.text.encoder import TextEncoder, TextEncoderConfig
+    a = TextEncoder(TextEncoderConfig(model="minilm")).load()
+    b = TextEncoder(TextEncoderConfig(model="minilm")).load()
+    c = TextEncoder(TextEncoderConfig(model="minilm", max_tokens=16)).load()
+    assert a._model is b._model is c._model
+    text = "put the shared red cube on the blue bar"
+    fa = a.encode([text])
+    assert text in b._cache and text not in c._cache  # another truncation length, another cache
+    fb = b.encode([text])
+    assert np.array_equal(fa.features.numpy(), fb.features.numpy())

@@ -44,11 +44,14 @@ class SnapResult:
     candidates: int
 
 
-def assembly_candidates(base_type: str, target_type: str, T_cam_base: np.ndarray, up_cam: np.ndarray | None
-                        ) -> list[tuple[str, str | None, np.ndarray]]:
-    """(action, face, T_cam_assembly) for every action valid for the pair, in ACTIONS order."""
+def assembly_candidates(base_type: str, target_type: str, T_cam_base: np.ndarray, up_cam: np.ndarray | None,
+                        only: str | None = None) -> list[tuple[str, str | None, np.ndarray]]:
+    """(action, face, T_cam_assembly) for every action valid for the pair, in ACTIONS order
+    (``only``: just that action, when valid)."""
     out = []
     for a in valid_actions(base_type, target_type):
+        if only is not None and a != only:
+            continue
         plan = plan_assembly(base_type, target_type, a, T_cam_base, VIEW_DIR_CAM, cam_right_ref=CAM_RIGHT_CAM,
                              up_ref=up_cam)
         out.append((a, plan.face, plan.T_ref_assembly))
@@ -69,10 +72,8 @@ def snap_assembly(T_cam_assembly: np.ndarray, T_cam_base: np.ndarray, base_type:
     Tb = check_transform(T_cam_base, "T_cam_base")
     if not (np.isfinite(gate) and gate >= 0):
         raise ValidationError(f"gate must be a finite distance ≥ 0 m, got {gate!r}", field="gate")
-    cands = assembly_candidates(base_type, target_type, Tb, up_cam)
-    known = action is not None and any(c[0] == action for c in cands)
-    if known:
-        cands = [c for c in cands if c[0] == action]
+    known = action is not None and action in valid_actions(base_type, target_type)
+    cands = assembly_candidates(base_type, target_type, Tb, up_cam, only=action if known else None)
     if not cands:
         return SnapResult(np.array(T), None, None, float("inf"), False, 0)
     d = [float(np.linalg.norm(c[2][:3, 3] - T[:3, 3])) for c in cands]

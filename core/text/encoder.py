@@ -9,6 +9,8 @@ frozen (inference only); features of repeated texts are cached in memory.
 
 from __future__ import annotations
 
+from typing import Any
+
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -58,8 +60,18 @@ def resolve_model_dir(model: str) -> Path:
     return path
 
 
+_MODELS: dict[str, tuple[Any, Any]] = {}
+"""Loaded (tokenizer, model) per model folder, shared by every encoder of the process."""
+_CACHES: dict[tuple[str, int], dict[str, tuple[np.ndarray, np.ndarray]]] = {}
+"""Per-text features per (model folder, max_tokens), shared by every encoder of the process."""
+
+
 class TextEncoder:
-    """Frozen transformer text encoder with a per-text cache."""
+    """Frozen transformer text encoder with a per-text cache.
+
+    Encoders of the same model folder in one process share the loaded model, and those with the
+    same ``max_tokens`` share the cache: the grounding and pose stages of a pipeline run the
+    language model once per instruction."""
 
     def __init__(self, config: TextEncoderConfig = TextEncoderConfig()) -> None:
         self.config = config
@@ -76,12 +88,16 @@ class TextEncoder:
         import torch
         from transformers import AutoModel, AutoTokenizer
 
-        path = resolve_model_dir(self.config.model)
-        self._tok = AutoTokenizer.from_pretrained(str(path), local_files_only=True)
-        self._model = AutoModel.from_pretrained(str(path), local_files_only=True)
-        self._model.eval()
-        for prm in self._model.parameters():
-            prm.requires_grad_(False)
+        path = str(resolve_model_dir(self.config.model).resolve())
+        if path not in _MODELS:
+            tok = AutoTokenizer.from_pretrained(path, local_files_only=True)
+            model = AutoModel.from_pretrained(path, local_files_only=True)
+            model.eval()
+            for prm in model.parameters():
+                prm.requires_grad_(False)
+            _MODELS[path] = (tok, model)
+        self._tok, self._model = _MODELS[path]
+        self._cache = _CACHES.setdefault((path, int(self.config.max_tokens)), {})
         self._torch = torch
         log.debug("text encoder loaded", path=str(path), dim=self.dim)
         return self
@@ -100,7 +116,7 @@ class TextEncoder:
         enc = self._tok(text, return_offsets_mapping=True, truncation=True, max_length=self.config.max_tokens,
                         return_tensors="pt")
         offsets = enc.pop("offset_mapping")[0].numpy().astype(np.int64)
-        with torch.no_grad():
+        with torch.inference_mode():
             out = self._model(**enc).last_hidden_state[0].numpy().astype(np.float32)
         if len(self._cache) < self.config.cache_size:
             self._cache[text] = (out, offsets)

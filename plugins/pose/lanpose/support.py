@@ -59,18 +59,20 @@ def fit_plane(P: np.ndarray, threshold: float = 0.002, iterations: int = 150, mi
     if N < max(3, min_inliers):
         return None
     rng = np.random.default_rng(seed)
-    best, best_n = None, 0
-    for _ in range(iterations):
-        a, b, c = P[rng.choice(N, 3, replace=False)]
-        n = np.cross(b - a, c - a)
-        nn = np.linalg.norm(n)
-        if nn < 1e-9:
-            continue
-        n /= nn
-        inl = np.abs(P @ n - n @ a) < threshold
-        k = int(inl.sum())
-        if k > best_n:
-            best, best_n = inl, k
+    idx = rng.integers(0, N, size=(iterations, 3))  # a repeated index is a degenerate sample, skipped below
+    A, B, C = P[idx[:, 0]], P[idx[:, 1]], P[idx[:, 2]]
+    n = np.cross(B - A, C - A)  # all hypotheses at once (iterations×3)
+    nn = np.linalg.norm(n, axis=1)
+    ok = nn >= 1e-9
+    n = n / np.where(ok, nn, 1.0)[:, None]
+    counts = np.zeros(iterations, np.int64)
+    for j in range(0, iterations, 50):  # bounded memory: 50 hypotheses × N points at a time
+        sl = slice(j, j + 50)
+        counts[sl] = (np.abs(P @ n[sl].T - np.einsum("ij,ij->i", n[sl], A[sl])) < threshold).sum(0)
+    counts[~ok] = -1
+    h = int(np.argmax(counts))  # the first best hypothesis, as a sequential RANSAC would keep
+    best_n = int(counts[h])
+    best = (np.abs(P @ n[h] - n[h] @ A[h]) < threshold) if best_n > 0 else None
     if best is None or best_n < min_inliers or best_n < min_ratio * N:
         return None
     Q = P[best]
