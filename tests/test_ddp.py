@@ -42,7 +42,7 @@ def _worker(kind: str, data: str, out: str, seed: int) -> None:
         tcfg = TrainConfig(stage1_steps=40, stage2_steps=10, batch=8, lr=2e-3, warmup=5, val_every=5, val_images=2,
                            variants=2, threads=1, seed=seed)
         train(Path(data), Path(out), mcfg=ModelConfig(width=16, pnp_dim=32, lang_dim=32), tcfg=tcfg,
-              cache_dir=Path(out).parent / "cache", progress=False, dist=proc)
+              cache_dir=Path(out).parent / "cache", progress=False, dist=proc, stages=(1, 2))
     else:
         from cell.plugins.grounding.mdetr.config import MdetrModelConfig, TrainConfig
         from cell.plugins.grounding.mdetr.train import train
