@@ -1,7 +1,8 @@
 """Latency of LanPose for one instruction: both branches (target ROI + base ROI through the
 direct branch, the base ROI's geometric maps + the instruction's token features through the
 language branch), including ROI cropping and the text encoder (its per-text cache disabled),
-median over N runs on this CPU. Also: the same with the instruction already encoded by the
+median over N runs on this CPU. Also: both branches with the text encoder and ROI crops but
+without the depth steps (``median_ms_branches_with_text``, the paper's 36 ms figure); the same with the instruction already encoded by the
 grounding stage (``median_ms_text_shared``: the pose stage's cost inside ``cell run``, where
 both stages share one MiniLM and its cache), and the network alone.
 
@@ -81,7 +82,20 @@ def main() -> int:
         t0 = time.perf_counter()
         predict(est.model, x, rois, Kt, size, tf.features, tf.mask, base_index=1)
         net.append(time.perf_counter() - t0)
+    # the paper's figure: both branches for one instruction, text encoding and ROI crops included
+    # (no depth refinement, support plane or snapping)
+    branches = []
+    est.encoder.config = type(est.encoder.config)(model=est.encoder.config.model, max_tokens=est.encoder.config.max_tokens,
+                                                   cache_size=0)
+    for i in range(args.runs):
+        est.encoder._cache.clear()
+        t0 = time.perf_counter()
+        xb, rb = prepare_rois(obs.rgb, [g.target.box_xyxy, g.base.box_xyxy], est.model.cfg.input_res)
+        tfb = est.encoder.encode([f"{instruction} {i}"])
+        predict(est.model, xb, rb, Kt, size, tfb.features, tfb.mask, base_index=1)
+        branches.append(time.perf_counter() - t0)
     res = {"runs": args.runs, "threads": torch.get_num_threads(),
+           "median_ms_branches_with_text": round(1000 * float(np.median(branches)), 2),
            "median_ms_total": round(1000 * float(np.median(times)), 2),
            "p90_ms_total": round(1000 * float(np.percentile(times, 90)), 2),
            "median_ms_text_shared": round(1000 * float(np.median(shared)), 2),
