@@ -89,13 +89,12 @@ def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, mi
     pools, colors, shows = {}, {}, {}
     for role in ("target", "base"):
         d = decisions[role]
-        pools[role] = list(d.pool or (d.best, *d.alternatives))[:top_k]
+        pools[role] = list(d.candidates())[:top_k]
         colors[role] = phrase_color(instruction[d.span[0]:d.span[1]] if d.span else "")
         c = colors[role]
         shows[role] = {id(x): c is None or color_fraction(rgb, x.box_xyxy * scale, c) >= min_fraction for x in pools[role]}
 
-    role_score = {role: {x.query: x.score for x in (decisions[role].pool or (decisions[role].best, *decisions[role].alternatives))}
-                  for role in ("target", "base")}
+    role_score = {role: {x.query: x.score for x in decisions[role].candidates()} for role in ("target", "base")}
 
     def evidence(x) -> float:  # type: ignore[no-untyped-def]
         if not mention:

@@ -53,6 +53,10 @@ class RoleDecision:
     color_fit: bool | None = None
     pool: tuple[RoleCandidate, ...] = ()
 
+    def candidates(self) -> tuple[RoleCandidate, ...]:
+        """``pool`` when it is known, else the best and the alternatives."""
+        return self.pool or (self.best, *self.alternatives)
+
 
 def role_probs_from_spans(offsets: np.ndarray, spans: dict[str, tuple[int, int]], L: int) -> Tensor:
     """L×3 role probabilities from known character spans (one-hot)."""
