@@ -93,7 +93,7 @@ def test_ambiguous_reference_reports_candidates(scene, random_weights, monkeypat
     b = RoleCandidate(1, np.array([0.6, 0.6, 0.7, 0.7]), 0.7)
     c = RoleCandidate(2, np.array([0.4, 0.1, 0.5, 0.2]), 0.9)
     dec = {"target": RoleDecision(a, (b,), (0, 3)), "base": RoleDecision(c, (), (4, 6))}
-    monkeypatch.setattr(g, "infer", lambda rgb, text: (dec, None))
+    monkeypatch.setattr(g, "infer", lambda rgb, text, depth=None, K=None: (dec, None))
     with pytest.raises(AmbiguousReference) as ei:
         g.ground(_obs(scene["rgb"]), scene["instruction"])
     assert ei.value.role == "target" and len(ei.value.candidates) == 2
@@ -123,3 +123,38 @@ def test_cli_eval_grounding_on_tiny_set(tmp_path, random_weights) -> None:
     for k in ("AP", "AP50", "AP75", "p_at_1_target", "p_at_1_base"):
         assert 0.0 <= m[k] <= 1.0
     assert m["n_images"] == 6
+
+
+@pytest.mark.skipif(not DEFAULT_WEIGHTS.exists(), reason="no shipped weights")
+def test_depth_tightens_the_grounded_boxes() -> None:
+    """With the observation's depth the shipped grounder's boxes fit the visible blocks closer
+    (datagen renders: their visible boxes are the truth)."""
+    from cell.core.data.grounding import box_iou
+    from cell.core.datagen.config import DatagenConfig
+    from cell.core.datagen.generator import ImageGenerator
+
+    g = _grounder(DEFAULT_WEIGHTS, ambiguity_ratio=2.0, min_score=0.0)
+    gen = ImageGenerator(DatagenConfig())
+    rgb_only, rgbd = [], []
+    try:
+        for i in range(5):
+            s = gen.generate(21, i)
+            truth = {}
+            for inst in s.instances:
+                x, y, w, h = inst.bbox_visib
+                truth[inst.block_id] = np.array([x, y, x + w, y + h], float)
+            cam = Camera(CameraIntrinsics.from_K(s.K, 640, 480), s.T_world_cam)
+            try:
+                a = g.ground(Observation(rgb=s.rgb, camera=cam), s.task.instruction)
+                b = g.ground(Observation(rgb=s.rgb, camera=cam, depth=s.depth), s.task.instruction)
+            except (NothingGrounded, AmbiguousReference):
+                continue
+            for role, bid in (("target", s.task.target_id), ("base", s.task.base_id)):
+                ia = box_iou(getattr(a, role).box_xyxy, truth[bid])
+                if ia >= 0.5:  # the right block: only the fit of its box is compared
+                    rgb_only.append(ia)
+                    rgbd.append(box_iou(getattr(b, role).box_xyxy, truth[bid]))
+    finally:
+        gen.close()
+    assert len(rgbd) >= 4
+    assert np.mean(rgbd) > 0.93 and np.mean(rgbd) > np.mean(rgb_only) + 0.03

@@ -65,6 +65,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--skip", type=int, default=0, help="leave out the first N images")
     e.add_argument("--absent", action="store_true",
                    help="also measure refusals of absent-referent captions (absent_refused)")
+    e.add_argument("--no-depth", action="store_true",
+                   help="RGB only (the paper's setting): do not give the stage the data's depth images")
     e.add_argument("--json", action="store_true", help="print one JSON object")
     e.add_argument("--out", default=None, metavar="FILE", help="also write the JSON to FILE")
     e.set_defaults(func=cmd_eval_grounding)
@@ -96,18 +98,20 @@ def cmd_train_grounding(args: argparse.Namespace) -> int:
     return 0
 
 
-def evaluate_stage(stage: Any, data_dir: str, limit: int = 0, absent: bool = False, skip: int = 0) -> dict[str, Any]:
+def evaluate_stage(stage: Any, data_dir: str, limit: int = 0, absent: bool = False, skip: int = 0,
+                   use_depth: bool = True) -> dict[str, Any]:
     """Table I of a set-up grounding ``stage`` on ``data_dir``. A stage with ``infer`` (mdetr)
     is scored on its best box per role (``refused`` counts the images its ``ground`` would
     refuse); other stages through ``ground`` (a refused image counts as a miss). ``absent``:
     also ground each image's absent-referent caption (one phrase names a colour no visible block
     has) and report ``absent_refused``, the fraction answered with :class:`NothingGrounded`.
-    ``skip``: leave out the first N images (e.g. those a threshold was calibrated on)."""
+    ``skip``: leave out the first N images (e.g. those a threshold was calibrated on).
+    ``use_depth``: give the stage the data's depth images (with their intrinsics) where present."""
     import numpy as np
 
     from cell.core.data import Camera, CameraIntrinsics, Observation
     from cell.core.errors import GroundingError
-    from cell.plugins.grounding.mdetr.data import load_examples, read_resized
+    from cell.plugins.grounding.mdetr.data import load_examples, read_depth_of, read_resized
     from cell.plugins.grounding.mdetr.eval import table_one
 
     from cell.core.errors import NothingGrounded
@@ -117,11 +121,20 @@ def evaluate_stage(stage: Any, data_dir: str, limit: int = 0, absent: bool = Fal
     preds: list[Any] = []
     refused = 0
     absent_refused = 0
+    with_depth = 0
     t0 = time.perf_counter()
-    for ex in exs:
+    from tqdm import tqdm
+
+    for ex in tqdm(exs, desc="eval grounding", unit="img", disable=len(exs) < 50):
         rgb = read_resized(ex.path, (ex.width, ex.height))
         K = np.asarray(ex.extra.get("K") or [[ex.width, 0, ex.width / 2], [0, ex.width, ex.height / 2], [0, 0, 1]])
-        obs = Observation(rgb=rgb, camera=Camera(CameraIntrinsics.from_K(K, ex.width, ex.height), np.eye(4)))
+        dk = read_depth_of(ex) if use_depth else None
+        depth = None
+        if dk is not None:
+            depth, K = dk
+            with_depth += 1
+        obs = Observation(rgb=rgb, camera=Camera(CameraIntrinsics.from_K(K, ex.width, ex.height), np.eye(4)),
+                          depth=depth)
         if absent:
             try:
                 stage.ground(obs, absent_variant(ex)[1])
@@ -130,7 +143,7 @@ def evaluate_stage(stage: Any, data_dir: str, limit: int = 0, absent: bool = Fal
             except GroundingError:
                 pass
         if hasattr(stage, "infer"):
-            dec, _ = stage.infer(rgb, ex.caption)
+            dec, _ = stage.infer(rgb, ex.caption, depth, K)
             scale = np.array([ex.width, ex.height, ex.width, ex.height], float)
             preds.append({r: (dec[r].best.box_xyxy * scale, dec[r].best.score) for r in ("target", "base")})
             if any(stage.refuses(dec[r]) for r in ("target", "base")):
@@ -144,6 +157,7 @@ def evaluate_stage(stage: Any, data_dir: str, limit: int = 0, absent: bool = Fal
             preds.append(None)
     m = table_one([e.boxes for e in exs], preds, [(e.width, e.height) for e in exs])
     m["refused"] = refused
+    m["images_with_depth"] = with_depth
     if absent:
         m["absent_refused"] = absent_refused / max(len(exs), 1)
     m["seconds_per_image"] = (time.perf_counter() - t0) / max(len(exs), 1)
@@ -161,7 +175,8 @@ def cmd_eval_grounding(args: argparse.Namespace) -> int:
     stage = entry.create(session.stage_configs.get("grounding"))
     stage.setup(StageContext(plugin=entry.plugin))
     try:
-        m = evaluate_stage(stage, args.data, args.limit, absent=args.absent, skip=args.skip)
+        m = evaluate_stage(stage, args.data, args.limit, absent=args.absent, skip=args.skip,
+                           use_depth=not args.no_depth)
     finally:
         stage.close()
     m["plugin"] = entry.plugin

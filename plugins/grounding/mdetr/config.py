@@ -99,7 +99,9 @@ class MdetrConfig:
     ``verify_color``: re-rank each role's candidates by the colour its phrase names
     (:mod:`cell.plugins.grounding.mdetr.attributes`; False = MDETR's ranking alone): a colour no
     candidate shows is refused as not in view, and a candidate showing it is grounded down to
-    the role score ``color_min_score``.
+    the role score ``color_min_score``; ``refine_boxes``: tighten the chosen boxes around the
+    blocks they cover with the observation's depth image (:func:`cell.core.depth.segment.refine_box`;
+    RGB-D, not in MDETR; without depth the network's boxes are kept).
     """
 
     weights: str = ""
@@ -111,6 +113,7 @@ class MdetrConfig:
     aspect_tolerance: float = 0.02
     verify_color: bool = True
     color_min_score: float = 0.02
+    refine_boxes: bool = True
 
 
 @dataclass

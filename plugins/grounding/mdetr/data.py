@@ -9,6 +9,7 @@ text encoder (float16 in memory). Nothing is written into the data folder.
 
 from __future__ import annotations
 
+import functools
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -115,6 +116,32 @@ def read_resized(path: Path, size: tuple[int, int]) -> np.ndarray:
     if (rgb.shape[1], rgb.shape[0]) != tuple(size):
         rgb = cv2.resize(rgb, tuple(size), interpolation=cv2.INTER_AREA)
     return rgb
+
+
+def read_depth_of(ex: GroundingExample) -> tuple[np.ndarray, np.ndarray] | None:
+    """(depth H×W m, K 3×3) of a datagen (BOP layout) example, or None when the folder holds no
+    depth image for it (``<scene>/depth/<id>.png`` with ``scene_camera.json``'s ``depth_scale``)."""
+    from cell.core.datagen.bop import read_depth
+
+    p = Path(ex.path)
+    scene = p.parent.parent
+    f = scene / "depth" / f"{p.stem}.png"
+    cam_file = scene / "scene_camera.json"
+    if not f.exists() or not cam_file.exists():
+        return None
+    cams = _scene_cameras(str(cam_file))
+    cam = cams.get(str(int(p.stem)))
+    if cam is None:
+        return None
+    depth = read_depth(f, float(cam.get("depth_scale", 1.0)))
+    if depth.shape != (ex.height, ex.width):
+        return None
+    return depth, np.asarray(cam["cam_K"], float).reshape(3, 3)
+
+
+@functools.lru_cache(maxsize=64)
+def _scene_cameras(path: str) -> dict[str, Any]:
+    return json.loads(Path(path).read_text())
 
 
 class GroundingData:

@@ -8,6 +8,8 @@ size is resized to the network input when its aspect ratio matches (within
 same role (IoU ≤ 0.5 with the best) scoring at least ``ambiguity_ratio`` × the best (and ≥
 ``min_score``) → :class:`AmbiguousReference` with the candidates (pixel boxes, scores). The
 action comes from :func:`cell.core.language.match_action` (None when no phrasing matches).
+With a depth image and ``refine_boxes``, the chosen boxes are tightened around the blocks they
+cover (:func:`cell.core.depth.segment.refine_box`); scores and decisions are unchanged.
 """
 
 from __future__ import annotations
@@ -91,8 +93,10 @@ class MdetrGrounder(Grounder):
         return cv2.resize(rgb, (W, H), interpolation=cv2.INTER_AREA)
 
     # -- inference -------------------------------------------------------------------------------
-    def infer(self, rgb: np.ndarray, instruction: str) -> tuple[dict[str, Any], np.ndarray]:
-        """Run the network on one image; returns (role decisions, token offsets)."""
+    def infer(self, rgb: np.ndarray, instruction: str, depth: np.ndarray | None = None,
+              K: np.ndarray | None = None) -> tuple[dict[str, Any], np.ndarray]:
+        """Run the network on one image; returns (role decisions, token offsets). With ``depth``
+        (H×W m, the size of ``rgb``) and ``K`` (3×3) the chosen boxes are refined from depth."""
         from cell.plugins.grounding.mdetr.roles import predict_roles
 
         if not isinstance(instruction, str) or not instruction.strip():
@@ -109,6 +113,8 @@ class MdetrGrounder(Grounder):
             from cell.plugins.grounding.mdetr.attributes import verify_colors
             decisions = verify_colors(decisions, rgb, instruction, lambda a, b: box_iou(np.asarray(a), np.asarray(b)),
                                       min_score=self.config.color_min_score)
+        if self.config.refine_boxes and depth is not None and K is not None:
+            decisions = refine_decisions(decisions, depth, K)
         return decisions, tf.offsets[0]
 
     def score_floor(self, d: Any) -> float:
@@ -129,7 +135,7 @@ class MdetrGrounder(Grounder):
     def ground(self, observation: Observation, instruction: str) -> GroundingResult:
         t0 = time.perf_counter()
         W, H = observation.width, observation.height
-        decisions, _ = self.infer(observation.rgb, instruction)
+        decisions, _ = self.infer(observation.rgb, instruction, observation.depth, observation.camera.intrinsics.K)
         scale = np.array([W, H, W, H], float)
         phrases: dict[str, GroundedPhrase] = {}
         for role in ROLES:
@@ -154,6 +160,24 @@ class MdetrGrounder(Grounder):
         log.debug("grounded", ms=round(1000 * (time.perf_counter() - t0), 1))
         return GroundingResult(target=phrases["target"], base=phrases["base"], image_size=(W, H),
                                instruction=instruction, action=parse_action(instruction))
+
+
+def refine_decisions(decisions: dict[str, Any], depth: np.ndarray, K: np.ndarray) -> dict[str, Any]:
+    """``decisions`` with each role's best box (normalised xyxy) tightened from ``depth`` (H×W m)
+    with intrinsics ``K`` (3×3) — :func:`cell.core.depth.segment.refine_box`; a box that cannot
+    be refined is kept."""
+    from dataclasses import replace
+
+    from cell.core.depth.segment import refine_box
+
+    H, W = np.asarray(depth).shape[:2]
+    scale = np.array([W, H, W, H], float)
+    out = dict(decisions)
+    for role, d in decisions.items():
+        rb = refine_box(depth, K, d.best.box_xyxy * scale)
+        if rb is not None:
+            out[role] = replace(d, best=replace(d.best, box_xyxy=rb / scale))
+    return out
 
 
 def _pixel_box(b: np.ndarray, W: int, H: int) -> np.ndarray:

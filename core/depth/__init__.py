@@ -1,0 +1,1 @@
+"""Depth-image geometry shared by stages: the support plane and box refinement."""

@@ -1,0 +1,150 @@
+"""Tighten a detector's box around the block it covers, from depth (RGB-D).
+
+A block stands out of the table it rests on, and its outline is a depth jump wherever it stands
+in front of something else. Around a box (xyxy px) the table plane is fitted
+(:func:`~cell.core.depth.plane.fit_plane` on a ring ``ring_margin`` × the box's size wide: wide
+enough that the table outweighs the top face of a block the box covers only in part); the pixels of a search window (the box grown by
+``pad`` of its size each side) that lie more than ``min_height`` above the plane are linked to
+their 4-neighbours unless the depth between them jumps by more than ``jump`` (+ ``jump_rel`` ×
+depth), and split into connected regions. The block is the region with the most pixels inside
+the box, joined by regions lying almost wholly inside it (a block cut in two by something in
+front of it); the regions are then grown by ``grow`` px into pixels at least ``base_height`` above
+the plane (the block's foot, just above the table). The refined box is the bounding box of
+those pixels (xyxy px, exclusive right/bottom edges, as the datasets' visible boxes).
+
+When the region touches the search window's edge (the box was too small) the window is grown
+once. No refinement (None) without a plane, with fewer than ``min_pixels`` block pixels, or when
+the depth found something else: the refined and the input box overlap by less than ``min_iou``
+(IoU), or neither lies mostly (``min_overlap`` of its area) inside the other.
+Frames: OpenCV camera, lengths in metres, pixels of the depth image.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cell.core.depth.plane import Plane, fit_plane, ring_points
+
+
+@dataclass(frozen=True)
+class BoxRefineConfig:
+    """Thresholds of :func:`refine_box` (m, px, fractions)."""
+
+    pad: float = 0.2
+    min_height: float = 0.003
+    base_height: float = 0.0008
+    jump: float = 0.004
+    jump_rel: float = 0.01
+    grow: int = 2
+    min_pixels: int = 30
+    min_iou: float = 0.2
+    min_overlap: float = 0.6
+    inside_fraction: float = 0.85
+    ring_margin: float = 1.0
+
+
+def _overlaps(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """(IoU, intersection / the smaller area) of two xyxy boxes."""
+    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = ix * iy
+    aa, ab = (a[2] - a[0]) * (a[3] - a[1]), (b[2] - b[0]) * (b[3] - b[1])
+    union = aa + ab - inter
+    if union <= 0:
+        return 0.0, 0.0
+    return float(inter / union), float(inter / max(min(aa, ab), 1e-9))
+
+
+def _components(valid: np.ndarray, z: np.ndarray, thr: np.ndarray) -> tuple[int, np.ndarray]:
+    """Connected regions of ``valid`` pixels (4-neighbours whose depths differ by < ``thr``)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    h, w = valid.shape
+    idx = np.arange(h * w).reshape(h, w)
+    rows, cols = [], []
+    for a, b, za, zb, ta in ((idx[:, :-1], idx[:, 1:], z[:, :-1], z[:, 1:], thr[:, :-1]),
+                             (idx[:-1, :], idx[1:, :], z[:-1, :], z[1:, :], thr[:-1, :])):
+        va = valid.ravel()[a.ravel()] & valid.ravel()[b.ravel()]
+        link = va & (np.abs(za - zb).ravel() < ta.ravel())
+        rows.append(a.ravel()[link])
+        cols.append(b.ravel()[link])
+    r, c = np.concatenate(rows), np.concatenate(cols)
+    g = coo_matrix((np.ones(len(r), np.int8), (r, c)), shape=(h * w, h * w))
+    n, labels = connected_components(g, directed=False)
+    labels = labels.reshape(h, w)
+    return n, labels
+
+
+def refine_box(depth: np.ndarray, K: np.ndarray, box_xyxy: np.ndarray, config: BoxRefineConfig | None = None,
+               plane: Plane | None = None) -> np.ndarray | None:
+    """The box (xyxy px, float) around the block that ``box_xyxy`` covers, measured in ``depth``
+    (H×W m, 0 = none; ``K`` 3×3 of the depth image); None when it cannot be refined (see the
+    module docstring). ``plane``: the table plane if already known (camera frame)."""
+    cfg = config or BoxRefineConfig()
+    depth = np.asarray(depth, np.float32)
+    K = np.asarray(K, float)
+    box = np.asarray(box_xyxy, float)
+    H, W = depth.shape
+    if not (box[2] > box[0] and box[3] > box[1]):
+        return None
+    if plane is None:
+        plane = fit_plane(ring_points(depth, K, box, margin=cfg.ring_margin))
+        if plane is None:
+            return None
+    pad = cfg.pad
+    for _ in range(2):
+        out, touches = _refine_once(depth, K, box, plane, pad, cfg)
+        if out is None or not touches:
+            break
+        pad = 2.5 * pad
+    if out is None:
+        return None
+    iou, overlap = _overlaps(out, box)
+    if iou < cfg.min_iou or overlap < cfg.min_overlap:
+        return None
+    return out
+
+
+def _refine_once(depth: np.ndarray, K: np.ndarray, box: np.ndarray, plane: Plane, pad: float,
+                 cfg: BoxRefineConfig) -> tuple[np.ndarray | None, bool]:
+    H, W = depth.shape
+    bw, bh = box[2] - box[0], box[3] - box[1]
+    X1, Y1 = int(max(0, np.floor(box[0] - pad * bw - 2))), int(max(0, np.floor(box[1] - pad * bh - 2)))
+    X2, Y2 = int(min(W, np.ceil(box[2] + pad * bw + 2))), int(min(H, np.ceil(box[3] + pad * bh + 2)))
+    if X2 - X1 < 3 or Y2 - Y1 < 3:
+        return None, False
+    z = depth[Y1:Y2, X1:X2].astype(np.float64)
+    vv, uu = np.mgrid[Y1:Y2, X1:X2]
+    u, v = uu + 0.5, vv + 0.5
+    P = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], axis=-1)
+    height = P @ plane.n - plane.d
+    has = (z > 0.05) & np.isfinite(z)
+    above = has & (height > cfg.min_height)
+    thr = cfg.jump + cfg.jump_rel * z
+    n, labels = _components(above, z, thr)
+    lab = labels[above]
+    if lab.size == 0:
+        return None, False
+    inside = ((uu >= box[0]) & (uu < box[2]) & (vv >= box[1]) & (vv < box[3]))[above]
+    total = np.bincount(lab, minlength=n)
+    n_in = np.bincount(lab, weights=inside.astype(float), minlength=n)
+    main = int(np.argmax(n_in))
+    if n_in[main] < cfg.min_pixels:
+        return None, False
+    keep = (n_in >= cfg.inside_fraction * np.maximum(total, 1)) & (total >= 0.15 * total[main])
+    keep[main] = True
+    mask = keep[labels] & above
+    if cfg.grow > 0:
+        import cv2
+
+        k = np.ones((2 * cfg.grow + 1, 2 * cfg.grow + 1), np.uint8)
+        grown = cv2.dilate(mask.astype(np.uint8), k) > 0
+        mask = mask | (grown & has & (height > cfg.base_height) & ~(above & ~keep[labels]))
+    ys, xs = np.nonzero(mask)
+    x1, x2, y1, y2 = xs.min(), xs.max(), ys.min(), ys.max()
+    touches = (x1 == 0 and X1 > 0) or (y1 == 0 and Y1 > 0) or (x2 == mask.shape[1] - 1 and X2 < W) \
+        or (y2 == mask.shape[0] - 1 and Y2 < H)
+    return np.array([X1 + x1, Y1 + y1, X1 + x2 + 1, Y1 + y2 + 1], float), bool(touches)

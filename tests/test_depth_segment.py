@@ -1,0 +1,91 @@
+"""Box refinement from depth (core/depth/segment.py): loose or shifted boxes are tightened to the
+visible block, on an analytic depth image and on PyBullet renders with their visible masks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cell.core.data.grounding import box_iou
+from cell.core.depth.segment import BoxRefineConfig, refine_box
+
+K = np.array([[600.0, 0, 320], [0, 600, 240], [0, 0, 1]])
+H, W = 480, 640
+
+
+def table_with_blocks() -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """A fronto-parallel table 0.5 m away and three blocks (depth m) with their true boxes:
+    ``a`` (3 cm tall), ``b`` touching ``a`` but 2 cm taller, ``c`` alone and small."""
+    depth = np.full((H, W), 0.5, np.float32)
+    depth[200:260, 300:360] = 0.47  # a
+    depth[200:260, 360:400] = 0.45  # b, touching a's right side
+    depth[100:120, 100:125] = 0.48  # c
+    return depth, {"a": np.array([300.0, 200, 360, 260]), "b": np.array([360.0, 200, 400, 260]),
+                   "c": np.array([100.0, 100, 125, 120])}
+
+
+def test_a_loose_box_is_tightened_to_the_block() -> None:
+    depth, truth = table_with_blocks()
+    loose = truth["c"] + np.array([-6.0, -5, 7, 4])
+    assert box_iou(loose, truth["c"]) < 0.6
+    out = refine_box(depth, K, loose)
+    assert out is not None and np.abs(out - truth["c"]).max() <= 0.5
+
+
+def test_a_touching_block_at_another_height_is_left_out() -> None:
+    depth, truth = table_with_blocks()
+    shifted = truth["a"] + np.array([8.0, -4, 12, 5])  # reaches into b
+    out = refine_box(depth, K, shifted)
+    assert out is not None and box_iou(out, truth["a"]) > 0.97
+    out_b = refine_box(depth, K, truth["b"] + np.array([-9.0, 3, 2, -2]))
+    assert out_b is not None and box_iou(out_b, truth["b"]) > 0.97
+
+
+def test_a_box_too_small_grows_to_the_whole_block() -> None:
+    depth, truth = table_with_blocks()
+    small = np.array([315.0, 215, 345, 245])  # the centre quarter of a
+    out = refine_box(depth, K, small)
+    assert out is not None and box_iou(out, truth["a"]) > 0.97
+
+
+def test_a_block_cut_in_two_by_an_occluder_keeps_both_parts() -> None:
+    depth, truth = table_with_blocks()
+    depth[225:235, 290:370] = 0.30  # a thin bar far in front of a (a stick, a cable)
+    out = refine_box(depth, K, truth["a"] + np.array([-3.0, 2, 3, -2]))
+    assert out is not None and box_iou(out, truth["a"]) > 0.95
+
+
+def test_nothing_is_refined_without_a_block_or_a_plane() -> None:
+    depth, _ = table_with_blocks()
+    assert refine_box(depth, K, np.array([500.0, 350, 560, 400])) is None  # only table
+    assert refine_box(np.zeros((H, W), np.float32), K, np.array([300.0, 200, 360, 260])) is None  # no depth
+    assert refine_box(depth, K, np.array([10.0, 10, 10, 40])) is None  # empty box
+    cfg = BoxRefineConfig(min_iou=0.9)
+    assert refine_box(depth, K, np.array([290.0, 190, 420, 270]), cfg) is None  # found box differs too much
+
+
+def test_rendered_scenes_boxes_match_the_visible_masks() -> None:
+    """On PyBullet renders (the datagen's, with occluders and backgrounds), jittered visible boxes
+    refine to IoU > 0.9 with the truth for nearly every block."""
+    from cell.core.datagen.config import DatagenConfig
+    from cell.core.datagen.generator import ImageGenerator
+
+    gen = ImageGenerator(DatagenConfig())
+    rng = np.random.default_rng(3)
+    before, after = [], []
+    try:
+        for i in range(4):
+            s = gen.generate(11, i)
+            for inst in s.instances:
+                if inst.px_count_visib < 150:
+                    continue
+                x, y, w, h = inst.bbox_visib
+                truth = np.array([x, y, x + w, y + h], float)
+                jit = truth + rng.normal(0, 0.1, 4) * np.array([w, h, w, h])
+                out = refine_box(s.depth, s.K, jit)
+                before.append(box_iou(jit, truth))
+                after.append(box_iou(out if out is not None else jit, truth))
+    finally:
+        gen.close()
+    assert len(after) >= 10
+    assert np.mean(np.array(after) > 0.9) >= 0.9 and np.mean(after) > np.mean(before) + 0.1
