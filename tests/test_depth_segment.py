@@ -89,3 +89,35 @@ def test_rendered_scenes_boxes_match_the_visible_masks() -> None:
         gen.close()
     assert len(after) >= 10
     assert np.mean(np.array(after) > 0.9) >= 0.9 and np.mean(after) > np.mean(before) + 0.1
+
+
+def test_measured_sizes_fit_each_blocks_own_type() -> None:
+    """On renders, a fully visible block measures as its own type (height, footprint, roundness)
+    and as few of the others."""
+    from cell.core.blocks.catalog import all_blocks
+    from cell.core.blocks.identify import size_fits_type
+    from cell.core.datagen.config import DatagenConfig
+    from cell.core.datagen.generator import ImageGenerator
+    from cell.core.depth.measure import measure_region
+    from cell.core.depth.segment import segment_block
+
+    types = [b.type for b in all_blocks()]
+    gen = ImageGenerator(DatagenConfig())
+    own, others = [], []
+    try:
+        for i in range(6):
+            s = gen.generate(5, i)
+            for inst in s.instances:
+                if inst.visib_fract < 0.95 or inst.px_count_visib < 300:
+                    continue
+                x, y, w, h = inst.bbox_visib
+                found = segment_block(s.depth, s.K, np.array([x, y, x + w, y + h], float))
+                assert found is not None
+                size = measure_region(found[1])
+                own.append(size_fits_type(size, inst.type))
+                others += [size_fits_type(size, t) for t in types if t != inst.type]
+    finally:
+        gen.close()
+    assert len(own) >= 8
+    assert np.mean([v is True for v in own]) >= 0.9
+    assert np.mean([v is True for v in others]) <= 0.2

@@ -97,3 +97,22 @@ def test_mention_score_lets_a_block_linked_to_the_wrong_phrase_take_its_colour_r
     assert out["base"].color_fit is True
     strict = verify_colors(dec, _image(), text, _iou, min_score=0.02, mention=False)
     assert strict["base"].color_fit is None  # its base score alone (0.005) is below min_score
+
+
+def test_the_phrase_type_reorders_the_candidates_and_removes_rivals() -> None:
+    """"the tab" (a tongue): the best-scoring candidate measures as another type and gives way;
+    a candidate whose size cannot be measured (None) still counts; rivals of the wrong type go."""
+    text = "put the tab on the blue bar"
+    measured = {0: "cube", 1: "tongue", 2: "cube", 3: "bar"}
+
+    def fits(c, type_name):  # type: ignore[no-untyped-def]
+        return None if c.query not in measured else measured[c.query] == type_name
+
+    dec = {"target": RoleDecision(_cand(0, RED, 0.8), (_cand(1, WHITE, 0.6), _cand(2, [0, 0, 15, 15], 0.7)), (4, 11)),
+           "base": RoleDecision(_cand(3, BLUE, 0.7), (), (15, 27))}
+    out = verify_colors(dec, _image(), text, _iou, fits=fits)
+    assert out["target"].best.query == 1 and out["target"].type_fit is True
+    assert out["target"].alternatives == ()  # the cubes are no rivals
+    assert out["target"].type_name == "tongue" and out["base"].type_name == "bar"
+    plain = verify_colors(dec, _image(), text, _iou)  # without depth: the network's ranking
+    assert plain["target"].best.query == 0 and plain["target"].type_fit is None

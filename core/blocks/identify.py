@@ -10,7 +10,12 @@ from __future__ import annotations
 import numpy as np
 import structlog
 
+from typing import TYPE_CHECKING
+
 from cell.core.blocks.catalog import BlockSpec, get_block
+
+if TYPE_CHECKING:
+    from cell.core.depth.measure import BlockSize
 
 log = structlog.get_logger(__name__)
 
@@ -96,3 +101,36 @@ def measure_type(depth: np.ndarray | None, K: np.ndarray, T_world_cam: np.ndarra
         if err < best_err:
             best, best_err = t, err
     return best
+
+
+HEIGHT_TOLERANCE = 0.006
+"""m: how far a measured height may differ from a type's height (upright on the table)."""
+FOOTPRINT_TOLERANCE = 0.008
+"""m: how far a measured footprint side may exceed the type's (hidden parts only shrink it)."""
+ROUND_MAX_FILL = 0.97
+"""A round block's footprint never fills its bounding rectangle beyond this (a disc fills π/4;
+measured 0.80–0.96 on renders); a box's fills it whole when nothing hides a corner."""
+
+
+def size_fits_type(size: "BlockSize | None", type_name: str) -> bool | None:
+    """Whether a block measured from depth (:class:`cell.core.depth.measure.BlockSize`, m) can
+    be a ``type_name`` resting upright on the table: its height within
+    :data:`HEIGHT_TOLERANCE` of the type's, and neither footprint side more than
+    :data:`FOOTPRINT_TOLERANCE` beyond the type's (the footprint may be smaller: part of the
+    block hidden). None when undecidable: no measurement, or a height above every block's (the
+    block is not on the table, or the pixels joined another object). A round type (cylinder, peg)
+    also needs a footprint that does not fill its rectangle (:data:`ROUND_MAX_FILL`)."""
+    from cell.core.blocks.catalog import all_blocks
+
+    if size is None:
+        return None
+    tallest = max(float(b.size[2]) for b in all_blocks())
+    if size.height > tallest + HEIGHT_TOLERANCE:
+        return None
+    spec = get_block(type_name)
+    sx, sy, sz = (float(v) for v in spec.size)
+    if abs(size.height - sz) > HEIGHT_TOLERANCE:
+        return False
+    if spec.symmetries.continuous and size.fill > ROUND_MAX_FILL:
+        return False
+    return size.long <= max(sx, sy) + FOOTPRINT_TOLERANCE and size.short <= min(sx, sy) + FOOTPRINT_TOLERANCE

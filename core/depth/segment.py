@@ -45,6 +45,19 @@ class BoxRefineConfig:
     ring_margin: float = 1.0
 
 
+@dataclass(frozen=True)
+class BlockRegion:
+    """The pixels found for a block: ``mask`` (bool, the search window), their camera-frame
+    ``points`` (N×3 m) and ``heights`` above the table (N, m), the window's top-left pixel
+    ``origin`` (x, y), and the table ``plane``."""
+
+    mask: np.ndarray
+    points: np.ndarray
+    heights: np.ndarray
+    origin: tuple[int, int]
+    plane: Plane
+
+
 def _overlaps(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     """(IoU, intersection / the smaller area) of two xyxy boxes."""
     ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
@@ -83,11 +96,18 @@ def refine_box(depth: np.ndarray, K: np.ndarray, box_xyxy: np.ndarray, config: B
     """The box (xyxy px, float) around the block that ``box_xyxy`` covers, measured in ``depth``
     (H×W m, 0 = none; ``K`` 3×3 of the depth image); None when it cannot be refined (see the
     module docstring). ``plane``: the table plane if already known (camera frame)."""
+    found = segment_block(depth, K, box_xyxy, config, plane)
+    return None if found is None else found[0]
+
+
+def segment_block(depth: np.ndarray, K: np.ndarray, box_xyxy: np.ndarray, config: BoxRefineConfig | None = None,
+                  plane: Plane | None = None) -> tuple[np.ndarray, "BlockRegion"] | None:
+    """(refined box, the block's pixels) for the block ``box_xyxy`` covers, as :func:`refine_box`;
+    None when it cannot be refined."""
     cfg = config or BoxRefineConfig()
     depth = np.asarray(depth, np.float32)
     K = np.asarray(K, float)
     box = np.asarray(box_xyxy, float)
-    H, W = depth.shape
     if not (box[2] > box[0] and box[3] > box[1]):
         return None
     if plane is None:
@@ -96,26 +116,26 @@ def refine_box(depth: np.ndarray, K: np.ndarray, box_xyxy: np.ndarray, config: B
             return None
     pad = cfg.pad
     for _ in range(2):
-        out, touches = _refine_once(depth, K, box, plane, pad, cfg)
+        out, touches, region = _refine_once(depth, K, box, plane, pad, cfg)
         if out is None or not touches:
             break
         pad = 2.5 * pad
-    if out is None:
+    if out is None or region is None:
         return None
     iou, overlap = _overlaps(out, box)
     if iou < cfg.min_iou or overlap < cfg.min_overlap:
         return None
-    return out
+    return out, region
 
 
 def _refine_once(depth: np.ndarray, K: np.ndarray, box: np.ndarray, plane: Plane, pad: float,
-                 cfg: BoxRefineConfig) -> tuple[np.ndarray | None, bool]:
+                 cfg: BoxRefineConfig) -> tuple[np.ndarray | None, bool, "BlockRegion | None"]:
     H, W = depth.shape
     bw, bh = box[2] - box[0], box[3] - box[1]
     X1, Y1 = int(max(0, np.floor(box[0] - pad * bw - 2))), int(max(0, np.floor(box[1] - pad * bh - 2)))
     X2, Y2 = int(min(W, np.ceil(box[2] + pad * bw + 2))), int(min(H, np.ceil(box[3] + pad * bh + 2)))
     if X2 - X1 < 3 or Y2 - Y1 < 3:
-        return None, False
+        return None, False, None
     z = depth[Y1:Y2, X1:X2].astype(np.float64)
     vv, uu = np.mgrid[Y1:Y2, X1:X2]
     u, v = uu + 0.5, vv + 0.5
@@ -127,13 +147,13 @@ def _refine_once(depth: np.ndarray, K: np.ndarray, box: np.ndarray, plane: Plane
     n, labels = _components(above, z, thr)
     lab = labels[above]
     if lab.size == 0:
-        return None, False
+        return None, False, None
     inside = ((uu >= box[0]) & (uu < box[2]) & (vv >= box[1]) & (vv < box[3]))[above]
     total = np.bincount(lab, minlength=n)
     n_in = np.bincount(lab, weights=inside.astype(float), minlength=n)
     main = int(np.argmax(n_in))
     if n_in[main] < cfg.min_pixels:
-        return None, False
+        return None, False, None
     keep = (n_in >= cfg.inside_fraction * np.maximum(total, 1)) & (total >= 0.15 * total[main])
     keep[main] = True
     mask = keep[labels] & above
@@ -147,4 +167,5 @@ def _refine_once(depth: np.ndarray, K: np.ndarray, box: np.ndarray, plane: Plane
     x1, x2, y1, y2 = xs.min(), xs.max(), ys.min(), ys.max()
     touches = (x1 == 0 and X1 > 0) or (y1 == 0 and Y1 > 0) or (x2 == mask.shape[1] - 1 and X2 < W) \
         or (y2 == mask.shape[0] - 1 and Y2 < H)
-    return np.array([X1 + x1, Y1 + y1, X1 + x2 + 1, Y1 + y2 + 1], float), bool(touches)
+    region = BlockRegion(mask=mask, points=P[mask], heights=height[mask], origin=(X1, Y1), plane=plane)
+    return np.array([X1 + x1, Y1 + y1, X1 + x2 + 1, Y1 + y2 + 1], float), bool(touches), region

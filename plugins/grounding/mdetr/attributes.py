@@ -67,8 +67,14 @@ def phrase_color(phrase: str) -> str | None:
         return None
 
 
+def phrase_type(phrase: str) -> str | None:
+    """The block type the head of a referring expression names, or None (generic noun, free text)."""
+    from cell.core.blocks.identify import type_from_phrase
+    return type_from_phrase(phrase)
+
+
 def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, min_fraction: float = MIN_FRACTION,
-                  min_score: float = 0.02, top_k: int = 8, mention: bool = True) -> dict:
+                  min_score: float = 0.02, top_k: int = 8, mention: bool = True, fits=None) -> dict:
     """Re-decide target and base of one image (``roles.RoleDecision``; boxes normalised xyxy)
     jointly, with the colours their phrases name as constraints.
 
@@ -83,16 +89,27 @@ def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, mi
     the grounder refuses it as not in view), None (not verified: no colour named, or only boxes
     scoring below ``min_score`` show it). ``mention``: the score a candidate needs is its
     *mention* score (its target plus base role score: the mass on either phrase's tokens), so a
-    block the network links to the wrong phrase can still take the role its colour names."""
+    block the network links to the wrong phrase can still take the role its colour names.
+
+    ``fits(candidate, type) -> bool | None``: whether a candidate's block can be of the type its
+    role's phrase names (measured from depth, :func:`cell.core.blocks.identify.size_fits_type`);
+    with it, a candidate satisfies its role only when it also fits the type (False; None =
+    undecidable counts as fitting). The type ranks and filters rivals; it never refuses a
+    reference (``color_fit`` stays the colour's verdict; ``type_fit`` records the type's).
+    """
     H, W = rgb.shape[:2]
     scale = np.array([W, H, W, H], float)
-    pools, colors, shows = {}, {}, {}
+    pools, colors, shows, types, typed = {}, {}, {}, {}, {}
     for role in ("target", "base"):
         d = decisions[role]
         pools[role] = list(d.candidates())[:top_k]
-        colors[role] = phrase_color(instruction[d.span[0]:d.span[1]] if d.span else "")
+        phrase = instruction[d.span[0]:d.span[1]] if d.span else ""
+        colors[role] = phrase_color(phrase)
         c = colors[role]
         shows[role] = {id(x): c is None or color_fraction(rgb, x.box_xyxy * scale, c) >= min_fraction for x in pools[role]}
+        types[role] = phrase_type(phrase) if fits is not None else None
+        t = types[role]
+        typed[role] = {id(x): None if t is None else fits(x, t) for x in pools[role]}
 
     role_score = {role: {x.query: x.score for x in decisions[role].candidates()} for role in ("target", "base")}
 
@@ -101,8 +118,14 @@ def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, mi
             return x.score
         return role_score["target"].get(x.query, 0.0) + role_score["base"].get(x.query, 0.0)
 
-    def ok(role: str, x) -> bool:  # type: ignore[no-untyped-def]
+    def cok(role: str, x) -> bool:  # type: ignore[no-untyped-def]
         return shows[role][id(x)] and (colors[role] is None or evidence(x) >= min_score)
+
+    def ok(role: str, x) -> bool:  # type: ignore[no-untyped-def]
+        if typed[role][id(x)] is False:
+            return False
+        named = colors[role] is not None or types[role] is not None
+        return shows[role][id(x)] and (not named or evidence(x) >= min_score)
 
     def apart(a, b) -> bool:  # type: ignore[no-untyped-def]
         return a.query != b.query and iou_fn(a.box_xyxy, b.box_xyxy) <= 0.5
@@ -122,10 +145,15 @@ def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, mi
         rest = [x for x in pools[role] if x is not chosen and apart(x, other)]
         color, fit = colors[role], None
         if color is not None:
-            if ok(role, chosen):
+            if cok(role, chosen):
                 fit = True
-                rest = [x for x in rest if ok(role, x)]  # other colours are no referents, nor rivals
             elif not any(shows[role][id(x)] for x in [chosen, *rest]):
                 fit = False
-        out[role] = replace(decisions[role], best=chosen, alternatives=tuple(rest), color=color, color_fit=fit)
+        if ok(role, chosen) and (color is not None or types[role] is not None):
+            rest = [x for x in rest if ok(role, x)]  # other colours and types are no referents, nor rivals
+        elif fit:
+            rest = [x for x in rest if cok(role, x)]
+        tfit = typed[role].get(id(chosen)) if types[role] is not None else None
+        out[role] = replace(decisions[role], best=chosen, alternatives=tuple(rest), color=color, color_fit=fit,
+                            type_name=types[role], type_fit=tfit)
     return out

@@ -101,7 +101,9 @@ class MdetrConfig:
     candidate shows is refused as not in view, and a candidate showing it is grounded down to
     the role score ``color_min_score``; ``refine_boxes``: tighten the chosen boxes around the
     blocks they cover with the observation's depth image (:func:`cell.core.depth.segment.refine_box`;
-    RGB-D, not in MDETR; without depth the network's boxes are kept).
+    RGB-D, not in MDETR; without depth the network's boxes are kept); ``verify_type``: with depth,
+    a candidate satisfies its role only if its measured size fits the block type its phrase names
+    (ranks the joint decision and filters rivals, never refuses; needs ``verify_color``).
     """
 
     weights: str = ""
@@ -114,6 +116,7 @@ class MdetrConfig:
     verify_color: bool = True
     color_min_score: float = 0.02
     refine_boxes: bool = True
+    verify_type: bool = True
 
 
 @dataclass

@@ -8,7 +8,8 @@ size is resized to the network input when its aspect ratio matches (within
 same role (IoU ≤ 0.5 with the best) scoring at least ``ambiguity_ratio`` × the best (and ≥
 ``min_score``) → :class:`AmbiguousReference` with the candidates (pixel boxes, scores). The
 action comes from :func:`cell.core.language.match_action` (None when no phrasing matches).
-With a depth image and ``refine_boxes``, the chosen boxes are tightened around the blocks they
+With a depth image and ``verify_type``, a candidate must also fit the size of the block type its
+phrase names (measured from depth) to satisfy its role. With a depth image and ``refine_boxes``, the chosen boxes are tightened around the blocks they
 cover (:func:`cell.core.depth.segment.refine_box`); scores and decisions are unchanged.
 """
 
@@ -111,8 +112,9 @@ class MdetrGrounder(Grounder):
         if self.config.verify_color:
             from cell.core.data.grounding import box_iou
             from cell.plugins.grounding.mdetr.attributes import verify_colors
+            fits = type_fits(depth, K) if self.config.verify_type and depth is not None and K is not None else None
             decisions = verify_colors(decisions, rgb, instruction, lambda a, b: box_iou(np.asarray(a), np.asarray(b)),
-                                      min_score=self.config.color_min_score)
+                                      min_score=self.config.color_min_score, fits=fits)
         if self.config.refine_boxes and depth is not None and K is not None:
             decisions = refine_decisions(decisions, depth, K)
         return decisions, tf.offsets[0]
@@ -160,6 +162,28 @@ class MdetrGrounder(Grounder):
         log.debug("grounded", ms=round(1000 * (time.perf_counter() - t0), 1))
         return GroundingResult(target=phrases["target"], base=phrases["base"], image_size=(W, H),
                                instruction=instruction, action=parse_action(instruction))
+
+
+def type_fits(depth: np.ndarray, K: np.ndarray):  # type: ignore[no-untyped-def]
+    """``fits(candidate, type) -> bool | None`` for :func:`~.attributes.verify_colors`: the
+    candidate's block segmented from ``depth`` (H×W m; ``K`` 3×3) and measured
+    (:func:`cell.core.depth.measure.measure_region`), then checked against the type's size
+    (:func:`cell.core.blocks.identify.size_fits_type`). Measurements are cached per query."""
+    from cell.core.blocks.identify import size_fits_type
+    from cell.core.depth.measure import measure_region
+    from cell.core.depth.segment import segment_block
+
+    H, W = np.asarray(depth).shape[:2]
+    scale = np.array([W, H, W, H], float)
+    sizes: dict[int, Any] = {}
+
+    def fits(c: Any, type_name: str) -> bool | None:
+        if c.query not in sizes:
+            found = segment_block(depth, K, c.box_xyxy * scale)
+            sizes[c.query] = None if found is None else measure_region(found[1])
+        return size_fits_type(sizes[c.query], type_name)
+
+    return fits
 
 
 def refine_decisions(decisions: dict[str, Any], depth: np.ndarray, K: np.ndarray) -> dict[str, Any]:

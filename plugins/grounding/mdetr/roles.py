@@ -44,7 +44,9 @@ class RoleDecision:
     ``color`` / ``color_fit``: the colour the phrase names and whether a candidate shows it
     (None when not verified, see :mod:`cell.plugins.grounding.mdetr.attributes`). ``pool``: all
     distinct boxes ranked by this role's score, the other role's choice included (empty = best
-    and alternatives), for a joint re-decision of both roles."""
+    and alternatives), for a joint re-decision of both roles. ``type_name`` / ``type_fit``: the
+    block type the phrase names and whether the chosen block's measured size fits it (None when
+    not verified)."""
 
     best: RoleCandidate
     alternatives: tuple[RoleCandidate, ...]
@@ -52,6 +54,8 @@ class RoleDecision:
     color: str | None = None
     color_fit: bool | None = None
     pool: tuple[RoleCandidate, ...] = ()
+    type_name: str | None = None
+    type_fit: bool | None = None
 
     def candidates(self) -> tuple[RoleCandidate, ...]:
         """``pool`` when it is known, else the best and the alternatives."""
