@@ -196,6 +196,29 @@ def place_clearance(chk: CollisionChecker, T_wp: np.ndarray, extent: float, open
     return hit, 0.0
 
 
+FIT_AXIS_BONUS = 0.1
+"""Score added to a grasp of a sinking fit (insert, combine) that closes across the target's
+thinnest horizontal side."""
+
+
+def fits_across_tight_axis(scene: SceneEstimate, c: "Candidate") -> bool:
+    """Whether ``c`` is a top grasp of a box-shaped target sinking into its base (insert,
+    combine) that closes across the target's thinnest horizontal side (block x or y). Closing
+    there the pads push the block onto the gripper's centre line along that side and turn its
+    long faces flat against them: the error of the estimated pose across the side and about
+    the vertical (yaw) is taken out before the fit, whose clearance along it is 1 mm a side
+    (measured: a tongue closed on its 10 mm ends keeps a 2.9 mm lateral error and jams on the
+    slot's rim; closed across its thickness it slides in)."""
+    spec = scene.target
+    if c.kind != "top" or spec.symmetries.continuous or sink_depth(scene) <= 0.0:
+        return False
+    h = spec.half_extents
+    if abs(h[0] - h[1]) < 1e-4:
+        return False
+    thin = 0 if h[0] < h[1] else 1
+    return bool(abs(c.T_block_tcp[thin, 1]) > 0.9)
+
+
 class GraspEvaluator:
     """Filters and ranks candidates with IK and collision checks."""
 
@@ -318,6 +341,7 @@ class GraspEvaluator:
             # 6.5 mm tilts in transport and falls over at release; squeezing harder only makes
             # the pads sink in): worse than a release a few mm short
             score -= 0.2 * max(0.0, 1.0 - pad_contact(scene, c) / SHORT_CONTACT)
+            score += FIT_AXIS_BONUS * fits_across_tight_axis(scene, c)
             grasp = Grasp(T_world_tcp_grasp=T_wg, T_target_tcp=S @ T_t_tcp, T_world_tcp_place=T_wp,
                           width=min(c.extent + cfg.open_margin, g.STROKE), force=cfg.grip_force, score=score)
             found.append(PlannedGrasp(grasp, qg, qp, c.kind, score))

@@ -144,6 +144,10 @@ class LanPoseConfig:
     ``support``: ``"plane"`` (default) fits the table plane to the depth around each box and
     turns and moves the block to rest on it (:mod:`cell.plugins.pose.lanpose.support`; needs
     depth), ``"none"`` leaves the poses as estimated.
+    ``fit``: ``"model"`` (default; needs depth, the support plane and a known type) fits the
+    block's catalogue model to its depth pixels within the plane — position on the table and yaw
+    (:func:`cell.core.depth.fit.fit_on_plane`; the fit is kept only when it explains the pixels);
+    ``"none"`` skips it.
     ``snap``: ``"catalog"`` (default) snaps the regressed assembly pose onto the nearest valid
     assembly of the two blocks' types composed with the (refined) base pose, when both types are
     known (phrase or depth) and the nearest candidate lies within ``snap_gate`` m; ``"none"``
@@ -159,6 +163,7 @@ class LanPoseConfig:
     pad_scale: float = 1.5
     refine: str = "translation"
     support: str = "plane"
+    fit: str = "model"
     snap: str = "catalog"
     snap_gate: float = 0.04
     snap_action: bool = True
@@ -166,6 +171,8 @@ class LanPoseConfig:
     def __post_init__(self) -> None:
         if self.support not in ("none", "plane"):
             raise ConfigError(f"lanpose.support must be 'none' or 'plane', got {self.support!r}")
+        if self.fit not in ("none", "model"):
+            raise ConfigError(f"lanpose.fit must be 'none' or 'model', got {self.fit!r}")
         if self.snap not in ("none", "catalog"):
             raise ConfigError(f"lanpose.snap must be 'none' or 'catalog', got {self.snap!r}")
         if not (self.snap_gate >= 0 and self.snap_gate < float("inf")):

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from pathlib import Path
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 import structlog
@@ -56,6 +56,24 @@ def choose_action(action_prob: Sequence[float], base_type: str, target_type: str
     return next((ACTIONS[i] for i in ranked if ACTIONS[i] in valid), None)
 
 
+def sized_types(observation: Observation, boxes: Sequence[np.ndarray]) -> list[list[str] | None]:
+    """Per box (xyxy px), the block types whose size fits the block's depth pixels
+    (:func:`cell.core.depth.measure.measure_region`, :func:`cell.core.blocks.identify.size_fits_type`;
+    undecidable counts as fitting), or None when nothing can be measured or no type fits."""
+    from cell.core.blocks.identify import size_fits_type
+    from cell.core.blocks.vocabulary import BLOCK_TYPES
+    from cell.core.depth.measure import measure_region
+    from cell.core.depth.segment import segment_block
+
+    out: list[list[str] | None] = []
+    for box in boxes:
+        found = segment_block(observation.depth, observation.camera.intrinsics.K, np.asarray(box, float))
+        size = None if found is None else measure_region(found[1])
+        ok = None if size is None else [t for t in BLOCK_TYPES if size_fits_type(size, t) is not False]
+        out.append(ok or None)
+    return out
+
+
 def resolve_block_types(observation: Observation, grounding: GroundingResult, T_cam_rgb: list[np.ndarray],
                         type_prob: np.ndarray | None = None, action: str | None = None
                         ) -> tuple[list[str | None], list[str]]:
@@ -64,7 +82,8 @@ def resolve_block_types(observation: Observation, grounding: GroundingResult, T_
 
     The grounded phrase first. For a generic phrase, with the network's type head
     (``type_prob`` 2×T, BLOCK_TYPES order): the most probable pair that makes a valid assembly,
-    the phrase-named types held fixed. Without it, the type whose shape best explains the depth
+    the phrase-named types held fixed, among the types whose size fits the block's depth pixels
+    (:func:`sized_types`) when the observation has depth. Without it, the type whose shape best explains the depth
     pixels in the box around the RGB pose ``T_cam_rgb[i]`` (camera frame), among the types
     that make a valid assembly with the other block when that one is known. ``action`` (the
     one the grounding stage parsed): the pair must also allow it ("put it into the hole" needs a
@@ -80,8 +99,12 @@ def resolve_block_types(observation: Observation, grounding: GroundingResult, T_
         return types, src
     if type_prob is not None:
         P = np.asarray(type_prob, dtype=np.float64)
-        opts = [[types[i]] if types[i] else list(BLOCK_TYPES) for i in range(2)]
+        sized = sized_types(observation, [r.box_xyxy for r in roles]) if observation.depth is not None else [None, None]
+        opts = [[types[i]] if types[i] else (sized[i] or list(BLOCK_TYPES)) for i in range(2)]
         pairs = [(a, b) for a in opts[0] for b in opts[1] if valid_actions(b, a)]
+        if not pairs:  # the measured sizes allow no assembly: the network alone
+            opts = [[types[i]] if types[i] else list(BLOCK_TYPES) for i in range(2)]
+            pairs = [(a, b) for a in opts[0] for b in opts[1] if valid_actions(b, a)]
         if action is not None:
             pairs = [ab for ab in pairs if action in valid_actions(ab[1], ab[0])] or pairs
         if pairs:
@@ -108,6 +131,29 @@ def resolve_block_types(observation: Observation, grounding: GroundingResult, T_
         if t is not None:
             types[i], src[i] = t, "depth"
     return types, src
+
+
+def fit_model(observation: Observation, box: np.ndarray, plane: Any, block_type: str, R: np.ndarray,
+              t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(R, t) of a block resting on ``plane`` moved on the table and turned about its normal so
+    its catalogue model fits the depth pixels of the block ``box`` (xyxy px) covers
+    (:func:`cell.core.depth.segment.segment_block`, :func:`cell.core.depth.fit.fit_on_plane`);
+    the input pose when the pixels are not found or the fit is not trusted. Camera frame, m."""
+    from cell.core.depth.fit import fit_on_plane
+    from cell.core.depth.segment import segment_block
+
+    found = segment_block(observation.depth, observation.camera.intrinsics.K, box, plane=plane)
+    if found is None:
+        return R, t
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    f = fit_on_plane(found[1].points, T, block_type, plane)
+    if f is None:
+        log.debug("model fit rejected", type=block_type)
+        return R, t
+    log.debug("model fit", type=block_type, shift_mm=round(f.shift * 1000, 2), turn_deg=round(np.degrees(f.turn), 2),
+              residual_mm=round(f.residual * 1000, 2))
+    return f.T_cam_block[:3, :3].copy(), f.T_cam_block[:3, 3].copy()
 
 
 class LanPoseEstimator(PoseEstimator):
@@ -193,6 +239,12 @@ class LanPoseEstimator(PoseEstimator):
                 from cell.plugins.pose.lanpose.support import lift_to_plane
                 ts[i] = torch.from_numpy(lift_to_plane(ts[i].double().numpy(), get_block(types[i]).half_extents[axes[i]],
                                                        planes[i]))
+        if self.config.fit == "model" and observation.depth is not None:
+            for i in range(2):
+                if axes[i] is not None and types[i] is not None:
+                    R_fit, t_fit = fit_model(observation, boxes[i], planes[i], types[i],
+                                             Rs[i].double().numpy(), ts[i].double().numpy())
+                    Rs[i], ts[i] = torch.from_numpy(R_fit), torch.from_numpy(t_fit)
         if model.cfg.assembly_param != "absolute":  # ΔP composed with the (refined) base pose
             from cell.plugins.pose.lanpose.inference import decode_assembly
             Ra, ta = decode_assembly(model, p["asm_rot6d"], p["asm_out3"], K[1:2], rois[1:2], Rs[1][None].float(),
