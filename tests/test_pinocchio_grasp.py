@@ -23,10 +23,14 @@ from cell.plugins.motion.pinocchio.scene import estimate_scene
 T_WORLD_CAM = make_transform(np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]]), [0.55, 0.0, 0.55])
 
 
+NOUNS = {"slot_block": "block with the slot", "hole_block": "block with the hole"}
+
+
 def request(T_world_target: np.ndarray, T_world_base: np.ndarray, T_world_assembly: np.ndarray, *,
             target: str = "cube", base: str = "cube", action: str = "stack") -> GraspRequest:
     K = CameraIntrinsics(610, 610, 320, 240, 640, 480)
     obs = Observation(rgb=np.zeros((480, 640, 3), np.uint8), camera=Camera(K, T_WORLD_CAM))
+    target, base = NOUNS.get(target, target), NOUNS.get(base, base)
     text = f"put the red {target} on the blue {base}"
     gr = GroundingResult(GroundedPhrase(np.array([10, 10, 50, 50.0]), 1.0, f"the red {target}"),
                          GroundedPhrase(np.array([60, 60, 90, 90.0]), 1.0, f"the blue {base}"), (640, 480), text, action)
@@ -104,3 +108,20 @@ def test_box_primitives() -> None:
     assert not boxes_overlap(corner, round_)  # the corner of the bounding box is outside the cylinder
     plane = Plane(np.zeros(3), np.array([0, 0, 1.0]))
     assert box_plane_distance(Box(make_transform(t=[0, 0, 0.03]), np.full(3, 0.02)), plane) == pytest.approx(0.01)
+
+
+def test_a_tongue_for_the_slot_is_closed_across_its_thickness(planner: PinocchioGraspPlanner) -> None:
+    """combine: the pads close across the tongue's 10 mm (block x), so they centre it and square
+    its yaw before the 1 mm-a-side fit, whichever yaw it lies at."""
+    from cell.plugins.motion.pinocchio.grasp import fits_across_tight_axis
+
+    for yaw_t, yaw_b in ((0.3, -0.2), (1.4, 0.5), (-0.8, 1.1)):
+        Tt, Tb = on_table(0.5, -0.12, "tongue", yaw_t), on_table(0.6, 0.1, "slot_block", yaw_b)
+        Ta = Tb @ make_transform(t=[0, 0, 0.020])  # standing on the slot floor, 5 mm below the base centre
+        req = request(Tt, Tb, Ta, target="tongue", base="slot_block", action="combine")
+        grasp = planner.plan_grasp(req)
+        closing_in_block = invert(Tt)[:3, :3] @ grasp.T_world_tcp_grasp[:3, 1]
+        assert abs(closing_in_block[0]) > 0.9, (yaw_t, closing_in_block)
+        assert grasp.width < 0.03
+    scene = estimate_scene(request(Tt, Tb, Tb @ make_transform(t=[0, 0, 0.05]), target="tongue", base="slot_block"))
+    assert not any(fits_across_tight_axis(scene, c) for c in candidates(scene, PinocchioConfig())[0])  # a stack
