@@ -1,23 +1,20 @@
-"""Latency of the mdetr grounder: one 640×480 RGB image + one instruction → target and base
-boxes (resize, text encoding, network, role assignment), median over N runs on this CPU.
+"""Latency of the mdetr grounder: one 640×480 image + one instruction → target and base boxes
+(resize, text encoding, network, joint role decision), median over N runs on this CPU, side by
+side: RGB only (the paper's input) and RGB-D (plus the depth type checks and box refinement that
+run in `cell run`), interleaved run by run.
 
-    python benchmarks/bench_mdetr.py [--runs 50] [--threads 2] [--weights FILE] [--uncached-text]
+    python benchmarks/bench_mdetr.py [--runs 50] [--threads 2] [--weights FILE]
 
-The text encoder caches features of repeated texts; by default each run uses a new instruction
-(a counter appended) so the language model runs every time, as for a fresh command.
+The image is a datagen render (rgb, depth, K, instruction). The text encoder caches features of
+repeated texts; each run uses a new instruction (characters appended) so the language model runs
+every time, as for a fresh command.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import subprocess
-import sys
-import tempfile
 import time
-from pathlib import Path
-
-import cv2
 import numpy as np
 
 
@@ -36,33 +33,44 @@ def main() -> int:
     from cell.plugins.grounding.mdetr.config import MdetrConfig
     from cell.plugins.grounding.mdetr.grounder import MdetrGrounder
 
-    with tempfile.TemporaryDirectory() as d:
-        subprocess.run([sys.executable, "-m", "cell.core.cli.main", "scene", "--seed", str(args.seed), "--out", d],
-                       check=True, capture_output=True)
-        rec = json.loads((Path(d) / "scene.json").read_text())
-        rgb = cv2.cvtColor(cv2.imread(str(Path(d) / "rgb.png")), cv2.COLOR_BGR2RGB)
-    K = np.asarray(rec["K"])
-    obs = Observation(rgb=rgb, camera=Camera(CameraIntrinsics.from_K(K, rgb.shape[1], rgb.shape[0]), np.eye(4)))
+    from cell.core.datagen.config import DatagenConfig
+    from cell.core.datagen.generator import ImageGenerator
+    from cell.core.logs import configure_logging
+
+    configure_logging(level="warning")
+    gen = ImageGenerator(DatagenConfig())
+    try:
+        s = gen.generate(args.seed, 0)
+    finally:
+        gen.close()
+    rgb, depth = s.rgb, s.depth
+    cam = Camera(CameraIntrinsics.from_K(s.K, rgb.shape[1], rgb.shape[0]), s.T_world_cam)
+    observations = {"rgb": Observation(rgb=rgb, camera=cam), "rgbd": Observation(rgb=rgb, camera=cam, depth=depth)}
     g = MdetrGrounder(MdetrConfig(weights=args.weights, num_threads=args.threads))
     g.setup()
-    text = rec["instruction"]
+    text = s.task.instruction
     for i in range(3):
-        try:
-            g.ground(obs, f"{text} ({i})")
-        except GroundingError:
-            pass
-    times = []
+        for obs in observations.values():
+            try:
+                g.ground(obs, f"{text} ({i})")
+            except GroundingError:
+                pass
+    times: dict[str, list[float]] = {k: [] for k in observations}
     for i in range(args.runs):
-        t0 = time.perf_counter()
-        try:
-            g.ground(obs, text if i == 0 else f"{text}{' ' * (i % 7)}{'.' * (1 + i // 7)}")
-        except GroundingError:
-            pass
-        times.append(1000 * (time.perf_counter() - t0))
-    t = np.array(times)
-    print(json.dumps({"runs": args.runs, "threads": torch.get_num_threads(), "image": [rgb.shape[1], rgb.shape[0]],
-                      "median_ms": round(float(np.median(t)), 1), "p90_ms": round(float(np.percentile(t, 90)), 1),
-                      "min_ms": round(float(t.min()), 1), "target_ms": 115}))
+        for mode, obs in observations.items():
+            t0 = time.perf_counter()
+            try:
+                g.ground(obs, f"{text}{' ' * (i % 7)}{'.' * (1 + i // 7)}{'!' if mode == 'rgbd' else ''}")
+            except GroundingError:
+                pass
+            times[mode].append(1000 * (time.perf_counter() - t0))
+    out = {"runs": args.runs, "threads": torch.get_num_threads(), "image": [rgb.shape[1], rgb.shape[0]],
+           "instruction": text, "target_ms": 115}
+    for mode, ts in times.items():
+        t = np.array(ts)
+        out[mode] = {"median_ms": round(float(np.median(t)), 1), "p90_ms": round(float(np.percentile(t, 90)), 1),
+                     "min_ms": round(float(t.min()), 1)}
+    print(json.dumps(out))
     return 0
 
 

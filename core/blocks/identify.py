@@ -107,9 +107,12 @@ HEIGHT_TOLERANCE = 0.006
 """m: how far a measured height may differ from a type's height (upright on the table)."""
 FOOTPRINT_TOLERANCE = 0.008
 """m: how far a measured footprint side may exceed the type's (hidden parts only shrink it)."""
-ROUND_MAX_FILL = 0.97
-"""A round block's footprint never fills its bounding rectangle beyond this (a disc fills π/4;
-measured 0.80–0.96 on renders); a box's fills it whole when nothing hides a corner."""
+ROUND_MAX_CORNERS = 2
+"""A round block's footprint reaches at most this many corners of its bounding rectangle (a disc
+none; renders of 216 cylinders and pegs: 0 for 90 %, ≥ 3 once)."""
+BOX_MIN_CORNERS = 1
+"""A box-shaped block's footprint reaches at least this many corners (renders of 763 boxes: all
+four for 83 %, none once)."""
 
 
 def size_fits_type(size: "BlockSize | None", type_name: str) -> bool | None:
@@ -119,7 +122,9 @@ def size_fits_type(size: "BlockSize | None", type_name: str) -> bool | None:
     :data:`FOOTPRINT_TOLERANCE` beyond the type's (the footprint may be smaller: part of the
     block hidden). None when undecidable: no measurement, or a height above every block's (the
     block is not on the table, or the pixels joined another object). A round type (cylinder, peg)
-    also needs a footprint that does not fill its rectangle (:data:`ROUND_MAX_FILL`)."""
+    also needs a footprint that leaves the corners of its rectangle empty
+    (:data:`ROUND_MAX_CORNERS`), a box-shaped one a footprint that reaches them
+    (:data:`BOX_MIN_CORNERS`)."""
     from cell.core.blocks.catalog import all_blocks
 
     if size is None:
@@ -131,6 +136,8 @@ def size_fits_type(size: "BlockSize | None", type_name: str) -> bool | None:
     sx, sy, sz = (float(v) for v in spec.size)
     if abs(size.height - sz) > HEIGHT_TOLERANCE:
         return False
-    if spec.symmetries.continuous and size.fill > ROUND_MAX_FILL:
+    if spec.symmetries.continuous and size.corners > ROUND_MAX_CORNERS:
+        return False
+    if not spec.symmetries.continuous and size.corners < BOX_MIN_CORNERS:
         return False
     return size.long <= max(sx, sy) + FOOTPRINT_TOLERANCE and size.short <= min(sx, sy) + FOOTPRINT_TOLERANCE

@@ -43,6 +43,8 @@ class BoxRefineConfig:
     min_overlap: float = 0.6
     inside_fraction: float = 0.85
     ring_margin: float = 1.0
+    plane_points: int = 1200
+    plane_iterations: int = 80
 
 
 @dataclass(frozen=True)
@@ -111,7 +113,8 @@ def segment_block(depth: np.ndarray, K: np.ndarray, box_xyxy: np.ndarray, config
     if not (box[2] > box[0] and box[3] > box[1]):
         return None
     if plane is None:
-        plane = fit_plane(ring_points(depth, K, box, margin=cfg.ring_margin))
+        plane = fit_plane(ring_points(depth, K, box, margin=cfg.ring_margin, max_points=cfg.plane_points),
+                          iterations=cfg.plane_iterations)
         if plane is None:
             return None
     pad = cfg.pad

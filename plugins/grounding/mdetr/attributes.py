@@ -73,8 +73,40 @@ def phrase_type(phrase: str) -> str | None:
     return type_from_phrase(phrase)
 
 
+RELATION_MARGIN = 0.0075
+"""m: how far a candidate must lie on the named side of the anchor (the datagen uses a relation
+only when the referent is ≥ 15 mm on that side and no other block matching the head is on it at
+all; visible-surface centres are measured, not block centres)."""
+
+
+def phrase_relation(phrase: str) -> tuple[str, str | None, str | None] | None:
+    """(relation kind, anchor type, anchor colour) of a referring expression with a spatial
+    relation ("the cube left of the red bar" → ("left", "bar", "red")), else None."""
+    from cell.core.language.parsing import parse_expression
+    if not phrase:
+        return None
+    try:
+        rel = parse_expression(phrase).relation
+    except Exception:  # noqa: BLE001 - free text the rule parser does not know
+        return None
+    if rel is None:
+        return None
+    return rel.kind, rel.anchor.type, rel.anchor.color
+
+
+def relation_holds(kind: str, p: np.ndarray, anchor: np.ndarray, margin: float = RELATION_MARGIN) -> bool:
+    """Whether camera-frame point ``p`` (m) is ``kind`` (left/right/front/behind) of ``anchor``:
+    camera x for left/right, depth z for front/behind (as :mod:`cell.core.language.referring`)."""
+    from cell.core.language.referring import RELATIONS
+    if kind not in RELATIONS:
+        return False
+    d = {"left": anchor[0] - p[0], "right": p[0] - anchor[0], "front": anchor[2] - p[2], "behind": p[2] - anchor[2]}
+    return bool(d[kind] > margin)
+
+
 def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, min_fraction: float = MIN_FRACTION,
-                  min_score: float = 0.02, top_k: int = 8, mention: bool = True, fits=None) -> dict:
+                  min_score: float = 0.02, top_k: int = 8, mention: bool = True, fits=None, locate=None,
+                  is_block=None) -> dict:
     """Re-decide target and base of one image (``roles.RoleDecision``; boxes normalised xyxy)
     jointly, with the colours their phrases name as constraints.
 
@@ -95,11 +127,23 @@ def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, mi
     role's phrase names (measured from depth, :func:`cell.core.blocks.identify.size_fits_type`);
     with it, a candidate satisfies its role only when it also fits the type (False; None =
     undecidable counts as fitting). The type ranks and filters rivals; it never refuses a
-    reference (``color_fit`` stays the colour's verdict; ``type_fit`` records the type's).
+    reference (``color_fit`` stays the colour's verdict; ``type_fit`` records the type's). A
+    measured type needs no network score: the depth pixels show a block of that size.
+
+    ``locate(candidate) -> point | None``: the camera-frame centre (m) of a candidate's block
+    (from depth). With it, a phrase with a spatial relation ("the drum behind the tab") is checked
+    the way the expression is defined (:func:`cell.core.language.referring.resolve`): a candidate
+    satisfies it when some other candidate matching the anchor's colour and type lies on the
+    named side of it (:func:`relation_holds`); undecidable (no located anchor) counts as holding.
+    ``relation_fit`` records the verdict for the chosen candidate.
+
+    ``is_block(candidate) -> bool``: whether depth shows a block in the candidate's box; such a
+    candidate needs no mention score to take the colour its box shows.
     """
     H, W = rgb.shape[:2]
     scale = np.array([W, H, W, H], float)
-    pools, colors, shows, types, typed = {}, {}, {}, {}, {}
+    pools, colors, shows, types, typed, rels = {}, {}, {}, {}, {}, {}
+    related: dict = {"target": {}, "base": {}}
     for role in ("target", "base"):
         d = decisions[role]
         pools[role] = list(d.candidates())[:top_k]
@@ -110,6 +154,24 @@ def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, mi
         types[role] = phrase_type(phrase) if fits is not None else None
         t = types[role]
         typed[role] = {id(x): None if t is None else fits(x, t) for x in pools[role]}
+        rels[role] = phrase_relation(phrase) if locate is not None else None
+    if locate is not None:
+        everyone = {x.query: x for role in ("target", "base") for x in decisions[role].candidates()}
+        for role in ("target", "base"):
+            related[role] = {}
+            if rels[role] is None:
+                continue
+            kind, a_type, a_color = rels[role]
+            anchors = [a for a in everyone.values()
+                       if (a_color is None or color_fraction(rgb, a.box_xyxy * scale, a_color) >= min_fraction)
+                       and (a_type is None or fits is None or fits(a, a_type) is not False)]
+            located = [(a, locate(a)) for a in anchors]
+            located = [(a, p) for a, p in located if p is not None]
+            for x in pools[role]:
+                px = locate(x)
+                others = [p for a, p in located if a.query != x.query and iou_fn(a.box_xyxy, x.box_xyxy) <= 0.5]
+                related[role][id(x)] = None if px is None or not others else \
+                    any(relation_holds(kind, px, p) for p in others)
 
     role_score = {role: {x.query: x.score for x in decisions[role].candidates()} for role in ("target", "base")}
 
@@ -118,14 +180,16 @@ def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, mi
             return x.score
         return role_score["target"].get(x.query, 0.0) + role_score["base"].get(x.query, 0.0)
 
+    def enough(x) -> bool:  # type: ignore[no-untyped-def]
+        return evidence(x) >= min_score or (is_block is not None and bool(is_block(x)))
+
     def cok(role: str, x) -> bool:  # type: ignore[no-untyped-def]
-        return shows[role][id(x)] and (colors[role] is None or evidence(x) >= min_score)
+        return shows[role][id(x)] and (colors[role] is None or enough(x))
 
     def ok(role: str, x) -> bool:  # type: ignore[no-untyped-def]
-        if typed[role][id(x)] is False:
+        if typed[role][id(x)] is False or related[role].get(id(x)) is False:
             return False
-        named = colors[role] is not None or types[role] is not None
-        return shows[role][id(x)] and (not named or evidence(x) >= min_score)
+        return shows[role][id(x)] and (colors[role] is None or enough(x))
 
     def apart(a, b) -> bool:  # type: ignore[no-untyped-def]
         return a.query != b.query and iou_fn(a.box_xyxy, b.box_xyxy) <= 0.5
@@ -149,11 +213,12 @@ def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, mi
                 fit = True
             elif not any(shows[role][id(x)] for x in [chosen, *rest]):
                 fit = False
-        if ok(role, chosen) and (color is not None or types[role] is not None):
+        if ok(role, chosen) and (color is not None or types[role] is not None or rels[role] is not None):
             rest = [x for x in rest if ok(role, x)]  # other colours and types are no referents, nor rivals
         elif fit:
             rest = [x for x in rest if cok(role, x)]
         tfit = typed[role].get(id(chosen)) if types[role] is not None else None
+        rfit = related[role].get(id(chosen)) if rels[role] is not None else None
         out[role] = replace(decisions[role], best=chosen, alternatives=tuple(rest), color=color, color_fit=fit,
-                            type_name=types[role], type_fit=tfit)
+                            type_name=types[role], type_fit=tfit, relation_fit=rfit)
     return out

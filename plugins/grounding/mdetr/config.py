@@ -103,7 +103,9 @@ class MdetrConfig:
     blocks they cover with the observation's depth image (:func:`cell.core.depth.segment.refine_box`;
     RGB-D, not in MDETR; without depth the network's boxes are kept); ``verify_type``: with depth,
     a candidate satisfies its role only if its measured size fits the block type its phrase names
-    (ranks the joint decision and filters rivals, never refuses; needs ``verify_color``).
+    (ranks the joint decision and filters rivals, never refuses; needs ``verify_color``);
+    ``verify_relation``: with depth, a candidate satisfies a phrase with a spatial relation ("the
+    cube left of the red bar") only if a candidate matching the anchor lies on that side of it.
     """
 
     weights: str = ""
@@ -117,6 +119,7 @@ class MdetrConfig:
     color_min_score: float = 0.02
     refine_boxes: bool = True
     verify_type: bool = True
+    verify_relation: bool = True
 
 
 @dataclass

@@ -9,7 +9,8 @@ same role (IoU ≤ 0.5 with the best) scoring at least ``ambiguity_ratio`` × th
 ``min_score``) → :class:`AmbiguousReference` with the candidates (pixel boxes, scores). The
 action comes from :func:`cell.core.language.match_action` (None when no phrasing matches).
 With a depth image and ``verify_type``, a candidate must also fit the size of the block type its
-phrase names (measured from depth) to satisfy its role. With a depth image and ``refine_boxes``, the chosen boxes are tightened around the blocks they
+phrase names (measured from depth) to satisfy its role; with ``verify_relation``, lie on the side
+of the anchor its phrase's spatial relation names. With a depth image and ``refine_boxes``, the chosen boxes are tightened around the blocks they
 cover (:func:`cell.core.depth.segment.refine_box`); scores and decisions are unchanged.
 """
 
@@ -112,9 +113,12 @@ class MdetrGrounder(Grounder):
         if self.config.verify_color:
             from cell.core.data.grounding import box_iou
             from cell.plugins.grounding.mdetr.attributes import verify_colors
-            fits = type_fits(depth, K) if self.config.verify_type and depth is not None and K is not None else None
+            meas = DepthMeasure(depth, K) if depth is not None and K is not None else None
+            fits = meas.fits if meas is not None and self.config.verify_type else None
+            locate = meas.locate if meas is not None and self.config.verify_relation else None
             decisions = verify_colors(decisions, rgb, instruction, lambda a, b: box_iou(np.asarray(a), np.asarray(b)),
-                                      min_score=self.config.color_min_score, fits=fits)
+                                      min_score=self.config.color_min_score, fits=fits, locate=locate,
+                                      is_block=meas.is_block if meas is not None and self.config.verify_type else None)
         if self.config.refine_boxes and depth is not None and K is not None:
             decisions = refine_decisions(decisions, depth, K)
         return decisions, tf.offsets[0]
@@ -122,8 +126,10 @@ class MdetrGrounder(Grounder):
     def score_floor(self, d: Any) -> float:
         """The lowest role score grounded: ``min_score``; none for a candidate whose box shows
         the colour its phrase names (the colour check already demanded a mention score of
-        ``color_min_score``, :func:`~cell.plugins.grounding.mdetr.attributes.verify_colors`)."""
-        return 0.0 if d.color_fit else self.min_score
+        ``color_min_score``, :func:`~cell.plugins.grounding.mdetr.attributes.verify_colors`), or
+        whose depth-measured size fits the type its phrase names, or that lies where its
+        phrase's relation says (the depth pixels show that block)."""
+        return 0.0 if (d.color_fit or d.type_fit or d.relation_fit) else self.min_score
 
     def rivals(self, d: Any) -> list:
         """Alternatives that make the reference ambiguous (see the module docstring)."""
@@ -164,26 +170,45 @@ class MdetrGrounder(Grounder):
                                instruction=instruction, action=parse_action(instruction))
 
 
-def type_fits(depth: np.ndarray, K: np.ndarray):  # type: ignore[no-untyped-def]
-    """``fits(candidate, type) -> bool | None`` for :func:`~.attributes.verify_colors`: the
-    candidate's block segmented from ``depth`` (H×W m; ``K`` 3×3) and measured
-    (:func:`cell.core.depth.measure.measure_region`), then checked against the type's size
-    (:func:`cell.core.blocks.identify.size_fits_type`). Measurements are cached per query."""
-    from cell.core.blocks.identify import size_fits_type
-    from cell.core.depth.measure import measure_region
-    from cell.core.depth.segment import segment_block
+class DepthMeasure:
+    """Candidates' blocks measured from ``depth`` (H×W m; ``K`` 3×3), cached per query: the
+    block's pixels (:func:`cell.core.depth.segment.segment_block`), its size
+    (:func:`cell.core.depth.measure.measure_region`) and centre. ``fits`` and ``locate`` are the
+    callables :func:`~.attributes.verify_colors` takes."""
 
-    H, W = np.asarray(depth).shape[:2]
-    scale = np.array([W, H, W, H], float)
-    sizes: dict[int, Any] = {}
+    def __init__(self, depth: np.ndarray, K: np.ndarray) -> None:
+        self.depth, self.K = depth, K
+        H, W = np.asarray(depth).shape[:2]
+        self.scale = np.array([W, H, W, H], float)
+        self._found: dict[int, Any] = {}
+        self._size: dict[int, Any] = {}
 
-    def fits(c: Any, type_name: str) -> bool | None:
-        if c.query not in sizes:
-            found = segment_block(depth, K, c.box_xyxy * scale)
-            sizes[c.query] = None if found is None else measure_region(found[1])
-        return size_fits_type(sizes[c.query], type_name)
+    def _region(self, c: Any) -> Any:
+        from cell.core.depth.segment import segment_block
 
-    return fits
+        if c.query not in self._found:
+            found = segment_block(self.depth, self.K, c.box_xyxy * self.scale)
+            self._found[c.query] = None if found is None else found[1]
+        return self._found[c.query]
+
+    def fits(self, c: Any, type_name: str) -> bool | None:
+        """Whether the candidate's block can be a ``type_name`` (None: undecidable)."""
+        from cell.core.blocks.identify import size_fits_type
+        from cell.core.depth.measure import measure_region
+
+        if c.query not in self._size:
+            region = self._region(c)
+            self._size[c.query] = None if region is None else measure_region(region)
+        return size_fits_type(self._size[c.query], type_name)
+
+    def is_block(self, c: Any) -> bool:
+        """Whether the candidate's box holds a block standing out of the table."""
+        return self._region(c) is not None
+
+    def locate(self, c: Any) -> np.ndarray | None:
+        """The centre (camera frame, m) of the candidate's block pixels, or None."""
+        region = self._region(c)
+        return None if region is None else region.points.mean(axis=0)
 
 
 def refine_decisions(decisions: dict[str, Any], depth: np.ndarray, K: np.ndarray) -> dict[str, Any]:

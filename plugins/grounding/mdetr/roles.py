@@ -46,7 +46,8 @@ class RoleDecision:
     distinct boxes ranked by this role's score, the other role's choice included (empty = best
     and alternatives), for a joint re-decision of both roles. ``type_name`` / ``type_fit``: the
     block type the phrase names and whether the chosen block's measured size fits it (None when
-    not verified)."""
+    not verified); ``relation_fit``: whether the chosen block lies on the side of an anchor its
+    phrase's spatial relation names (None when not verified)."""
 
     best: RoleCandidate
     alternatives: tuple[RoleCandidate, ...]
@@ -56,6 +57,7 @@ class RoleDecision:
     pool: tuple[RoleCandidate, ...] = ()
     type_name: str | None = None
     type_fit: bool | None = None
+    relation_fit: bool | None = None
 
     def candidates(self) -> tuple[RoleCandidate, ...]:
         """``pool`` when it is known, else the best and the alternatives."""
