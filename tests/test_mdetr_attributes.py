@@ -116,3 +116,21 @@ def test_the_phrase_type_reorders_the_candidates_and_removes_rivals() -> None:
     assert out["target"].type_name == "tongue" and out["base"].type_name == "bar"
     plain = verify_colors(dec, _image(), text, _iou)  # without depth: the network's ranking
     assert plain["target"].best.query == 0 and plain["target"].type_fit is None
+
+
+def test_a_spatial_relation_picks_the_candidate_on_the_named_side() -> None:
+    """"the cube left of the blue bar": of two cubes, the one left (camera x) of the candidate
+    showing blue wins though the network prefers the other; with no anchor in view nothing is
+    decided by the relation."""
+    text = "put the cube left of the blue bar on the white block"
+    where = {0: np.array([0.10, 0.0, 0.5]), 1: np.array([-0.10, 0.0, 0.5]), 2: np.array([0.0, 0.0, 0.5]),
+             3: np.array([0.0, 0.1, 0.6])}
+    left_cube, right_cube = _cand(1, [0, 0, 15, 15], 0.5), _cand(0, RED, 0.9)
+    blue, white = _cand(2, BLUE, 0.2), _cand(3, WHITE, 0.8)
+    dec = {"target": RoleDecision(right_cube, (left_cube,), (4, 33), pool=(right_cube, left_cube, blue, white)),
+           "base": RoleDecision(white, (blue,), (37, 52), pool=(white, blue, right_cube, left_cube))}
+    out = verify_colors(dec, _image(), text, _iou, locate=lambda c: where[c.query])
+    assert out["target"].best.query == 1 and out["target"].relation_fit is True
+    assert out["target"].alternatives == ()  # the other cube is on the wrong side: no rival
+    no_anchor = verify_colors(dec, _image(), text.replace("blue", "green"), _iou, locate=lambda c: where[c.query])
+    assert no_anchor["target"].best.query == 0 and no_anchor["target"].relation_fit is None

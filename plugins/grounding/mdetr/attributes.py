@@ -167,11 +167,14 @@ def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, mi
                        and (a_type is None or fits is None or fits(a, a_type) is not False)]
             located = [(a, locate(a)) for a in anchors]
             located = [(a, p) for a, p in located if p is not None]
+            anchor_queries = {a.query for a, _ in located}
             for x in pools[role]:
                 px = locate(x)
                 others = [p for a, p in located if a.query != x.query and iou_fn(a.box_xyxy, x.box_xyxy) <= 0.5]
-                related[role][id(x)] = None if px is None or not others else \
-                    any(relation_holds(kind, px, p) for p in others)
+                if not others:  # the only anchor in view is the referent is impossible; none at all: undecided
+                    related[role][id(x)] = False if x.query in anchor_queries else None
+                else:
+                    related[role][id(x)] = None if px is None else any(relation_holds(kind, px, p) for p in others)
 
     role_score = {role: {x.query: x.score for x in decisions[role].candidates()} for role in ("target", "base")}
 
