@@ -1,12 +1,13 @@
 """Table II side by side: LanPose variants against the paper on one dataset, in one run.
 
-    python benchmarks/bench_table2.py --data data2/val --out runs/table2 [--variants default,network-action,rgb,rgb-snap]
+    python benchmarks/bench_table2.py --data data2/val --out runs/table2 [--variants default,no-fit,network-action,rgb,rgb-snap]
 
 Each variant is one ``cell eval pose --plugins lanpose`` run with ground-truth boxes (the
 paper's Table II protocol); its JSON is kept in ``--out``. Variants:
 
 * ``default``: RGB-D (depth translation refinement, support plane) and catalogue snapping with
   the action the rule-based phrase matcher reads (what the mdetr grounder passes on);
+* ``no-fit``: as default without the model fit on the table plane (``lanpose.fit=none``);
 * ``network-action``: as default, but the snap candidate set comes from LanPose's own action
   head (no parsed action);
 * ``rgb``: the paper's setting (RGB only, no support plane, no snapping);
@@ -29,6 +30,7 @@ from pathlib import Path
 PAPER = {"object": 98.09, "assembly": 93.55}
 VARIANTS = {
     "default": ["--parse-action"],
+    "no-fit": ["--parse-action", "--set", "lanpose.fit=none"],
     "network-action": [],
     "rgb": ["--refine", "none", "--set", "lanpose.support=none", "--set", "lanpose.snap=none"],
     "rgb-snap": ["--refine", "none", "--set", "lanpose.support=none", "--parse-action"],

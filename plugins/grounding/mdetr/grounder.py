@@ -192,13 +192,16 @@ class DepthMeasure:
         return self._found[c.query]
 
     def fits(self, c: Any, type_name: str) -> bool | None:
-        """Whether the candidate's block can be a ``type_name`` (None: undecidable)."""
+        """Whether the candidate's block can be a ``type_name`` (None: undecidable); False for a
+        box in which depth shows no block."""
         from cell.core.blocks.identify import size_fits_type
         from cell.core.depth.measure import measure_region
 
+        region = self._region(c)
+        if region is None:
+            return False  # no block stands out of the table in this box: it is no block of any type
         if c.query not in self._size:
-            region = self._region(c)
-            self._size[c.query] = None if region is None else measure_region(region)
+            self._size[c.query] = measure_region(region)
         return size_fits_type(self._size[c.query], type_name)
 
     def is_block(self, c: Any) -> bool:
