@@ -7,10 +7,10 @@ is the representative (under its symmetries) whose +z is closest to world up.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import structlog
-
-from typing import TYPE_CHECKING
 
 from cell.core.blocks.catalog import BlockSpec, get_block
 

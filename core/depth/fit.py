@@ -21,7 +21,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from cell.core.depth.plane import Plane
+from cell.core.depth.plane import Plane, plane_basis
 
 
 @dataclass(frozen=True)
@@ -96,9 +96,7 @@ def fit_on_plane(points: np.ndarray, T_cam_block: np.ndarray, block_type: str, p
     model, normals = surface_samples(block_type, cfg.samples)
     tree = cKDTree(model)
     n = np.asarray(plane.n, float)
-    e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(n, e1)
+    e1, e2 = plane_basis(n)
     R0, t0 = np.asarray(T_cam_block, float)[:3, :3], np.asarray(T_cam_block, float)[:3, 3]
     R, t = R0.copy(), t0.copy()
     w = np.sqrt(cfg.point_weight)

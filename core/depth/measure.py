@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cell.core.depth.plane import plane_basis
 from cell.core.depth.segment import BlockRegion
 
 
@@ -40,9 +41,7 @@ def measure_region(region: BlockRegion, cell: float = 0.002, corner: float = 0.0
     if len(P) < 20:
         return None
     n = region.plane.n
-    e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(n, e1)
+    e1, e2 = plane_basis(n)
     F = P - np.outer(h, n)  # each point dropped onto the table along the normal
     uv = np.stack([F @ e1, F @ e2], axis=1).astype(np.float32)
     rect = cv2.minAreaRect(uv)

@@ -73,3 +73,11 @@ def fit_plane(P: np.ndarray, threshold: float = 0.002, iterations: int = 150, mi
     inl = np.abs(P @ n - n @ c) < threshold
     return Plane(n=n, d=float(n @ c), inliers=int(inl.sum()))
 
+
+def plane_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors ``(e1, e2)`` spanning the plane with unit normal ``n``, with
+    ``e1 × e2 = n`` (a turn by θ in (e1, e2) coordinates is a turn by θ about ``n``)."""
+    n = np.asarray(n, float)
+    e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(n, e1)

@@ -3,7 +3,8 @@
 A block stands out of the table it rests on, and its outline is a depth jump wherever it stands
 in front of something else. Around a box (xyxy px) the table plane is fitted
 (:func:`~cell.core.depth.plane.fit_plane` on a ring ``ring_margin`` × the box's size wide: wide
-enough that the table outweighs the top face of a block the box covers only in part); the pixels of a search window (the box grown by
+enough that the table outweighs the top face of a block the box covers only in part); the
+pixels of a search window (the box grown by
 ``pad`` of its size each side) that lie more than ``min_height`` above the plane are linked to
 their 4-neighbours unless the depth between them jumps by more than ``jump`` (+ ``jump_rel`` ×
 depth), and split into connected regions. The block is the region with the most pixels inside
@@ -49,14 +50,11 @@ class BoxRefineConfig:
 
 @dataclass(frozen=True)
 class BlockRegion:
-    """The pixels found for a block: ``mask`` (bool, the search window), their camera-frame
-    ``points`` (N×3 m) and ``heights`` above the table (N, m), the window's top-left pixel
-    ``origin`` (x, y), and the table ``plane``."""
+    """The pixels found for a block: their camera-frame ``points`` (N×3 m), their ``heights``
+    above the table (N, m), and the table ``plane``."""
 
-    mask: np.ndarray
     points: np.ndarray
     heights: np.ndarray
-    origin: tuple[int, int]
     plane: Plane
 
 
@@ -170,5 +168,5 @@ def _refine_once(depth: np.ndarray, K: np.ndarray, box: np.ndarray, plane: Plane
     x1, x2, y1, y2 = xs.min(), xs.max(), ys.min(), ys.max()
     touches = (x1 == 0 and X1 > 0) or (y1 == 0 and Y1 > 0) or (x2 == mask.shape[1] - 1 and X2 < W) \
         or (y2 == mask.shape[0] - 1 and Y2 < H)
-    region = BlockRegion(mask=mask, points=P[mask], heights=height[mask], origin=(X1, Y1), plane=plane)
+    region = BlockRegion(points=P[mask], heights=height[mask], plane=plane)
     return np.array([X1 + x1, Y1 + y1, X1 + x2 + 1, Y1 + y2 + 1], float), bool(touches), region

@@ -10,8 +10,9 @@ same role (IoU ≤ 0.5 with the best) scoring at least ``ambiguity_ratio`` × th
 action comes from :func:`cell.core.language.match_action` (None when no phrasing matches).
 With a depth image and ``verify_type``, a candidate must also fit the size of the block type its
 phrase names (measured from depth) to satisfy its role; with ``verify_relation``, lie on the side
-of the anchor its phrase's spatial relation names. With a depth image and ``refine_boxes``, the chosen boxes are tightened around the blocks they
-cover (:func:`cell.core.depth.segment.refine_box`); scores and decisions are unchanged.
+of the anchor its phrase's spatial relation names. With a depth image and ``refine_boxes``, the
+chosen boxes are tightened around the blocks they cover (:func:`cell.core.depth.segment.refine_box`);
+scores and decisions are unchanged.
 """
 
 from __future__ import annotations
@@ -110,17 +111,17 @@ class MdetrGrounder(Grounder):
             x = self.model.normalize_images(torch.from_numpy(img)[None])
             out = self.model(x, tf.features, tf.mask)
         decisions = predict_roles(out, 0, tf.offsets[0])
+        meas = DepthMeasure(depth, K) if depth is not None and K is not None else None
         if self.config.verify_color:
             from cell.core.data.grounding import box_iou
             from cell.plugins.grounding.mdetr.attributes import verify_colors
-            meas = DepthMeasure(depth, K) if depth is not None and K is not None else None
             fits = meas.fits if meas is not None and self.config.verify_type else None
             locate = meas.locate if meas is not None and self.config.verify_relation else None
             decisions = verify_colors(decisions, rgb, instruction, lambda a, b: box_iou(np.asarray(a), np.asarray(b)),
                                       min_score=self.config.color_min_score, fits=fits, locate=locate,
                                       is_block=meas.is_block if meas is not None and self.config.verify_type else None)
-        if self.config.refine_boxes and depth is not None and K is not None:
-            decisions = refine_decisions(decisions, depth, K)
+        if self.config.refine_boxes and meas is not None:
+            decisions = refine_decisions(decisions, meas)
         return decisions, tf.offsets[0]
 
     def score_floor(self, d: Any) -> float:
@@ -183,13 +184,18 @@ class DepthMeasure:
         self._found: dict[int, Any] = {}
         self._size: dict[int, Any] = {}
 
-    def _region(self, c: Any) -> Any:
+    def segment(self, c: Any) -> Any:
+        """(refined box xyxy px, :class:`~cell.core.depth.segment.BlockRegion`) of the
+        candidate's block, or None (:func:`cell.core.depth.segment.segment_block`)."""
         from cell.core.depth.segment import segment_block
 
         if c.query not in self._found:
-            found = segment_block(self.depth, self.K, c.box_xyxy * self.scale)
-            self._found[c.query] = None if found is None else found[1]
+            self._found[c.query] = segment_block(self.depth, self.K, c.box_xyxy * self.scale)
         return self._found[c.query]
+
+    def _region(self, c: Any) -> Any:
+        found = self.segment(c)
+        return None if found is None else found[1]
 
     def fits(self, c: Any, type_name: str) -> bool | None:
         """Whether the candidate's block can be a ``type_name`` (None: undecidable); False for a
@@ -214,21 +220,17 @@ class DepthMeasure:
         return None if region is None else region.points.mean(axis=0)
 
 
-def refine_decisions(decisions: dict[str, Any], depth: np.ndarray, K: np.ndarray) -> dict[str, Any]:
-    """``decisions`` with each role's best box (normalised xyxy) tightened from ``depth`` (H×W m)
-    with intrinsics ``K`` (3×3) — :func:`cell.core.depth.segment.refine_box`; a box that cannot
-    be refined is kept."""
+def refine_decisions(decisions: dict[str, Any], meas: DepthMeasure) -> dict[str, Any]:
+    """``decisions`` with each role's best box (normalised xyxy) tightened around its block's
+    depth pixels (:meth:`DepthMeasure.segment`, shared with the type and relation checks); a
+    box that cannot be refined is kept."""
     from dataclasses import replace
 
-    from cell.core.depth.segment import refine_box
-
-    H, W = np.asarray(depth).shape[:2]
-    scale = np.array([W, H, W, H], float)
     out = dict(decisions)
     for role, d in decisions.items():
-        rb = refine_box(depth, K, d.best.box_xyxy * scale)
-        if rb is not None:
-            out[role] = replace(d, best=replace(d.best, box_xyxy=rb / scale))
+        found = meas.segment(d.best)
+        if found is not None:
+            out[role] = replace(d, best=replace(d.best, box_xyxy=found[0] / meas.scale))
     return out
 
 
