@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import re
+import string
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -20,7 +24,7 @@ from cell.core.language.phrases import PHRASES, match_action, phrase_to_action, 
 from cell.core.language.referring import (RELATION_MARGIN_M, RefExp, Relation, denotes_uniquely,
                                           referring_expressions, render, resolve)
 from cell.core.language.scene import SceneBlock
-from cell.core.language.templates import TEMPLATE_SPLITS, TEMPLATES, fill, get_template
+from cell.core.language.templates import SPLITS, TEMPLATE_SPLITS, TEMPLATES, Template, fill, get_template
 
 M = RELATION_MARGIN_M
 
@@ -204,7 +208,8 @@ def test_held_out_material_never_in_train(train_samples, held_out_samples):
 def test_template_splits_and_counts():
     assert len(TEMPLATE_SPLITS["train"]) >= 6 and len(TEMPLATE_SPLITS["held_out"]) >= 2
     assert not set(TEMPLATE_SPLITS["train"]) & set(TEMPLATE_SPLITS["held_out"])
-    assert {t.id for t in TEMPLATES} == set(TEMPLATE_SPLITS["train"]) | set(TEMPLATE_SPLITS["held_out"])
+    assert {t.id for t in TEMPLATES} == (set(TEMPLATE_SPLITS["train"]) | set(TEMPLATE_SPLITS["held_out"])
+                                         | set(TEMPLATE_SPLITS["novel"]))
     for action in ACTIONS:
         assert len(phrasings(action)) >= 4 and len(phrasings(action, held_out=True)) >= 2
 
@@ -366,3 +371,200 @@ def test_generate_instruction_errors():
         Relation("above", RefExp("cube"))
     with pytest.raises(ValidationError):
         Relation("left", RefExp("cube", relation=Relation("left", RefExp("bar"))))
+
+
+# --- the "novel" template split -------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def novel_samples():
+    return _sample(600, 4, "novel")
+
+
+def _digest(samples: list[tuple[list[SceneBlock], Instruction]]) -> str:
+    rows = [[i.text, list(i.target_span), list(i.base_span), i.template_id, i.phrasing.verb] for _, i in samples]
+    return hashlib.sha256(json.dumps(rows).encode()).hexdigest()
+
+
+_SCENE4 = [SceneBlock(0, "cube", "red", (0, 0, 0.5)), SceneBlock(1, "cube", "red", (0.08, 0, 0.5)),
+           SceneBlock(2, "peg", "blue", (0.04, 0, 0.7)), SceneBlock(3, "hole_block", "green", (-0.1, 0, 0.6))]
+
+# Generated before the "novel" split existed (same seeds): train and held_out must not change.
+_TRAIN_2024 = [
+    "Grab the box left of the stick and plug it into the block behind the socket",
+    "Join the object right of the blue piece with the green block!",
+    "I want you to set the red block left of the stick on the rod",
+    "find the green block, then attach the red cube right of the peg to the front of it",
+    "Pick up the crimson object left of the peg, then attach it to the right side of the blue block!",
+    "find the green block, then put the block right of the blue object to the left of it",
+    "place the crimson block left of the navy object behind the rod.",
+    "grab the box right of the blue object and plug it into the green object",
+    "join the red block left of the peg with the blue pin.",
+    "Place the crimson piece right of the blue object on top of the block with the hole",
+    "pick up the red cube left of the peg, then place it in front of the navy object",
+    "Grab the crimson cube right of the blue object and assemble it to the right of the block with a hole.",
+    "grab the crimson piece left of the blue block and place it to the left of the stick",
+    "the block with the hole is the base: put the crimson square block right of the stick behind it.",
+]
+_HELD_OUT_2024 = [
+    "Could you please lower the box left of the stick into the block that is blue?",
+    "could you please connect the red block that is right of the blue object with the green holed block?",
+    "On the stick, pile the red box left of the stick",
+    "with the block right of the blue object in hand, position it in front of the holed block that is green.",
+    "To the right of the stick, position the cube left of the navy piece.",
+    "Could you please position the object that is right of the navy object to the left of the block with a hole?",
+    "behind the object that is behind the block with the hole, position the red object that is left of the navy "
+    "object.",
+    "could you please drop the red square block that is right of the peg into the holed block that is green?",
+    "With the peg, connect the crimson box that is left of the pin",
+    "Could you please rest the red block that is right of the peg on top of the green block?",
+    "could you please move the crimson square block that is left of the rod to the front of the pin?",
+    "Could you please position the crimson piece that is right of the blue block to the right of the block with "
+    "the hole?",
+    "with the crimson square block left of the stick in hand, position it to the left of the rod.",
+    "behind the block with the hole, position the crimson piece that is right of the blue piece",
+]
+
+
+def test_train_and_held_out_output_unchanged_for_fixed_seeds():
+    for split, expected in (("train", _TRAIN_2024), ("held_out", _HELD_OUT_2024)):
+        rng = np.random.default_rng(2024)
+        got = [generate_instruction(_SCENE4, i % 2, 2 + i % 2, ACTIONS[i % 7], rng, split=split).text
+               for i in range(14)]
+        assert got == expected, split
+    assert _digest(_sample(400, 11, "train")[0]) == \
+        "752ed0ec383ba0365d775d556fbed320c78ea851dd7a6526bd545184f9979704"
+    assert _digest(_sample(400, 12, "held_out")[0]) == \
+        "0cc76f949d612b800be9d475b5ac5d28aeddbfc28538994539f7695cf58d5d00"
+
+
+def test_novel_templates_are_new_frames():
+    novel = [t for t in TEMPLATES if t.split == "novel"]
+    assert SPLITS == ("train", "held_out", "novel")
+    assert 6 <= len(novel) <= 8 and tuple(t.id for t in novel) == TEMPLATE_SPLITS["novel"]
+    seen = [t for t in TEMPLATES if t.split != "novel"]
+    assert not {t.id for t in novel} & {t.id for t in seen}
+    # a frame is its literal text with the slots blanked: none of the novel frames is an old one
+    def frame(t: Template) -> tuple[str, ...]:
+        return tuple(lit.strip(" ,;:?").lower() for lit, _f, _s, _c in string.Formatter().parse(t.pattern))
+    assert not {frame(t) for t in novel} & {frame(t) for t in seen}
+    for t in novel:
+        fields = [f for _lit, f, _s, _c in string.Formatter().parse(t.pattern) if f is not None]
+        assert sorted(fields) == ["obj1", "obj2", "prep", "verb"], t.id
+        assert t.held_out  # kept out of training
+    # no literal word of a novel frame is an action verb or preposition (match_action stays reliable)
+    words = {w for p in PHRASES for w in (p.verb, p.prep)}
+    for t in novel:
+        literal = " ".join(lit for lit, _f, _s, _c in string.Formatter().parse(t.pattern)).lower()
+        assert not any(re.search(rf"\b{re.escape(w)}\b", literal) for w in words), t.id
+
+
+def test_template_split_field_backwards_compatible():
+    assert Template("a", "{verb} {obj1} {prep} {obj2}").split == "train"
+    old = Template("a", "{verb} {obj1} {prep} {obj2}", held_out=True)
+    assert old.split == "held_out" and old == Template("a", "{verb} {obj1} {prep} {obj2}", split="held_out")
+    assert Template("a", "{verb} {obj1} {prep} {obj2}", split="novel").held_out
+    assert not Template("a", "{verb} {obj1} {prep} {obj2}", split="train").held_out
+    with pytest.raises(ValidationError):
+        Template("a", "{verb} {obj1} {prep} {obj2}", held_out=True, split="train")
+    with pytest.raises(UnknownSplitError):
+        Template("a", "{verb} {obj1} {prep} {obj2}", split="test")
+    assert [t.id for t in TEMPLATES if not t.held_out] == list(TEMPLATE_SPLITS["train"])
+    assert all(get_template(i).split == s for s in SPLITS for i in TEMPLATE_SPLITS[s])
+
+
+def test_novel_templates_never_in_train_or_held_out(train_samples, held_out_samples, novel_samples):
+    novel_ids = set(TEMPLATE_SPLITS["novel"])
+    for _, ins in train_samples[0] + held_out_samples[0]:
+        assert ins.template_id not in novel_ids
+        assert get_template(ins.template_id).split == ins.split
+    for split, seed in (("train", 21), ("held_out", 22)):
+        assert not {i.template_id for _, i in _sample(300, seed, split)[0]} & novel_ids
+
+
+def test_novel_split_uses_novel_templates_and_held_out_phrasings(novel_samples):
+    samples = [ins for _, ins in novel_samples[0]]
+    assert {i.template_id for i in samples} == set(TEMPLATE_SPLITS["novel"])
+    assert all(i.split == "novel" and get_template(i.template_id).split == "novel" for i in samples)
+    assert {i.phrasing for i in samples} == {p for p in PHRASES if p.held_out}
+    assert {i.action for i in samples} == set(ACTIONS)
+    assert any(" that is " in i.target_phrase or " that is " in i.base_phrase for i in samples)
+    n_checked = 0
+    for scene, ins in novel_samples[0]:
+        (ts, te), (bs, be) = ins.target_span, ins.base_span
+        assert te <= bs or be <= ts, "spans overlap"
+        for (s, e), expr, block_id in ((ins.target_span, ins.target_expression, ins.target_id),
+                                       (ins.base_span, ins.base_expression, ins.base_id)):
+            phrase = ins.text[s:e]
+            assert phrase.startswith(("the ", "The ")) and (s == 0 or ins.text[s - 1] == " ")
+            assert parse_expression(phrase) == expr
+            assert resolve(expr, scene) == [block_id]
+        no_relations = ins.target_expression.relation is None and ins.base_expression.relation is None
+        pronoun = re.search(rf"\b{ins.phrasing.verb} it {ins.phrasing.prep}\b", ins.text.lower())
+        if no_relations or pronoun:
+            assert match_action(ins.text).action == ins.action, ins.text
+            n_checked += 1
+    assert n_checked > 300
+
+
+def test_novel_split_is_deterministic_and_differs_from_held_out_only_in_templates():
+    def run(split: str, template_id: str | None = None) -> list[Instruction]:
+        rng = np.random.default_rng(99)
+        return [generate_instruction(_SCENE4, i % 2, 2 + i % 2, ACTIONS[i % 7], rng, split=split,
+                                     template_id=template_id) for i in range(40)]
+
+    novel = run("novel")
+    assert novel == run("novel") and {i.template_id for i in novel} <= set(TEMPLATE_SPLITS["novel"])
+    # with the template fixed, "novel" draws exactly what "held_out" draws (phrasings, expressions, text)
+    for template_id in TEMPLATE_SPLITS["novel"]:
+        held = run("held_out", template_id)
+        assert run("novel", template_id) == [dataclasses.replace(i, split="novel") for i in held]
+
+
+def test_explicit_novel_template_id():
+    scene = [SceneBlock(0, "peg", "red", (0, 0, 0.5)), SceneBlock(1, "hole_block", "blue", (0.1, 0, 0.5))]
+    rng = np.random.default_rng(0)
+    with pytest.raises(TemplateSplitError):
+        generate_instruction(scene, 0, 1, "insert", rng, template_id="keeping_base_still")
+    ins = generate_instruction(scene, 0, 1, "insert", rng, split="novel", template_id="keeping_base_still")
+    assert ins.template_id == "keeping_base_still" and ins.phrasing.held_out
+    assert ins.text.lower().startswith("keeping " + ins.base_phrase.lower() + " still, ")
+    assert ins.text.rstrip(".!").endswith(f"{ins.phrasing.prep} it")
+    ins = generate_instruction(scene, 0, 1, "insert", rng, split="novel", template_id="could_you_please")
+    assert ins.split == "novel" and ins.template_id == "could_you_please"
+    text, s1, s2 = fill(get_template("why_dont_you"), verb="drop", prep="into", obj1="the peg", obj2="the socket")
+    assert text == "why don't you drop the peg into the socket?"
+    assert text[s1[0]:s1[1]] == "the peg" and text[s2[0]:s2[1]] == "the socket"
+    with pytest.raises(UnknownSplitError) as info:
+        generate_instruction(scene, 0, 1, "insert", rng, split="unseen")
+    assert "novel" in str(info.value)
+
+
+def test_language_split_novel_in_datagen_config_and_clis(tmp_path, monkeypatch):
+    from cell.core.cli import datagen_cmd
+    from cell.core.cli.main import build_parser, main
+    from cell.core.datagen import generator
+    from cell.core.datagen.config import DatagenConfig
+
+    assert DatagenConfig(language_split="novel").language_split == "novel"
+    assert DatagenConfig.from_dict(DatagenConfig(language_split="novel").to_dict()).language_split == "novel"
+    for bad in ("unseen", "Novel", ""):
+        with pytest.raises(ValidationError) as info:
+            DatagenConfig(language_split=bad)
+        assert info.value.field == "language_split" and "'novel'" in str(info.value)
+    assert datagen_cmd.LANGUAGE_SPLITS == SPLITS
+    parser = build_parser()
+    assert parser.parse_args(["datagen", "--out", "x", "--language-split", "novel"]).language_split == "novel"
+    assert parser.parse_args(["scene", "--seed", "1", "--out", "x", "--split", "novel"]).split == "novel"
+
+    seen = {}
+
+    def fake_generate_dataset(out, **kw):  # type: ignore[no-untyped-def]
+        seen.update(kw)
+        return SimpleNamespace(root=out, split=kw["split"], images=kw["images"], rendered=0, skipped_shards=0,
+                               seconds=0.0, images_per_s=0.0, counts={})
+
+    monkeypatch.setattr(generator, "generate_dataset", fake_generate_dataset)
+    assert main(["datagen", "--out", str(tmp_path / "d"), "--images", "3", "--split", "val",
+                 "--language-split", "novel", "--no-progress"]) == 0
+    assert seen["config"].language_split == "novel" and seen["split"] == "val"

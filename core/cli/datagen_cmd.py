@@ -8,6 +8,10 @@ from pathlib import Path
 
 from cell.core.errors import UsageError
 
+LANGUAGE_SPLITS: tuple[str, ...] = ("train", "held_out", "novel")
+"""Choices of ``--language-split``: :data:`cell.core.language.templates.SPLITS`, spelled out so that
+building the parser does not import the language package (and numpy); a test keeps them equal."""
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Add ``datagen`` (with the sub-verbs ``check`` and ``show``)."""
@@ -25,8 +29,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--address", default=None, help="Ray cluster address (with --executor ray; default: local Ray)")
     p.add_argument("--shard-size", type=int, default=None, help="images per shard / BOP scene (default 100)")
     p.add_argument("--width", type=int, default=None, help="image width px (default 640; height scales 4:3)")
-    p.add_argument("--language-split", choices=["train", "held_out"], default=None,
-                   help="instruction templates: the training phrasings (default) or the held-out ones")
+    p.add_argument("--language-split", choices=list(LANGUAGE_SPLITS), default=None,
+                   help="instructions: the training phrasings and templates (train, default), the held-out "
+                        "phrasings and templates (held_out), or the held-out phrasings with novel templates (novel)")
     p.add_argument("--force", action="store_true", help="write into an existing non-dataset folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")

@@ -13,6 +13,7 @@ import numpy as np
 from cell.core.cli.output import say
 from cell.core.errors import UsageError
 from cell.core.geometry import invert
+from cell.core.language.templates import SPLITS
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -23,7 +24,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, required=True, help="scene seed")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     p.add_argument("--target-type", default=None, help="force the type of the block to pick")
-    p.add_argument("--split", default="train", choices=["train", "held_out"], help="instruction split")
+    p.add_argument("--split", default="train", choices=list(SPLITS),
+                   help="instruction split: train (default), held_out or novel")
     p.add_argument("--gui", action="store_true", help="also open the simulator window (needs a display)")
     p.set_defaults(func=cmd_scene)
 

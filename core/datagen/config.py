@@ -100,7 +100,7 @@ class DatagenConfig:
     ``shard_size``: images per shard (= one BOP scene folder, written atomically);
     ``jpg_quality``: RGB JPEG quality (0 → store PNG); ``depth_scale_mm``: depth PNG unit in mm
     (0.1 → 0.1 mm steps, up to 6.5 m); ``language_split``: the instruction-template split
-    (``train`` or ``held_out``; both dataset splits train / val use ``train`` by default).
+    (``train``, ``held_out`` or ``novel``; both dataset splits train / val use ``train`` by default).
     """
 
     width: int = 640
@@ -124,8 +124,10 @@ class DatagenConfig:
             raise ValidationError("jpg_quality must be in [0, 100]", field="jpg_quality")
         if self.depth_scale_mm <= 0:
             raise ValidationError("depth_scale_mm must be > 0", field="depth_scale_mm")
-        if self.language_split not in ("train", "held_out"):
-            raise ValidationError("language_split must be 'train' or 'held_out'", field="language_split")
+        from cell.core.language.templates import SPLITS
+        if self.language_split not in SPLITS:
+            raise ValidationError(f"language_split must be one of {', '.join(repr(s) for s in SPLITS)}, "
+                                  f"got {self.language_split!r}", field="language_split", value=self.language_split)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able nested dict (tuples become lists)."""

@@ -34,11 +34,11 @@ class UnknownTemplateError(ValidationError):
 
 
 class UnknownSplitError(ValidationError):
-    """A split name other than ``"train"`` or ``"held_out"``."""
+    """A split name other than ``"train"``, ``"held_out"`` or ``"novel"``."""
 
 
 class TemplateSplitError(ValidationError):
-    """A held-out template was requested for the ``"train"`` split."""
+    """A held-out or novel template was requested for the ``"train"`` split."""
 
 
 class BlockNotInSceneError(ValidationError):

@@ -63,11 +63,12 @@ def generate_instruction(scene: Sequence[SceneBlock], target_id: int, base_id: i
     ``scene``: the blocks, positions in the OpenCV camera frame (metres); relations in the text
     are as seen from that camera. ``split="train"`` uses only training templates, phrasings and
     expression forms; ``split="held_out"`` uses held-out phrasings and expression forms and,
-    unless ``template_id`` names one (any template is allowed there), a held-out template. The
-    output depends only on the inputs and the state of ``rng``.
+    unless ``template_id`` names one (any template is allowed there), a held-out template;
+    ``split="novel"`` is the same as ``"held_out"`` except that the template is drawn from the
+    novel ones. The output depends only on the inputs and the state of ``rng``.
 
     Raises :class:`~cell.core.language.errors.UnknownActionError`, ``UnknownSplitError``,
-    ``UnknownTemplateError``, ``TemplateSplitError`` (held-out template with ``split="train"``),
+    ``UnknownTemplateError``, ``TemplateSplitError`` (held-out or novel template with ``split="train"``),
     ``DuplicateBlockIdError``, ``BlockNotInSceneError``, ``SameBlockError`` and
     ``NoUniqueReferenceError`` (a block that no expression denotes uniquely).
     """
@@ -78,12 +79,12 @@ def generate_instruction(scene: Sequence[SceneBlock], target_id: int, base_id: i
     block_by_id(blocks, base_id)
     if target_id == base_id:
         raise SameBlockError(f"target and base are the same block ({target_id})", field="base_id", value=base_id)
-    held_out = split == "held_out"
+    held_out = split != "train"  # "held_out" and "novel" share the held-out phrasings and expression forms
     if template_id is not None:
         template = get_template(template_id)
-        if template.held_out and not held_out:
-            raise TemplateSplitError(f"template {template_id!r} is held out and cannot be used for split 'train'",
-                                     field="template_id", value=template_id)
+        if template.split != "train" and not held_out:
+            raise TemplateSplitError(f"template {template_id!r} belongs to split {template.split!r} and cannot "
+                                     f"be used for split 'train'", field="template_id", value=template_id)
     else:
         template = _pick(templates_for(split), rng)
     phrase = _pick(phrasings(action, held_out=held_out), rng)

@@ -2,7 +2,11 @@
 
 A template pattern has the slots ``{verb}``, ``{obj1}`` (target), ``{prep}`` and ``{obj2}``
 (base); :func:`fill` substitutes them and returns the character spans of the two references.
-Held-out templates (politeness, fronted prepositional phrase, participle frame) never appear in
+Every template belongs to one split (:data:`SPLITS`): ``"train"``, ``"held_out"`` (politeness,
+fronted prepositional phrase, participle frame) or ``"novel"`` (fresh frames: "first … and after
+that", "see …? Now", a participial base, "why don't you …?", a condition, a purpose clause,
+a trailing "for me, please", "now let's"), written to measure generalisation to sentence
+structures no grounding model was built or tuned on. Only ``"train"`` templates ever appear in
 the ``"train"`` split.
 """
 
@@ -11,20 +15,48 @@ from __future__ import annotations
 import string
 from dataclasses import dataclass
 
+from cell.core.errors import ValidationError
 from cell.core.language.errors import UnknownSplitError, UnknownTemplateError
 
-SPLITS: tuple[str, ...] = ("train", "held_out")
+SPLITS: tuple[str, ...] = ("train", "held_out", "novel")
+"""The language splits: training material, held-out phrasings and templates, novel templates."""
 
 Span = tuple[int, int]
 
 
+def check_split(split: str) -> str:
+    """Return ``split`` if it is one of :data:`SPLITS`, else raise :class:`UnknownSplitError`."""
+    if split not in SPLITS:
+        raise UnknownSplitError(f"unknown split {split!r}; known: {', '.join(SPLITS)}",
+                                field="split", value=split)
+    return split
+
+
 @dataclass(frozen=True)
 class Template:
-    """A sentence frame with a stable ``id``; ``pattern`` uses ``{verb} {obj1} {prep} {obj2}``."""
+    """A sentence frame with a stable ``id``; ``pattern`` uses ``{verb} {obj1} {prep} {obj2}``.
+
+    ``split`` is the split the template belongs to (one of :data:`SPLITS`). ``held_out`` is
+    kept for backwards compatibility: ``Template(id, pattern, held_out=True)`` is a
+    ``"held_out"`` template, and after construction ``held_out`` is True exactly when the
+    template is kept out of training (``split != "train"``). Raises
+    :class:`~cell.core.language.errors.UnknownSplitError` for an unknown split and
+    :class:`~cell.core.errors.ValidationError` for ``held_out=True`` with ``split="train"``.
+    """
 
     id: str
     pattern: str
     held_out: bool = False
+    split: str | None = None  # None: "held_out" if held_out else "train"; always a str once built
+
+    def __post_init__(self) -> None:
+        split = self.split if self.split is not None else ("held_out" if self.held_out else "train")
+        check_split(split)
+        if self.held_out and split == "train":
+            raise ValidationError(f"template {self.id!r}: held_out=True contradicts split='train'",
+                                  field="held_out", value=self.held_out)
+        object.__setattr__(self, "split", split)
+        object.__setattr__(self, "held_out", split != "train")
 
 
 TEMPLATES: tuple[Template, ...] = (
@@ -40,25 +72,23 @@ TEMPLATES: tuple[Template, ...] = (
     Template("could_you_please", "could you please {verb} {obj1} {prep} {obj2}?", held_out=True),
     Template("prep_first", "{prep} {obj2}, {verb} {obj1}", held_out=True),
     Template("with_in_hand", "with {obj1} in hand, {verb} it {prep} {obj2}", held_out=True),
+    # --- novel: frames absent from train and held_out, for an honest generalisation test ---
+    Template("first_lift_after_that", "first lift {obj1}, and after that {verb} it {prep} {obj2}", split="novel"),
+    Template("see_it_now", "see {obj1}? Now {verb} it {prep} {obj2}", split="novel"),
+    Template("keeping_base_still", "keeping {obj2} still, {verb} {obj1} {prep} it", split="novel"),
+    Template("why_dont_you", "why don't you {verb} {obj1} {prep} {obj2}?", split="novel"),
+    Template("if_you_can_reach", "if you can reach {obj1}, {verb} it {prep} {obj2}", split="novel"),
+    Template("to_complete_assembly", "to complete the assembly, {verb} {obj1} {prep} {obj2}", split="novel"),
+    Template("for_me_please", "{verb} {obj1} {prep} {obj2} for me, please", split="novel"),
+    Template("now_lets", "now let's {verb} {obj1} {prep} {obj2}", split="novel"),
 )
-"""All templates, training ones first."""
+"""All templates: training ones first, then held-out, then novel ones."""
 
-TEMPLATE_SPLITS: dict[str, tuple[str, ...]] = {
-    "train": tuple(t.id for t in TEMPLATES if not t.held_out),
-    "held_out": tuple(t.id for t in TEMPLATES if t.held_out),
-}
+TEMPLATE_SPLITS: dict[str, tuple[str, ...]] = {s: tuple(t.id for t in TEMPLATES if t.split == s) for s in SPLITS}
 """Template ids of each split."""
 
 _BY_ID: dict[str, Template] = {t.id: t for t in TEMPLATES}
 assert len(_BY_ID) == len(TEMPLATES), "template ids must be unique"
-
-
-def check_split(split: str) -> str:
-    """Return ``split`` if it is ``"train"`` or ``"held_out"``, else raise :class:`UnknownSplitError`."""
-    if split not in SPLITS:
-        raise UnknownSplitError(f"unknown split {split!r}; known: {', '.join(SPLITS)}",
-                                field="split", value=split)
-    return split
 
 
 def get_template(template_id: str) -> Template:

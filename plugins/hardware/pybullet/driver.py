@@ -36,7 +36,7 @@ class PyBulletConfig:
     ``acceleration_scale`` (fractions): safety guard settings. ``success_threshold_mm``: the
     assembly success criterion; ``settle_time``: s of simulation after release before it is
     measured. ``min_blocks``, ``max_blocks``, ``max_gradient_deg``: scene ranges; ``split``:
-    instruction split (``train`` or ``held_out``).
+    instruction split (``train``, ``held_out`` or ``novel``).
     """
 
     gui: bool = False
