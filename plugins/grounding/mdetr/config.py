@@ -105,7 +105,11 @@ class MdetrConfig:
     a candidate satisfies its role only if its measured size fits the block type its phrase names
     (ranks the joint decision and filters rivals, never refuses; needs ``verify_color``);
     ``verify_relation``: with depth, a candidate satisfies a phrase with a spatial relation ("the
-    cube left of the red bar") only if a candidate matching the anchor lies on that side of it.
+    cube left of the red bar") only if a candidate matching the anchor lies on that side of it;
+    ``decode_spans``: the target and base phrases are the pair of whole mentions the role tagger
+    finds most likely (:mod:`cell.plugins.grounding.mdetr.spans`; False = the tagger's per-token
+    argmax); ``cue_weight``: the decoding's bonus (nats) for a mention right after the action's
+    preposition (base) or verb (target); 0 = the tagger alone.
     """
 
     weights: str = ""
@@ -120,6 +124,8 @@ class MdetrConfig:
     refine_boxes: bool = True
     verify_type: bool = True
     verify_relation: bool = True
+    decode_spans: bool = True
+    cue_weight: float = 50.0
 
 
 @dataclass

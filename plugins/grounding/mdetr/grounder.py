@@ -110,7 +110,8 @@ class MdetrGrounder(Grounder):
         with torch.no_grad():
             x = self.model.normalize_images(torch.from_numpy(img)[None])
             out = self.model(x, tf.features, tf.mask)
-        decisions = predict_roles(out, 0, tf.offsets[0])
+        decisions = predict_roles(out, 0, tf.offsets[0], text=instruction if self.config.decode_spans else None,
+                                  cue_weight=self.config.cue_weight)
         meas = DepthMeasure(depth, K) if depth is not None and K is not None else None
         if self.config.verify_color:
             from cell.core.data.grounding import box_iou

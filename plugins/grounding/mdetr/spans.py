@@ -1,0 +1,95 @@
+"""The role tagger decoded over the instruction's mentions (a deviation from MDETR, docs/mdetr.md).
+
+The per-token role tagger (:mod:`cell.plugins.grounding.mdetr.roles`) labels each token other /
+target / base independently, so its argmax can cut a phrase ("…violet channel" without "block"),
+run a relational phrase into the action's preposition ("the key in front of the navy block" read
+as one phrase of "place it in front of the key…"), or give one phrase's tokens to both roles.
+Here the tagging is *constrained*: the target and the base must each be one whole mention the
+block vocabulary reads (:func:`cell.core.language.mentions.find_mentions`), the two distinct and
+not overlapping; among those pairs the one the tagger finds most likely wins,
+
+    log L(t, b) = Σ_{j∈t} log p_j(target) + Σ_{j∈b} log p_j(base) + Σ_{j∉t∪b} log p_j(other),
+
+plus ``cue_weight`` for each mention in a position the action's phrasing gives it: right after
+the action's preposition → base ("… into the red cube", "onto the red cube, …"), right after its
+verb → target ("lower the peg …"). The phrasing comes from the rule matcher
+(:func:`cell.core.language.match_action`), so this cue knows the vocabulary of verbs and
+prepositions, not sentence frames. With fewer than two mentions (free text the vocabulary does
+not cover) the tagger's own labels stand.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from torch import Tensor
+
+from cell.core.language.mentions import Mention, find_mentions, governed_by
+
+CUE_WEIGHT: float = 50.0
+"""Log-likelihood bonus of a mention in its phrasing's role position (nats)."""
+
+
+@dataclass(frozen=True)
+class DecodedRoles:
+    """The chosen mentions and the decoding's log-likelihood margin over the best other pair."""
+
+    target: Mention
+    base: Mention
+    log_likelihood: float
+    margin: float
+
+
+def _token_sets(offsets: np.ndarray, text_mask: Tensor, mentions: list[Mention]) -> list[np.ndarray]:
+    L = int(text_mask.shape[0])
+    valid = [j for j in range(min(L, len(offsets))) if bool(text_mask[j]) and offsets[j][1] > offsets[j][0]]
+    return [np.array([j for j in valid if offsets[j][0] >= m.start and offsets[j][1] <= m.end], int) for m in mentions]
+
+
+def _cues(text: str, mentions: list[Mention]) -> tuple[np.ndarray, np.ndarray]:
+    """Per mention: (after the action's verb, after its preposition)."""
+    from cell.core.language import match_action
+
+    n = len(mentions)
+    try:
+        phrase = match_action(text)
+    except Exception:  # noqa: BLE001 - no known phrasing: no cue
+        return np.zeros(n), np.zeros(n)
+    verb = np.array([governed_by(text, m, (phrase.verb,)) for m in mentions], float)
+    prep = np.array([governed_by(text, m, (phrase.prep,)) for m in mentions], float)
+    return verb, prep
+
+
+def decode_roles(text: str, role_probs: Tensor, text_mask: Tensor, offsets: np.ndarray,
+                 cue_weight: float = CUE_WEIGHT, mentions: list[Mention] | None = None) -> DecodedRoles | None:
+    """The most likely (target, base) pair of mentions of ``text`` under the tagger's token
+    probabilities ``role_probs`` (L×3: other, target, base); None with fewer than two mentions
+    or when no mention covers a token."""
+    ms = find_mentions(text) if mentions is None else mentions
+    if len(ms) < 2:
+        return None
+    logp = np.log(np.clip(role_probs.detach().cpu().numpy().astype(np.float64), 1e-6, 1.0))
+    tokens = _token_sets(offsets, text_mask, ms)
+    keep = [i for i, t in enumerate(tokens) if len(t)]
+    if len(keep) < 2:
+        return None
+    gain_t = np.array([(logp[t, 1] - logp[t, 0]).sum() if len(t) else -math.inf for t in tokens])
+    gain_b = np.array([(logp[t, 2] - logp[t, 0]).sum() if len(t) else -math.inf for t in tokens])
+    if cue_weight:
+        verb, prep = _cues(text, ms)
+        gain_t = gain_t + cue_weight * (verb - prep)
+        gain_b = gain_b + cue_weight * (prep - verb)
+    scored: list[tuple[float, int, int]] = []
+    for i in keep:
+        for k in keep:
+            if i != k and not ms[i].overlaps(ms[k]):
+                scored.append((float(gain_t[i] + gain_b[k]), i, k))
+    if not scored:
+        return None
+    scored.sort(key=lambda s: -s[0])
+    best, i, k = scored[0]
+    rivals = [s for s in scored[1:] if (s[1], s[2]) != (i, k)]
+    margin = best - rivals[0][0] if rivals else math.inf
+    return DecodedRoles(ms[i], ms[k], best, margin)
