@@ -6,7 +6,8 @@ phrasing's cue (the shipped default), side by side on the same images, per sente
 
 For each data folder and variant: Table I (AP, AP50, P@1 per role; `cell eval grounding`'s
 protocol, RGB-D) and, per template, the fraction of role boxes with IoU ≥ 0.5 and of role phrases
-whose span is exactly the annotated one. Prints one JSON object.
+whose span is exactly the annotated one; ``action_accuracy``: the fraction of instructions whose
+action, read outside the grounded phrases, is the one asked for. Prints one JSON object.
 """
 
 from __future__ import annotations
@@ -32,16 +33,18 @@ def run(data: str, images: int, threads: int) -> dict:
     from cell.plugins.grounding.mdetr.config import MdetrConfig
     from cell.plugins.grounding.mdetr.data import load_examples, read_depth_of, read_resized
     from cell.plugins.grounding.mdetr.eval import table_one
-    from cell.plugins.grounding.mdetr.grounder import MdetrGrounder
+    from cell.plugins.grounding.mdetr.grounder import MdetrGrounder, parse_action
 
-    meta = {im["id"]: im.get("template_id", "?")
-            for im in json.loads(next(Path(data).glob("grounding_*.json")).read_text())["images"]}
+    records = json.loads(next(Path(data).glob("grounding_*.json")).read_text())["images"]
+    meta = {im["id"]: im.get("template_id", "?") for im in records}
+    actions = {im["id"]: im.get("action") for im in records}
     exs = load_examples(data, limit=images)
     out: dict = {}
     for name, kw in VARIANTS.items():
         g = MdetrGrounder(MdetrConfig(num_threads=threads, **kw))
         g.setup()
         preds, per = [], collections.defaultdict(lambda: np.zeros(3))
+        action_ok = 0
         for ex in tqdm(exs, desc=f"{Path(data).name} {name}", unit="img"):
             rgb = read_resized(ex.path, (ex.width, ex.height))
             dk = read_depth_of(ex)
@@ -50,11 +53,14 @@ def run(data: str, images: int, threads: int) -> dict:
             scale = np.array([ex.width, ex.height, ex.width, ex.height], float)
             preds.append({r: (dec[r].best.box_xyxy * scale, dec[r].best.score) for r in ("target", "base")})
             t = meta.get(ex.image_id, "?")
+            action_ok += parse_action(ex.caption, [dec[r].span for r in ("target", "base") if dec[r].span]) \
+                == actions.get(ex.image_id)
             for r in ("target", "base"):
                 per[t] += (1, box_iou(dec[r].best.box_xyxy * scale, ex.boxes[r]) >= 0.5,
                            tuple(dec[r].span or ()) == tuple(ex.spans[r]))
         m = table_one([e.boxes for e in exs], preds, [(e.width, e.height) for e in exs])
         m = {k: round(float(v), 4) for k, v in m.items()}
+        m["action_accuracy"] = round(action_ok / max(len(exs), 1), 4)
         m["templates"] = {t: {"hit": round(v[1] / v[0], 3), "span_exact": round(v[2] / v[0], 3)}
                           for t, v in sorted(per.items())}
         out[name] = m

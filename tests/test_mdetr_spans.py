@@ -104,3 +104,20 @@ def test_free_text_without_two_mentions_is_left_to_the_tagger() -> None:
     text = "put that thing over there"
     offs, mask = _words(text)
     assert decode_roles(text, _probs(text, offs, {}), mask, offs) is None
+
+
+def test_the_action_is_read_outside_the_references() -> None:
+    from cell.plugins.grounding.mdetr.grounder import parse_action
+    from cell.plugins.grounding.mdetr.spans import phrasing_outside
+
+    text = "I want you to put the yellow piece in front of the violet channel block upon the purple slotted block."
+    t = "the yellow piece in front of the violet channel block"
+    b = "the purple slotted block"
+    spans = [(text.index(t), text.index(t) + len(t)), (text.index(b), text.index(b) + len(b))]
+    assert parse_action(text) == "front"  # the relation inside the target phrase reads as the action
+    assert phrasing_outside(text, spans).action == "stack" and parse_action(text, spans) == "stack"
+    offs, mask = _words(text)
+    # the tagger gets the phrases right: the cue, read outside them, agrees (put ... upon)
+    probs = _probs(text, offs, {"target": spans[0], "base": spans[1]}, confidence=0.6)
+    dec = decode_roles(text, probs, mask, offs, cue_weight=50.0)
+    assert (dec.target.text, dec.base.text) == (t, b)

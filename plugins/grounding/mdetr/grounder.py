@@ -38,13 +38,14 @@ class ImageRefused(GroundingError):
     """The image cannot be grounded as given (grayscale, or another aspect ratio)."""
 
 
-def parse_action(instruction: str) -> str | None:
-    """The action an instruction asks for, by the rule-based phrasing matcher (None if none)."""
-    from cell.core.language import match_action
-    try:
-        return match_action(instruction).action
-    except Exception:  # noqa: BLE001 - UnknownPhraseError and friends: the action is unknown
-        return None
+def parse_action(instruction: str, spans: list[tuple[int, int]] | None = None) -> str | None:
+    """The action an instruction asks for, by the rule-based phrasing matcher, read outside the
+    grounded phrases' character ``spans`` where given (a relation inside a reference such as
+    "the cube in front of the bar" is no action); None if no phrasing matches."""
+    from cell.plugins.grounding.mdetr.spans import phrasing_outside
+
+    phrase = phrasing_outside(instruction, spans or [])
+    return None if phrase is None else phrase.action
 
 
 class MdetrGrounder(Grounder):
@@ -169,7 +170,8 @@ class MdetrGrounder(Grounder):
                                            phrase=phrase, span=d.span)
         log.debug("grounded", ms=round(1000 * (time.perf_counter() - t0), 1))
         return GroundingResult(target=phrases["target"], base=phrases["base"], image_size=(W, H),
-                               instruction=instruction, action=parse_action(instruction))
+                               instruction=instruction,
+                               action=parse_action(instruction, [p.span for p in phrases.values() if p.span]))
 
 
 class DepthMeasure:

@@ -13,8 +13,9 @@ not overlapping; among those pairs the one the tagger finds most likely wins,
 plus ``cue_weight`` for each mention in a position the action's phrasing gives it: right after
 the action's preposition → base ("… into the red cube", "onto the red cube, …"), right after its
 verb → target ("lower the peg …"). The phrasing comes from the rule matcher
-(:func:`cell.core.language.match_action`), so this cue knows the vocabulary of verbs and
-prepositions, not sentence frames. With fewer than two mentions (free text the vocabulary does
+(:func:`cell.core.language.match_action`) found in the text *outside* the pair's two mentions
+(:func:`phrasing_outside`: a relation inside a reference is no action), so this cue knows the
+vocabulary of verbs and prepositions, not sentence frames. With fewer than two mentions (free text the vocabulary does
 not cover) the tagger's own labels stand.
 """
 
@@ -48,18 +49,41 @@ def _token_sets(offsets: np.ndarray, text_mask: Tensor, mentions: list[Mention])
     return [np.array([j for j in valid if offsets[j][0] >= m.start and offsets[j][1] <= m.end], int) for m in mentions]
 
 
-def _cues(text: str, mentions: list[Mention]) -> tuple[np.ndarray, np.ndarray]:
-    """Per mention: (after the action's verb, after its preposition)."""
+def mask_mentions(text: str, spans: list[tuple[int, int]]) -> str:
+    """``text`` with the characters of ``spans`` replaced by ``x`` (same length): what is left is
+    the sentence frame around the references."""
+    chars = list(text)
+    for s, e in spans:
+        chars[s:e] = "x" * (e - s)
+    return "".join(chars)
+
+
+def phrasing_outside(text: str, spans: list[tuple[int, int]]):  # type: ignore[no-untyped-def]
+    """The action phrasing (:func:`cell.core.language.match_action`) found in ``text`` outside the
+    reference ``spans`` — "put the cube in front of the bar upon the box" with the references
+    "the cube in front of the bar" and "the box" says *put … upon* — else anywhere in the text,
+    else None."""
     from cell.core.language import match_action
 
-    n = len(mentions)
-    try:
-        phrase = match_action(text)
-    except Exception:  # noqa: BLE001 - no known phrasing: no cue
-        return np.zeros(n), np.zeros(n)
-    verb = np.array([governed_by(text, m, (phrase.verb,)) for m in mentions], float)
-    prep = np.array([governed_by(text, m, (phrase.prep,)) for m in mentions], float)
-    return verb, prep
+    for t in (mask_mentions(text, spans), text):
+        try:
+            return match_action(t)
+        except Exception:  # noqa: BLE001 - UnknownPhraseError: try the next, or no phrasing
+            continue
+    return None
+
+
+def _cues(text: str, mentions: list[Mention], i: int, k: int) -> tuple[float, float]:
+    """Cue of the pair (target ``mentions[i]``, base ``mentions[k]``): target after the verb
+    minus after the preposition, base after the preposition minus after the verb, for the
+    phrasing found outside the two mentions."""
+    t, b = mentions[i], mentions[k]
+    phrase = phrasing_outside(text, [(t.start, t.end), (b.start, b.end)])
+    if phrase is None:
+        return 0.0, 0.0
+    v, p = (phrase.verb,), (phrase.prep,)
+    return (float(governed_by(text, t, v)) - float(governed_by(text, t, p)),
+            float(governed_by(text, b, p)) - float(governed_by(text, b, v)))
 
 
 def decode_roles(text: str, role_probs: Tensor, text_mask: Tensor, offsets: np.ndarray,
@@ -77,15 +101,12 @@ def decode_roles(text: str, role_probs: Tensor, text_mask: Tensor, offsets: np.n
         return None
     gain_t = np.array([(logp[t, 1] - logp[t, 0]).sum() if len(t) else -math.inf for t in tokens])
     gain_b = np.array([(logp[t, 2] - logp[t, 0]).sum() if len(t) else -math.inf for t in tokens])
-    if cue_weight:
-        verb, prep = _cues(text, ms)
-        gain_t = gain_t + cue_weight * (verb - prep)
-        gain_b = gain_b + cue_weight * (prep - verb)
     scored: list[tuple[float, int, int]] = []
     for i in keep:
         for k in keep:
             if i != k and not ms[i].overlaps(ms[k]):
-                scored.append((float(gain_t[i] + gain_b[k]), i, k))
+                cue = sum(_cues(text, ms, i, k)) if cue_weight else 0.0
+                scored.append((float(gain_t[i] + gain_b[k] + cue_weight * cue), i, k))
     if not scored:
         return None
     scored.sort(key=lambda s: -s[0])
