@@ -51,7 +51,7 @@ def run(data: str, images: int, threads: int) -> dict:
             depth, K = dk if dk is not None else (None, None)
             dec, _ = g.infer(rgb, ex.caption, depth, K)
             scale = np.array([ex.width, ex.height, ex.width, ex.height], float)
-            preds.append({r: (dec[r].best.box_xyxy * scale, dec[r].best.score) for r in ("target", "base")})
+            preds.append({r: (dec[r].best.box_xyxy * scale, dec[r].confidence()) for r in ("target", "base")})
             t = meta.get(ex.image_id, "?")
             action_ok += parse_action(ex.caption, [dec[r].span for r in ("target", "base") if dec[r].span]) \
                 == actions.get(ex.image_id)

@@ -196,3 +196,17 @@ def test_absent_variant_replaces_one_phrase_with_an_absent_colour() -> None:
     t = make_target(ex, offsets, len(offsets), 80, spans=spans, absent=role)
     assert t["boxes"].shape == (1, 4) and t["positive_map"].shape == (1, 81)
     assert (t["roles"] == {"target": 1, "base": 2}[role]).sum() == spans[role][1] - spans[role][0]
+
+
+def test_role_confidence_is_the_margin_over_the_strongest_alternative() -> None:
+    import numpy as np
+
+    from cell.plugins.grounding.mdetr.roles import RoleCandidate, RoleDecision
+
+    box = np.array([0.1, 0.1, 0.2, 0.2])
+    best = RoleCandidate(0, box, 0.9)
+    assert RoleDecision(best, (), None).confidence() == 0.9
+    d = RoleDecision(best, (RoleCandidate(1, box + 0.5, 0.6), RoleCandidate(2, box + 0.3, 0.2)), None)
+    assert abs(d.confidence() - 0.3) < 1e-9
+    # a depth-verified choice can score below a rival: no negative confidence
+    assert RoleDecision(RoleCandidate(0, box, 0.01), (RoleCandidate(1, box + 0.5, 0.4),), None).confidence() == 0.0

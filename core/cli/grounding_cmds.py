@@ -145,7 +145,7 @@ def evaluate_stage(stage: Any, data_dir: str, limit: int = 0, absent: bool = Fal
         if hasattr(stage, "infer"):
             dec, _ = stage.infer(rgb, ex.caption, depth, K)
             scale = np.array([ex.width, ex.height, ex.width, ex.height], float)
-            preds.append({r: (dec[r].best.box_xyxy * scale, dec[r].best.score) for r in ("target", "base")})
+            preds.append({r: (dec[r].best.box_xyxy * scale, dec[r].confidence()) for r in ("target", "base")})
             if any(stage.refuses(dec[r]) for r in ("target", "base")):
                 refused += 1
             continue

@@ -4,7 +4,9 @@ and base boxes, plus precision@1 per role.
 Protocol (docs/mdetr.md): each (image, instruction) contributes two ground-truth boxes, the
 target (category 1) and the base (category 2), visible boxes from the datagen annotations. The
 system under test contributes, per role, the one box it would hand to the pose stage, scored
-with its confidence — the detections are exactly the system's output, no extra candidates.
+with its confidence (for mdetr the margin of the role score over the strongest remaining
+alternative, ``RoleDecision.confidence``) — the detections are exactly the system's output, no
+extra candidates.
 COCO's AP averages over IoU 0.50:0.95 and the two categories. precision@1: the fraction of
 images whose chosen box has IoU ≥ 0.5 with the ground truth of that role.
 """
@@ -89,7 +91,7 @@ def predict_model(model: Any, data: Any, indices: Sequence[int] | None = None, b
                 ex = data.examples[i]
                 dec = predict_roles(out, b, data.text[i][1])
                 scale = np.array([ex.width, ex.height, ex.width, ex.height], float)
-                res.append({r: (dec[r].best.box_xyxy * scale, dec[r].best.score) for r in ROLES})
+                res.append({r: (dec[r].best.box_xyxy * scale, dec[r].confidence()) for r in ROLES})
     model.train(was_training)
     return res
 

@@ -63,6 +63,13 @@ class RoleDecision:
         """``pool`` when it is known, else the best and the alternatives."""
         return self.pool or (self.best, *self.alternatives)
 
+    def confidence(self) -> float:
+        """How sure the decision is, in [0, 1]: the best candidate's role score minus that of
+        the strongest remaining alternative (the ambiguity margin; the alternatives are only
+        candidates that also satisfy the role's checks). Ranks the boxes for AP."""
+        rival = max((a.score for a in self.alternatives), default=0.0)
+        return float(min(max(self.best.score - rival, 0.0), 1.0))
+
 
 def role_probs_from_spans(offsets: np.ndarray, spans: dict[str, tuple[int, int]], L: int) -> Tensor:
     """L×3 role probabilities from known character spans (one-hot)."""
