@@ -87,11 +87,13 @@ def test_end_to_end_episode_against_the_emulated_pybullet_cell(capsys, restore_l
     # On a loaded 2-core machine a scheduler stall can make the emulated controller end the
     # overlay (the documented, correct reaction: the arm holds). That is a timing outcome, not a
     # functional one, so such an abort is retried twice; any other failure fails at once. The
-    # timing itself is measured by benchmarks/bench_fri.py.
+    # timing itself is measured by benchmarks/bench_fri.py. The in-process PyBullet plant shares
+    # the interpreter with the client, so the emulated controller sends every 10 ms (at 5 ms about
+    # half the runs aborted on a busy 2-core machine; 10 ms passed 5 of 5).
     for _attempt in range(3):
         rc = main(["run", "--plugins", "oracle-grounding,oracle-pose,pinocchio,iiwa", "--seed", "4", "--json",
                    "--set", "iiwa.emulate=pybullet", "--set", f"iiwa.realtime_priority={RT_PRIORITY}",
-                   "--set", "iiwa.emulator_quality=simulation"])
+                   "--set", "iiwa.emulator_quality=simulation", "--set", "iiwa.emulator_period_ms=10"])
         res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
         if rc == 0 or "the controller ended the overlay" not in (res.get("error") or ""):
             break

@@ -93,7 +93,9 @@ class IiwaConfig:
     ``real``: allow a non-loopback controller (the arm moves!). ``emulate``: run a Sunrise
     emulator in this process (``kinematic`` or ``pybullet``); ``faults``: its fault spec;
     ``emulator_quality``: its quality thresholds, ``strict`` (our Sunrise assumptions),
-    ``tolerant`` (a loaded, shared machine) or ``simulation`` (timing barely judged).
+    ``tolerant`` (a loaded, shared machine) or ``simulation`` (timing barely judged);
+    ``emulator_period_ms``: its FRI send period (1–100 ms as Sunrise's FRIConfiguration; 5 by
+    default; an in-process PyBullet plant on a busy 2-core machine keeps up at 10).
     ``sim_host`` / ``sim_port``: the sim service of a separate ``cell emulate sunrise --plant
     pybullet`` process (loopback only; 0 = none): its camera, gripper and oracle serve the
     ``emulator`` devices; ``sim_timeout`` (s): the longest a sim-service request may take.
@@ -121,6 +123,7 @@ class IiwaConfig:
     emulate: Literal["none", "kinematic", "pybullet"] = "none"
     faults: str = ""
     emulator_quality: Literal["strict", "tolerant", "simulation"] = "strict"
+    emulator_period_ms: int = 5
     gripper: Literal["emulator", "none", "robotiq"] = "emulator"
     camera: Literal["emulator", "none", "realsense", "replay"] = "emulator"
     robotiq_port: str = "/dev/ttyUSB0"
@@ -148,6 +151,8 @@ class IiwaConfig:
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` for an unsafe or inconsistent configuration."""
+        if not 1 <= int(self.emulator_period_ms) <= 100:
+            raise ConfigError(f"[iiwa] emulator_period_ms must be 1–100 ms, got {self.emulator_period_ms}")
         if not is_loopback(self.host) and not self.real:
             raise ConfigError(f"[iiwa] host {self.host} is not loopback: set real = true (the arm will move) "
                               f"or use the emulator on 127.0.0.1")
@@ -309,6 +314,7 @@ class IiwaDriver(Driver):
         from cell.plugins.hardware.iiwa.emulator.quality import SIMULATION, TOLERANT, QualityThresholds
         ecfg = EmulatorConfig(client_port=self.client.address[1], auto_overlay=True, restart_overlay=True,
                               faults=parse_faults(cfg.faults), realtime_priority=cfg.realtime_priority or None,
+                              send_period_ms=cfg.emulator_period_ms,
                               quality={"tolerant": TOLERANT, "simulation": SIMULATION}.get(cfg.emulator_quality,
                                                                              QualityThresholds()))
         self.emulator = SunriseEmulator(ecfg, plant).start()
