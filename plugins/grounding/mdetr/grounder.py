@@ -7,7 +7,10 @@ size is resized to the network input when its aspect ratio matches (within
 ``min_score`` → :class:`NothingGrounded` (never a random box); a second candidate box for the
 same role (IoU ≤ 0.5 with the best) scoring at least ``ambiguity_ratio`` × the best (and ≥
 ``min_score``) → :class:`AmbiguousReference` with the candidates (pixel boxes, scores). The
-action comes from :func:`cell.core.language.match_action` (None when no phrasing matches).
+target and base phrases are whole mentions of the instruction, chosen by the role tagger and the
+action phrasing's cue (``decode_spans``, :mod:`cell.plugins.grounding.mdetr.spans`); the action
+comes from :func:`cell.core.language.match_action` read outside those phrases (None when no
+phrasing matches).
 With a depth image and ``verify_type``, a candidate must also fit the size of the block type its
 phrase names (measured from depth) to satisfy its role; with ``verify_relation``, lie on the side
 of the anchor its phrase's spatial relation names. With a depth image and ``refine_boxes``, the

@@ -144,15 +144,14 @@ def predict_roles(outputs: dict, b: int, offsets: np.ndarray,
     With the instruction ``text`` the role head's tagging is decoded over the text's mentions
     (:func:`cell.plugins.grounding.mdetr.spans.decode_roles`, with ``cue_weight``)."""
     tm = outputs["text_mask"][b]
-    if "role_logits" in outputs and text is not None:
-        from cell.plugins.grounding.mdetr.spans import decode_roles
+    if "role_logits" in outputs:
         rp = outputs["role_logits"][b].softmax(-1)
-        dec = decode_roles(text, rp, tm, offsets, cue_weight=cue_weight)
-        if dec is not None:
-            rp = role_probs_from_spans(offsets, {"target": (dec.target.start, dec.target.end),
-                                                 "base": (dec.base.start, dec.base.end)}, tm.shape[0])
-    elif "role_logits" in outputs:
-        rp = outputs["role_logits"][b].softmax(-1)
+        if text is not None:
+            from cell.plugins.grounding.mdetr.spans import decode_roles
+            dec = decode_roles(text, rp, tm, offsets, cue_weight=cue_weight)
+            if dec is not None:
+                rp = role_probs_from_spans(offsets, {"target": (dec.target.start, dec.target.end),
+                                                     "base": (dec.base.start, dec.base.end)}, tm.shape[0])
     else:
         if spans is None:
             raise ValueError("this model has no role head: pass the target/base character spans")

@@ -15,8 +15,8 @@ the action's preposition → base ("… into the red cube", "onto the red cube, 
 verb → target ("lower the peg …"). The phrasing comes from the rule matcher
 (:func:`cell.core.language.match_action`) found in the text *outside* the pair's two mentions
 (:func:`phrasing_outside`: a relation inside a reference is no action), so this cue knows the
-vocabulary of verbs and prepositions, not sentence frames. With fewer than two mentions (free text the vocabulary does
-not cover) the tagger's own labels stand.
+vocabulary of verbs and prepositions, not sentence frames. With fewer than two mentions (free
+text the vocabulary does not cover) the tagger's own labels stand.
 """
 
 from __future__ import annotations
@@ -35,12 +35,10 @@ CUE_WEIGHT: float = 50.0
 
 @dataclass(frozen=True)
 class DecodedRoles:
-    """The chosen mentions and the decoding's log-likelihood margin over the best other pair."""
+    """The mentions chosen as the target and the base phrase."""
 
     target: Mention
     base: Mention
-    log_likelihood: float
-    margin: float
 
 
 def _token_sets(offsets: np.ndarray, text_mask: Tensor, mentions: list[Mention]) -> list[np.ndarray]:
@@ -65,7 +63,7 @@ def phrasing_outside(text: str, spans: list[tuple[int, int]]):  # type: ignore[n
     else None."""
     from cell.core.language import match_action
 
-    for t in (mask_mentions(text, spans), text):
+    for t in ((mask_mentions(text, spans), text) if spans else (text,)):
         try:
             return match_action(t)
         except Exception:  # noqa: BLE001 - UnknownPhraseError: try the next, or no phrasing
@@ -87,11 +85,11 @@ def _cues(text: str, mentions: list[Mention], i: int, k: int) -> tuple[float, fl
 
 
 def decode_roles(text: str, role_probs: Tensor, text_mask: Tensor, offsets: np.ndarray,
-                 cue_weight: float = CUE_WEIGHT, mentions: list[Mention] | None = None) -> DecodedRoles | None:
+                 cue_weight: float = CUE_WEIGHT) -> DecodedRoles | None:
     """The most likely (target, base) pair of mentions of ``text`` under the tagger's token
     probabilities ``role_probs`` (L×3: other, target, base); None with fewer than two mentions
     or when no mention covers a token."""
-    ms = find_mentions(text) if mentions is None else mentions
+    ms = find_mentions(text)
     if len(ms) < 2:
         return None
     logp = np.log(np.clip(role_probs.detach().cpu().numpy().astype(np.float64), 1e-6, 1.0))
@@ -101,16 +99,12 @@ def decode_roles(text: str, role_probs: Tensor, text_mask: Tensor, offsets: np.n
         return None
     gain_t = np.array([(logp[t, 1] - logp[t, 0]).sum() if len(t) else -math.inf for t in tokens])
     gain_b = np.array([(logp[t, 2] - logp[t, 0]).sum() if len(t) else -math.inf for t in tokens])
-    scored: list[tuple[float, int, int]] = []
+    best: tuple[float, int, int] | None = None
     for i in keep:
         for k in keep:
             if i != k and not ms[i].overlaps(ms[k]):
                 cue = sum(_cues(text, ms, i, k)) if cue_weight else 0.0
-                scored.append((float(gain_t[i] + gain_b[k] + cue_weight * cue), i, k))
-    if not scored:
-        return None
-    scored.sort(key=lambda s: -s[0])
-    best, i, k = scored[0]
-    rivals = [s for s in scored[1:] if (s[1], s[2]) != (i, k)]
-    margin = best - rivals[0][0] if rivals else math.inf
-    return DecodedRoles(ms[i], ms[k], best, margin)
+                score = float(gain_t[i] + gain_b[k] + cue_weight * cue)
+                if best is None or score > best[0]:
+                    best = (score, i, k)
+    return None if best is None else DecodedRoles(ms[best[1]], ms[best[2]])
