@@ -9,7 +9,7 @@ import pytest
 
 from cell.core.blocks.catalog import get_block
 from cell.core.depth.fit import PlanarFitConfig, _about, fit_on_plane, surface_samples
-from cell.core.depth.plane import Plane
+from cell.core.depth.plane import Plane, plane_basis
 from cell.core.depth.segment import segment_block
 
 
@@ -56,11 +56,10 @@ def test_a_pose_pushed_off_on_the_table_is_fitted_back(renders) -> None:
             assert found is not None
             region = found[1]
             n = region.plane.n
-            e1 = np.cross(n, [1.0, 0, 0])
-            e1 /= np.linalg.norm(e1)
+            e1, e2 = plane_basis(n)
             T0 = inst.T_cam_block.copy()
             T0[:3, :3] = _about(n, np.deg2rad(rng.uniform(-6, 6))) @ T0[:3, :3]
-            T0[:3, 3] += rng.uniform(-0.004, 0.004) * e1 + rng.uniform(-0.004, 0.004) * np.cross(n, e1)
+            T0[:3, 3] += rng.uniform(-0.004, 0.004) * e1 + rng.uniform(-0.004, 0.004) * e2
             fit = fit_on_plane(region.points, T0, inst.type, region.plane)
             before.append(_error(T0, inst.T_cam_block, inst.type))
             after.append(_error(fit.T_cam_block, inst.T_cam_block, inst.type) if fit else before[-1])
