@@ -121,3 +121,24 @@ def test_measured_sizes_fit_each_blocks_own_type() -> None:
     assert len(own) >= 8
     assert np.mean([v is True for v in own]) >= 0.9
     assert np.mean([v is True for v in others]) <= 0.2
+
+
+def test_find_block_says_why_nothing_was_refined() -> None:
+    """``find_block`` reports the reason: only table → no_block, no depth → no_plane, a box
+    far from the region its pixels belong to → mismatch; a found block lists its image pixels."""
+    from cell.core.depth.segment import find_block
+
+    depth, truth = table_with_blocks()
+    assert find_block(depth, K, np.array([500.0, 350, 560, 400])).status == "no_block"
+    assert find_block(np.zeros((H, W), np.float32), K, truth["a"]).status == "no_plane"
+    wide = find_block(depth, K, np.array([290.0, 190, 420, 270]), BoxRefineConfig(min_iou=0.9))
+    assert wide.status == "mismatch" and wide.shows_block and wide.region is None
+    found = find_block(depth, K, truth["c"] + np.array([-3.0, -2, 3, 2]))
+    assert found.status == "found" and found.shows_block
+    rows, cols = found.region.rows, found.region.cols
+    assert len(rows) == len(found.region.points)
+    # every listed pixel is on block c, and they cover nearly all of its 20×25 px
+    assert np.all((rows >= 100) & (rows < 120) & (cols >= 100) & (cols < 125))
+    assert len(rows) >= 0.9 * 20 * 25
+    z = depth[rows, cols]
+    np.testing.assert_allclose(found.region.points[:, 2], z, atol=1e-6)

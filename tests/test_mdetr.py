@@ -113,6 +113,27 @@ def test_tiny_model_trains_on_tiny_dataset(tmp_path) -> None:
     assert np.mean(losses[-3:]) < 0.8 * np.mean(losses[:3])
 
 
+def test_training_data_from_several_folders_keeps_every_image(tmp_path) -> None:
+    """``--data A,B``: both folders' images are loaded, their ids (each counting from 0) kept
+    apart, so GroundingData (which skips ids it has) holds all of them."""
+    from cell.core.errors import UsageError
+    from cell.plugins.grounding.mdetr.data import ID_STRIDE, load_examples, load_examples_from
+    from cell.plugins.grounding.mdetr.toydata import write_toy_dataset
+
+    write_toy_dataset(tmp_path / "a", n=5, seed=0, size=(64, 48))
+    write_toy_dataset(tmp_path / "b", n=4, seed=1, size=(64, 48))
+    a, b = load_examples(tmp_path / "a"), load_examples(tmp_path / "b")
+    both = load_examples_from(f"{tmp_path / 'a'}, {tmp_path / 'b'}")
+    assert len(both) == len(a) + len(b) == 9
+    assert len({e.image_id for e in both}) == 9
+    assert [e.caption for e in both] == [e.caption for e in a + b]
+    assert all(e.image_id >= ID_STRIDE for e in both[len(a):])
+    assert len(load_examples_from(f"{tmp_path / 'a'},{tmp_path / 'b'}", limit=7)) == 7
+    assert [e.image_id for e in load_examples_from(tmp_path / "a")] == [e.image_id for e in a]
+    with pytest.raises(UsageError):
+        load_examples_from(" , ")
+
+
 def test_own_weights_roundtrip(tmp_path) -> None:
     from cell.plugins.grounding.mdetr.checkpoint import load_weights, save_weights
     from cell.plugins.grounding.mdetr.model import MDETR

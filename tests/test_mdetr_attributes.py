@@ -134,3 +134,60 @@ def test_a_spatial_relation_picks_the_candidate_on_the_named_side() -> None:
     assert out["target"].alternatives == ()  # the other cube is on the wrong side: no rival
     no_anchor = verify_colors(dec, _image(), text.replace("blue", "green"), _iou, locate=lambda c: where[c.query])
     assert no_anchor["target"].best.query == 0 and no_anchor["target"].relation_fit is None
+
+
+def test_a_colour_is_read_on_the_block_pixels_when_given() -> None:
+    """A slanted white rod on a green table: its box shows more table than rod, so the box
+    reads green; its own pixels (from depth) read white, not green."""
+    from cell.plugins.grounding.mdetr.attributes import pixel_color_fraction
+
+    img = np.full((60, 60, 3), COLORS["green"], np.uint8)
+    rows, cols = [], []
+    for i in range(60):  # a 6-px-thick diagonal
+        for j in range(max(0, i - 3), min(60, i + 3)):
+            rows.append(i)
+            cols.append(j)
+    rows_a, cols_a = np.array(rows), np.array(cols)
+    img[rows_a, cols_a] = COLORS["white"]
+    box = np.array([0.0, 0, 60, 60])
+    assert color_fraction(img, box, "green") > 0.5
+    assert pixel_color_fraction(img, rows_a, cols_a, "white") > 0.95
+    assert pixel_color_fraction(img, rows_a, cols_a, "green") == 0.0
+    assert pixel_color_fraction(img, np.array([-1, 70]), np.array([5, 5]), "white") == 0.0  # off the image
+
+
+def test_block_pixels_decide_the_colour_check() -> None:
+    """With ``pixels`` the colour check reads each candidate's own pixels: a candidate whose box
+    shows red only at its corner (another block's) no longer counts as red."""
+    text = "put the red cube on the blue bar"
+    wide = _cand(3, [10, 10, 70, 70], 0.9)  # its box holds the red block, its pixels are white
+    dec = {"target": RoleDecision(wide, (_cand(1, RED, 0.5),), (4, 16)),
+           "base": RoleDecision(_cand(0, BLUE, 0.7), (), (20, 32))}
+    by_box = verify_colors(dec, _image(), text, _iou)
+    assert by_box["target"].best.query == 3
+    white_px = (np.arange(70, 95).repeat(30), np.tile(np.arange(80, 110), 25))
+    red_px = (np.arange(20, 60).repeat(40), np.tile(np.arange(20, 60), 40))
+    blue_px = (np.arange(20, 60).repeat(40), np.tile(np.arange(120, 160), 40))
+    px = {3: white_px, 1: red_px, 0: blue_px}
+    by_pixels = verify_colors(dec, _image(), text, _iou, pixels=lambda c: px.get(c.query))
+    assert by_pixels["target"].best.query == 1 and by_pixels["target"].color_fit is True
+
+
+def test_a_decided_anchor_outranks_undecided_ones() -> None:
+    """"the piece left of the peg": the candidate the network prefers is the peg itself; another
+    block whose size may or may not be a peg lies right of it. With ``decided_anchors`` the block
+    that measures as a peg is the anchor, so the piece left of it wins."""
+    text = "put the piece left of the peg on the white block"
+    where = {0: np.array([-0.05, 0.0, 0.4]), 1: np.array([0.0, 0.0, 0.4]), 2: np.array([0.15, 0.0, 0.4]),
+             3: np.array([0.0, 0.1, 0.4])}
+    fit = {0: False, 1: True, 2: None, 3: False}  # 1 measures as a peg, 2 is undecidable
+    piece, peg, unsure, white = (_cand(0, [0, 0, 15, 15], 0.2), _cand(1, RED, 0.8), _cand(2, BLUE, 0.0),
+                                 _cand(3, WHITE, 0.9))
+    dec = {"target": RoleDecision(peg, (piece,), (4, 29), pool=(peg, piece, unsure, white)),
+           "base": RoleDecision(white, (), (33, 48), pool=(white, piece, peg, unsure))}
+    fits = lambda c, t: fit[c.query] if t == "peg" else None  # noqa: E731
+    loose = verify_colors(dec, _image(), text, _iou, locate=lambda c: where[c.query], fits=fits)
+    assert loose["target"].best.query == 1  # left of the undecidable block: the peg passes
+    sure = verify_colors(dec, _image(), text, _iou, locate=lambda c: where[c.query], fits=fits, decided_anchors=True)
+    assert sure["target"].best.query == 0 and sure["target"].relation_fit is True
+    assert sure["target"].alternatives == ()  # the peg is the anchor, no rival

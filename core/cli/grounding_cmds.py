@@ -25,7 +25,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         description="Train MDETR on a `cell datagen` folder; writes OUT (safetensors), "
                                     "OUT.state.safetensors (resume), OUT.curves.csv/.png, OUT.metrics.json and "
                                     "MODEL_CARD.md beside OUT.")
-    t.add_argument("--data", required=True, metavar="DIR", help="training data folder (cell datagen)")
+    t.add_argument("--data", required=True, metavar="DIR[,DIR…]",
+                   help="training data folder(s) (cell datagen; several joined by commas)")
     t.add_argument("--val-data", default="", metavar="DIR", help="validation data folder (another seed)")
     t.add_argument("--out", required=True, metavar="FILE", help="weights file (.safetensors)")
     t.add_argument("--epochs", type=float, default=10.0, help="epochs (upper bound; --max-minutes also stops)")

@@ -17,6 +17,9 @@ When the region touches the search window's edge (the box was too small) the win
 once. No refinement (None) without a plane, with fewer than ``min_pixels`` block pixels, or when
 the depth found something else: the refined and the input box overlap by less than ``min_iou``
 (IoU), or neither lies mostly (``min_overlap`` of its area) inside the other.
+:func:`find_block` says which of these happened (:class:`BlockFind`): a box whose block pixels
+run into a neighbour's (touching blocks of the same height merge into one region) does show a
+block, only not one that depth alone can delimit.
 Frames: OpenCV camera, lengths in metres, pixels of the depth image.
 """
 
@@ -51,11 +54,32 @@ class BoxRefineConfig:
 @dataclass(frozen=True)
 class BlockRegion:
     """The pixels found for a block: their camera-frame ``points`` (N×3 m), their ``heights``
-    above the table (N, m), and the table ``plane``."""
+    above the table (N, m), the table ``plane``, and their image ``rows`` / ``cols`` (N, px of
+    the depth image)."""
 
     points: np.ndarray
     heights: np.ndarray
     plane: Plane
+    rows: np.ndarray | None = None
+    cols: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class BlockFind:
+    """What :func:`find_block` found in a box. ``status``: ``"found"`` (``box`` and ``region``
+    set), ``"no_plane"`` (no table plane around the box), ``"no_block"`` (fewer than
+    ``min_pixels`` pixels inside the box stand out of the table), or ``"mismatch"`` (pixels stand
+    out, but their region is not the box's block: it overlaps the box too little, e.g. merged
+    with a touching neighbour)."""
+
+    status: str
+    box: np.ndarray | None = None
+    region: BlockRegion | None = None
+
+    @property
+    def shows_block(self) -> bool:
+        """Whether depth shows something standing out of the table in the box."""
+        return self.status in ("found", "mismatch")
 
 
 def _overlaps(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
@@ -104,17 +128,24 @@ def segment_block(depth: np.ndarray, K: np.ndarray, box_xyxy: np.ndarray, config
                   plane: Plane | None = None) -> tuple[np.ndarray, "BlockRegion"] | None:
     """(refined box, the block's pixels) for the block ``box_xyxy`` covers, as :func:`refine_box`;
     None when it cannot be refined."""
+    found = find_block(depth, K, box_xyxy, config, plane)
+    return None if found.status != "found" else (found.box, found.region)
+
+
+def find_block(depth: np.ndarray, K: np.ndarray, box_xyxy: np.ndarray, config: BoxRefineConfig | None = None,
+               plane: Plane | None = None) -> BlockFind:
+    """:func:`segment_block` with the reason when nothing is refined (:class:`BlockFind`)."""
     cfg = config or BoxRefineConfig()
     depth = np.asarray(depth, np.float32)
     K = np.asarray(K, float)
     box = np.asarray(box_xyxy, float)
     if not (box[2] > box[0] and box[3] > box[1]):
-        return None
+        return BlockFind("no_block")
     if plane is None:
         plane = fit_plane(ring_points(depth, K, box, margin=cfg.ring_margin, max_points=cfg.plane_points),
                           iterations=cfg.plane_iterations)
         if plane is None:
-            return None
+            return BlockFind("no_plane")
     pad = cfg.pad
     for _ in range(2):
         out, touches, region = _refine_once(depth, K, box, plane, pad, cfg)
@@ -122,11 +153,11 @@ def segment_block(depth: np.ndarray, K: np.ndarray, box_xyxy: np.ndarray, config
             break
         pad = 2.5 * pad
     if out is None or region is None:
-        return None
+        return BlockFind("no_block")
     iou, overlap = _overlaps(out, box)
     if iou < cfg.min_iou or overlap < cfg.min_overlap:
-        return None
-    return out, region
+        return BlockFind("mismatch")
+    return BlockFind("found", out, region)
 
 
 def _refine_once(depth: np.ndarray, K: np.ndarray, box: np.ndarray, plane: Plane, pad: float,
@@ -168,5 +199,5 @@ def _refine_once(depth: np.ndarray, K: np.ndarray, box: np.ndarray, plane: Plane
     x1, x2, y1, y2 = xs.min(), xs.max(), ys.min(), ys.max()
     touches = (x1 == 0 and X1 > 0) or (y1 == 0 and Y1 > 0) or (x2 == mask.shape[1] - 1 and X2 < W) \
         or (y2 == mask.shape[0] - 1 and Y2 < H)
-    region = BlockRegion(points=P[mask], heights=height[mask], plane=plane)
+    region = BlockRegion(points=P[mask], heights=height[mask], plane=plane, rows=Y1 + ys, cols=X1 + xs)
     return np.array([X1 + x1, Y1 + y1, X1 + x2 + 1, Y1 + y2 + 1], float), bool(touches), region

@@ -5,7 +5,8 @@ The tiny MDETR trained here finds the blocks well but often gives a role's best 
 cube"), the candidates are re-ranked: the best-scoring one whose box shows enough pixels of that
 colour wins. Pixels are classified by hue and saturation (HSV), robust to the shading of the
 scene: saturation below :data:`WHITE_MAX_SAT` with value above :data:`WHITE_MIN_VAL` is white,
-else the nearest nominal hue of :data:`cell.core.blocks.vocabulary.COLORS`. A phrase without a
+else the nearest nominal hue of :data:`cell.core.blocks.vocabulary.COLORS`. With depth the colour is read on the
+candidate's own block pixels (:func:`pixel_color_fraction`) rather than its box. A phrase without a
 colour, or one the rule parser cannot read, is not verified.
 """
 
@@ -45,7 +46,26 @@ def color_fraction(rgb: np.ndarray, box_xyxy: np.ndarray, color: str, shrink: fl
     X1, Y1 = int(np.clip(np.floor(x1 + dx), 0, W - 1)), int(np.clip(np.floor(y1 + dy), 0, H - 1))
     X2, Y2 = int(np.clip(np.ceil(x2 - dx), X1 + 1, W)), int(np.clip(np.ceil(y2 - dy), Y1 + 1, H))
     patch = cv2.cvtColor(np.ascontiguousarray(rgb[Y1:Y2, X1:X2]), cv2.COLOR_RGB2HSV_FULL).reshape(-1, 3).astype(np.float32)
-    h, s, v = patch[:, 0] * 360.0 / 256.0, patch[:, 1] / 255.0, patch[:, 2] / 255.0
+    return _classified_fraction(patch, color)
+
+
+def pixel_color_fraction(rgb: np.ndarray, rows: np.ndarray, cols: np.ndarray, color: str) -> float:
+    """Fraction of the pixels (``rows``, ``cols``: px of ``rgb``) classified as ``color``: the
+    colour of a block read on its own pixels (e.g. those depth shows standing out of the table)
+    instead of its box, whose corners show the table around a slanted block."""
+    H, W = rgb.shape[:2]
+    rows, cols = np.asarray(rows, np.int64), np.asarray(cols, np.int64)
+    ok = (rows >= 0) & (rows < H) & (cols >= 0) & (cols < W)
+    if not ok.any():
+        return 0.0
+    px = np.ascontiguousarray(rgb[rows[ok], cols[ok]][None])
+    hsv = cv2.cvtColor(px, cv2.COLOR_RGB2HSV_FULL).reshape(-1, 3).astype(np.float32)
+    return _classified_fraction(hsv, color)
+
+
+def _classified_fraction(hsv: np.ndarray, color: str) -> float:
+    """Fraction of N×3 HSV_FULL pixels classified as ``color`` (see the module docstring)."""
+    h, s, v = hsv[:, 0] * 360.0 / 256.0, hsv[:, 1] / 255.0, hsv[:, 2] / 255.0
     if color == "white":
         return float(np.mean((s < WHITE_MAX_SAT) & (v > WHITE_MIN_VAL)))
     names = list(_HUES)
@@ -106,7 +126,7 @@ def relation_holds(kind: str, p: np.ndarray, anchor: np.ndarray, margin: float =
 
 def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, min_fraction: float = MIN_FRACTION,
                   min_score: float = 0.02, top_k: int = 8, mention: bool = True, fits=None, locate=None,
-                  is_block=None) -> dict:
+                  is_block=None, pixels=None, decided_anchors: bool = False) -> dict:
     """Re-decide target and base of one image (``roles.RoleDecision``; boxes normalised xyxy)
     jointly, with the colours their phrases name as constraints.
 
@@ -139,9 +159,22 @@ def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, mi
 
     ``is_block(candidate) -> bool``: whether depth shows a block in the candidate's box; such a
     candidate needs no mention score to take the colour its box shows.
+
+    ``pixels(candidate) -> (rows, cols) | None``: the image pixels of the candidate's block (from
+    depth); with it a colour is read on those pixels (:func:`pixel_color_fraction`) rather than
+    on the box, where known. ``decided_anchors``: an anchor whose measured size fits the anchor's
+    type outranks those whose fit is undecidable: where some candidate fits it, the anchor is one
+    of those (and such a candidate, when it is the only one, is the anchor, not the referent).
     """
     H, W = rgb.shape[:2]
     scale = np.array([W, H, W, H], float)
+
+    def fraction(x, color: str) -> float:  # type: ignore[no-untyped-def]
+        px = pixels(x) if pixels is not None else None
+        if px is not None:
+            return pixel_color_fraction(rgb, px[0], px[1], color)
+        return color_fraction(rgb, x.box_xyxy * scale, color)
+
     pools, colors, shows, types, typed, rels = {}, {}, {}, {}, {}, {}
     related: dict = {"target": {}, "base": {}}
     for role in ("target", "base"):
@@ -150,7 +183,7 @@ def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, mi
         phrase = instruction[d.span[0]:d.span[1]] if d.span else ""
         colors[role] = phrase_color(phrase)
         c = colors[role]
-        shows[role] = {id(x): c is None or color_fraction(rgb, x.box_xyxy * scale, c) >= min_fraction for x in pools[role]}
+        shows[role] = {id(x): c is None or fraction(x, c) >= min_fraction for x in pools[role]}
         types[role] = phrase_type(phrase) if fits is not None else None
         t = types[role]
         typed[role] = {id(x): None if t is None else fits(x, t) for x in pools[role]}
@@ -163,14 +196,17 @@ def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, mi
                 continue
             kind, a_type, a_color = rels[role]
             anchors = [a for a in everyone.values()
-                       if (a_color is None or color_fraction(rgb, a.box_xyxy * scale, a_color) >= min_fraction)
+                       if (a_color is None or fraction(a, a_color) >= min_fraction)
                        and (a_type is None or fits is None or fits(a, a_type) is not False)]
             located = [(a, locate(a)) for a in anchors]
             located = [(a, p) for a, p in located if p is not None]
             anchor_queries = {a.query for a, _ in located}
+            sure = {a.query for a, _ in located
+                    if decided_anchors and a_type is not None and fits is not None and fits(a, a_type) is True}
             for x in pools[role]:
                 px = locate(x)
-                others = [p for a, p in located if a.query != x.query and iou_fn(a.box_xyxy, x.box_xyxy) <= 0.5]
+                others = [p for a, p in located if a.query != x.query and iou_fn(a.box_xyxy, x.box_xyxy) <= 0.5
+                          and (not sure or a.query in sure)]
                 if not others:  # the only anchor in view is the referent is impossible; none at all: undecided
                     related[role][id(x)] = False if x.query in anchor_queries else None
                 else:

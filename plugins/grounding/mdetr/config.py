@@ -109,7 +109,12 @@ class MdetrConfig:
     ``decode_spans``: the target and base phrases are the pair of whole mentions the role tagger
     finds most likely (:mod:`cell.plugins.grounding.mdetr.spans`; False = the tagger's per-token
     argmax); ``cue_weight``: the decoding's bonus (nats) for a mention right after the action's
-    preposition (base) or verb (target); 0 = the tagger alone.
+    preposition (base) or verb (target); 0 = the tagger alone; ``color_on_block``: with depth,
+    the colour check reads the pixels of the candidate's block (those standing out of the table)
+    instead of its whole box, whose corners show the table around a slanted block (False = the
+    box); ``decided_anchors``: with ``verify_relation``, an anchor whose measured size fits the
+    anchor phrase's type outranks those whose fit is undecidable
+    (:func:`~cell.plugins.grounding.mdetr.attributes.verify_colors`).
     """
 
     weights: str = ""
@@ -126,6 +131,8 @@ class MdetrConfig:
     verify_relation: bool = True
     decode_spans: bool = True
     cue_weight: float = 50.0
+    color_on_block: bool = True
+    decided_anchors: bool = True
 
 
 @dataclass

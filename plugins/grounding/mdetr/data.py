@@ -9,6 +9,7 @@ text encoder (float16 in memory). Nothing is written into the data folder.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 from dataclasses import dataclass, field
@@ -60,6 +61,31 @@ def find_grounding_file(root: Path) -> list[Path]:
         return merged
     raise UsageError(f"{root} has no grounding_<split>.json nor shard scene_grounding.json files "
                      f"(make one with `cell datagen`)")
+
+
+ID_STRIDE = 10_000_000
+"""Image ids of the k-th folder of :func:`load_examples_from` are offset by k × this, so the
+folders' ids (each counting from 0) stay distinct."""
+
+
+def data_roots(spec: str | Path) -> list[Path]:
+    """The folders of a ``--data`` value: one folder, or several joined by commas."""
+    parts = [p.strip() for p in str(spec).split(",") if p.strip()]
+    if not parts:
+        raise UsageError("no data folder given")
+    return [Path(p) for p in parts]
+
+
+def load_examples_from(spec: str | Path, *, limit: int = 0) -> list[GroundingExample]:
+    """:func:`load_examples` of every folder of ``spec`` (:func:`data_roots`), concatenated, the
+    k-th folder's image ids offset by k × :data:`ID_STRIDE`; ``limit``: first N images overall."""
+    out: list[GroundingExample] = []
+    for k, root in enumerate(data_roots(spec)):
+        exs = load_examples(root)
+        out += [dataclasses.replace(e, image_id=e.image_id + k * ID_STRIDE) for e in exs] if k else exs
+        if limit and len(out) >= limit:
+            return out[:limit]
+    return out
 
 
 def load_examples(root: str | Path, *, limit: int = 0) -> list[GroundingExample]:

@@ -124,7 +124,9 @@ class MdetrGrounder(Grounder):
             locate = meas.locate if meas is not None and self.config.verify_relation else None
             decisions = verify_colors(decisions, rgb, instruction, lambda a, b: box_iou(np.asarray(a), np.asarray(b)),
                                       min_score=self.config.color_min_score, fits=fits, locate=locate,
-                                      is_block=meas.is_block if meas is not None and self.config.verify_type else None)
+                                      is_block=meas.is_block if meas is not None and self.config.verify_type else None,
+                                      pixels=meas.pixels if meas is not None and self.config.color_on_block else None,
+                                      decided_anchors=self.config.decided_anchors)
         if self.config.refine_boxes and meas is not None:
             decisions = refine_decisions(decisions, meas)
         return decisions, tf.offsets[0]
@@ -190,18 +192,28 @@ class DepthMeasure:
         self._found: dict[int, Any] = {}
         self._size: dict[int, Any] = {}
 
+    def find(self, c: Any) -> Any:
+        """What depth shows in the candidate's box (:class:`~cell.core.depth.segment.BlockFind`)."""
+        from cell.core.depth.segment import find_block
+
+        if c.query not in self._found:
+            self._found[c.query] = find_block(self.depth, self.K, c.box_xyxy * self.scale)
+        return self._found[c.query]
+
     def segment(self, c: Any) -> Any:
         """(refined box xyxy px, :class:`~cell.core.depth.segment.BlockRegion`) of the
         candidate's block, or None (:func:`cell.core.depth.segment.segment_block`)."""
-        from cell.core.depth.segment import segment_block
-
-        if c.query not in self._found:
-            self._found[c.query] = segment_block(self.depth, self.K, c.box_xyxy * self.scale)
-        return self._found[c.query]
+        f = self.find(c)
+        return (f.box, f.region) if f.status == "found" else None
 
     def _region(self, c: Any) -> Any:
         found = self.segment(c)
         return None if found is None else found[1]
+
+    def pixels(self, c: Any) -> tuple[np.ndarray, np.ndarray] | None:
+        """(rows, cols) px of the candidate's block pixels, or None."""
+        region = self._region(c)
+        return None if region is None or region.rows is None else (region.rows, region.cols)
 
     def fits(self, c: Any, type_name: str) -> bool | None:
         """Whether the candidate's block can be a ``type_name`` (None: undecidable); False for a

@@ -44,13 +44,18 @@ def _git_commit() -> str:
         return "unknown"
 
 
-def _data_seed(root: str) -> Any:
-    p = Path(root) / "dataset.json"
-    try:
-        d = json.loads(p.read_text())
-        return {k: v.get("seed") for k, v in d.get("splits", {}).items()}
-    except Exception:  # noqa: BLE001
-        return None
+def _data_seed(spec: str) -> Any:
+    """The split seeds of the data folder(s) (comma-separated: a list, one per folder)."""
+    from cell.plugins.grounding.mdetr.data import data_roots
+
+    seeds = []
+    for root in data_roots(spec):
+        try:
+            d = json.loads((Path(root) / "dataset.json").read_text())
+            seeds.append({k: v.get("seed") for k, v in d.get("splits", {}).items()})
+        except Exception:  # noqa: BLE001
+            seeds.append(None)
+    return seeds[0] if len(seeds) == 1 else seeds
 
 
 def _state_path(out: Path) -> Path:
@@ -176,7 +181,7 @@ def train(cfg: TrainConfig, dist: Any = None) -> dict[str, Any]:
 
     from cell.core.text.encoder import TextEncoder, TextEncoderConfig
     from cell.plugins.grounding.mdetr.checkpoint import save_weights
-    from cell.plugins.grounding.mdetr.data import GroundingData, load_examples
+    from cell.plugins.grounding.mdetr.data import GroundingData, load_examples, load_examples_from
     from cell.plugins.grounding.mdetr.eval import evaluate_model
     from cell.plugins.grounding.mdetr.losses import SetCriterion
     from cell.plugins.grounding.mdetr.model import MDETR, count_parameters
@@ -206,7 +211,7 @@ def train(cfg: TrainConfig, dist: Any = None) -> dict[str, Any]:
     if encoder.dim != mcfg.text_dim:
         from dataclasses import replace
         mcfg = replace(mcfg, text_dim=encoder.dim)
-    train_ex = load_examples(cfg.data, limit=cfg.limit_images)
+    train_ex = load_examples_from(cfg.data, limit=cfg.limit_images)
     train_data = GroundingData(train_ex, mcfg.image_size, encoder, mcfg.num_token_slots)
     val_data = None
 
@@ -350,7 +355,7 @@ def train(cfg: TrainConfig, dist: Any = None) -> dict[str, Any]:
         if step % cfg.val_every == 0 and main:
             if cfg.follow:
                 try:
-                    added = train_data.extend(load_examples(cfg.data, limit=cfg.limit_images))
+                    added = train_data.extend(load_examples_from(cfg.data, limit=cfg.limit_images))
                 except Exception as exc:  # noqa: BLE001 - a shard being written
                     added = 0
                     log.warning("rescan failed", error=str(exc))
