@@ -115,6 +115,17 @@ BOX_MIN_CORNERS = 1
 four for 83 %, none once)."""
 
 
+OPENINGS = {"hole_block": "hole", "slot_block": "slot"}
+"""The opening each type shows in its top (:func:`cell.core.depth.measure.cavity_kind`). A slot
+block fits every footprint a hole block's does, and a cube fits both (hidden parts shrink a
+footprint), so the opening tells them apart: a block showing another opening is not of the type,
+nor one whose whole top is seen (all four corners, fill ≥ :data:`TOP_SEEN_FILL`) without an
+opening (renders of val: 190 of 214 cubes so excluded, 2 of 235 hole blocks and 0 of 249 slot
+blocks wrongly)."""
+TOP_SEEN_FILL = 0.9
+"""Footprint fill above which (with four corners reached) a block's whole top is in view."""
+
+
 def size_fits_type(size: "BlockSize | None", type_name: str) -> bool | None:
     """Whether a block measured from depth (:class:`cell.core.depth.measure.BlockSize`, m) can
     be a ``type_name`` resting upright on the table: its height within
@@ -124,7 +135,8 @@ def size_fits_type(size: "BlockSize | None", type_name: str) -> bool | None:
     block is not on the table, or the pixels joined another object). A round type (cylinder, peg)
     also needs a footprint that leaves the corners of its rectangle empty
     (:data:`ROUND_MAX_CORNERS`), a box-shaped one a footprint that reaches them
-    (:data:`BOX_MIN_CORNERS`)."""
+    (:data:`BOX_MIN_CORNERS`); a hole or slot block its own opening where its top is seen
+    (:data:`OPENINGS`)."""
     from cell.core.blocks.catalog import all_blocks
 
     if size is None:
@@ -140,4 +152,9 @@ def size_fits_type(size: "BlockSize | None", type_name: str) -> bool | None:
         return False
     if not spec.symmetries.continuous and size.corners < BOX_MIN_CORNERS:
         return False
+    if type_name in OPENINGS:
+        if size.cavity is not None and size.cavity != OPENINGS[type_name]:
+            return False
+        if size.cavity is None and size.corners == 4 and size.fill >= TOP_SEEN_FILL:
+            return False
     return size.long <= max(sx, sy) + FOOTPRINT_TOLERANCE and size.short <= min(sx, sy) + FOOTPRINT_TOLERANCE

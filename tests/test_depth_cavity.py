@@ -1,0 +1,83 @@
+"""The opening in a block's top (core/depth/measure.py ``cavity_kind``) and how it separates hole
+blocks, slot blocks and cubes (core/blocks/identify.py ``size_fits_type``): analytic tops and
+PyBullet renders."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from cell.core.blocks.identify import size_fits_type
+from cell.core.depth.measure import BlockSize, cavity_kind
+
+
+def _top(sx: float, sy: float, opening) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[no-untyped-def]
+    """Points (1 mm grid) of a block's top face sx × sy m seen from above, 40 mm high, with the
+    pixels where ``opening(x, y)`` is true 25 mm lower."""
+    xs, ys = np.meshgrid(np.arange(-sx / 2, sx / 2 + 1e-9, 0.001), np.arange(-sy / 2, sy / 2 + 1e-9, 0.001))
+    uv = np.stack([xs.ravel(), ys.ravel()], 1)
+    h = np.full(len(uv), 0.040)
+    h[opening(uv[:, 0], uv[:, 1])] = 0.015
+    return uv.astype(np.float32), h
+
+
+def _kind(uv: np.ndarray, h: np.ndarray) -> str | None:
+    return cavity_kind(uv, h, cv2.minAreaRect(uv), float(np.percentile(h, 97)))
+
+
+def test_a_slot_a_hole_and_a_plain_top_are_told_apart() -> None:
+    slot = _top(0.060, 0.040, lambda x, y: np.abs(x) < 0.006)  # 12 mm slot across the 40 mm side
+    hole = _top(0.060, 0.060, lambda x, y: x ** 2 + y ** 2 < 0.011 ** 2)  # a 22 mm hole
+    plain = _top(0.040, 0.040, lambda x, y: np.zeros_like(x, bool))
+    assert _kind(*slot) == "slot"
+    assert _kind(*hole) == "hole"
+    assert _kind(*plain) is None
+    # a hole seen on a footprint cut to 30 mm (the rest hidden) says nothing
+    cut = _top(0.060, 0.030, lambda x, y: x ** 2 + y ** 2 < 0.011 ** 2)
+    assert _kind(*cut) is None
+    # rotated in the table plane: the same answers
+    R = np.array([[np.cos(0.6), -np.sin(0.6)], [np.sin(0.6), np.cos(0.6)]], np.float32)
+    assert _kind(slot[0] @ R.T, slot[1]) == "slot" and _kind(hole[0] @ R.T, hole[1]) == "hole"
+
+
+def test_the_opening_decides_between_hole_block_slot_block_and_cube() -> None:
+    def size(long, short, cavity, corners=4, fill=1.0):  # type: ignore[no-untyped-def]
+        return BlockSize(height=0.040, long=long, short=short, fill=fill, pixels=500, corners=corners, cavity=cavity)
+
+    slot_seen = size(0.060, 0.040, "slot")
+    hole_seen = size(0.060, 0.060, "hole")
+    cube_seen = size(0.040, 0.040, None)
+    assert size_fits_type(slot_seen, "slot_block") is True and size_fits_type(slot_seen, "hole_block") is False
+    assert size_fits_type(hole_seen, "hole_block") is True and size_fits_type(hole_seen, "slot_block") is False
+    assert size_fits_type(cube_seen, "cube") is True
+    assert size_fits_type(cube_seen, "hole_block") is False and size_fits_type(cube_seen, "slot_block") is False
+    # part of the top hidden (three corners, low fill) and no opening seen: a hole block stays possible
+    partial = size(0.045, 0.040, None, corners=3, fill=0.7)
+    assert size_fits_type(partial, "hole_block") is True and size_fits_type(partial, "slot_block") is True
+
+
+def test_rendered_hole_and_slot_blocks_show_their_own_opening() -> None:
+    """On renders, hole blocks read "hole" and slot blocks "slot" nearly always, never the other."""
+    from cell.core.datagen.config import DatagenConfig
+    from cell.core.datagen.generator import ImageGenerator
+    from cell.core.depth.measure import measure_region
+    from cell.core.depth.segment import segment_block
+
+    gen = ImageGenerator(DatagenConfig())
+    seen: dict[str, list] = {"hole_block": [], "slot_block": []}
+    try:
+        for i in range(10):
+            s = gen.generate(11, i)
+            for inst in s.instances:
+                if inst.type not in seen or inst.visib_fract < 0.9:
+                    continue
+                x, y, w, h = inst.bbox_visib
+                found = segment_block(s.depth, s.K, np.array([x, y, x + w, y + h], float))
+                if found is not None:
+                    seen[inst.type].append(measure_region(found[1]).cavity)
+    finally:
+        gen.close()
+    assert len(seen["hole_block"]) >= 3 and len(seen["slot_block"]) >= 3, {k: len(v) for k, v in seen.items()}
+    assert "slot" not in seen["hole_block"] and "hole" not in seen["slot_block"]
+    assert np.mean([c == "hole" for c in seen["hole_block"]]) >= 0.7
+    assert np.mean([c == "slot" for c in seen["slot_block"]]) >= 0.7
