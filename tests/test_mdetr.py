@@ -231,3 +231,12 @@ def test_role_confidence_is_the_margin_over_the_strongest_alternative() -> None:
     assert abs(d.confidence() - 0.3) < 1e-9
     # a depth-verified choice can score below a rival: no negative confidence
     assert RoleDecision(RoleCandidate(0, box, 0.01), (RoleCandidate(1, box + 0.5, 0.4),), None).confidence() == 0.0
+    # each named check the choice fails scales it by FAILED_CHECK_FACTOR; unnamed checks do not
+    from cell.plugins.grounding.mdetr.roles import FAILED_CHECK_FACTOR as F
+    shown = RoleDecision(best, (), None, color="green", color_fit=True, type_name="cube", type_fit=True)
+    assert shown.failed_checks() == 0 and shown.confidence() == 0.9
+    unshown = RoleDecision(best, (), None, color="green", color_fit=None, type_name="cube", type_fit=True)
+    assert unshown.failed_checks() == 1 and abs(unshown.confidence() - 0.9 * F) < 1e-12
+    worst = RoleDecision(best, (), None, color="green", color_fit=False, type_fit=False, relation_fit=False)
+    assert worst.failed_checks() == 3 and abs(worst.confidence() - 0.9 * F ** 3) < 1e-12
+    assert RoleDecision(best, (), None, type_fit=None, relation_fit=None).failed_checks() == 0

@@ -26,6 +26,9 @@ from torch import Tensor
 from cell.plugins.grounding.mdetr.box_ops import box_cxcywh_to_xyxy, box_iou
 
 ROLE_INDEX = {"target": 1, "base": 2}
+FAILED_CHECK_FACTOR = 0.1
+"""The confidence of a role decision is scaled by this for each named check its chosen candidate
+fails (:meth:`RoleDecision.confidence`; chosen on data2/dev: AP50 0.9832 → 0.9839)."""
 
 
 @dataclass(frozen=True)
@@ -63,12 +66,22 @@ class RoleDecision:
         """``pool`` when it is known, else the best and the alternatives."""
         return self.pool or (self.best, *self.alternatives)
 
+    def failed_checks(self) -> int:
+        """How many of the checks the role's phrase calls for the chosen candidate fails: a named
+        colour its box does not show, a named type its size does not fit, a named relation it
+        does not satisfy (0 when nothing was verified)."""
+        return (int(self.color is not None and self.color_fit is not True) + int(self.type_fit is False)
+                + int(self.relation_fit is False))
+
     def confidence(self) -> float:
         """How sure the decision is, in [0, 1]: the best candidate's role score minus that of
         the strongest remaining alternative (the ambiguity margin; the alternatives are only
-        candidates that also satisfy the role's checks). Ranks the boxes for AP."""
+        candidates that also satisfy the role's checks), times :data:`FAILED_CHECK_FACTOR` for
+        each check the chosen candidate fails (:meth:`failed_checks`; on data2/dev about half
+        of such decisions were wrong, against 1 % overall). Ranks the boxes for AP."""
         rival = max((a.score for a in self.alternatives), default=0.0)
-        return float(min(max(self.best.score - rival, 0.0), 1.0))
+        margin = min(max(self.best.score - rival, 0.0), 1.0)
+        return float(margin * FAILED_CHECK_FACTOR ** self.failed_checks())
 
 
 def role_probs_from_spans(offsets: np.ndarray, spans: dict[str, tuple[int, int]], L: int) -> Tensor:
