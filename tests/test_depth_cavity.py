@@ -51,6 +51,9 @@ def test_the_opening_decides_between_hole_block_slot_block_and_cube() -> None:
     assert size_fits_type(hole_seen, "hole_block") is True and size_fits_type(hole_seen, "slot_block") is False
     assert size_fits_type(cube_seen, "cube") is True
     assert size_fits_type(cube_seen, "hole_block") is False and size_fits_type(cube_seen, "slot_block") is False
+    # sizes only (openings=False): the cube fits both again, the slot block fits the hole block
+    assert size_fits_type(cube_seen, "hole_block", openings=False) is True
+    assert size_fits_type(slot_seen, "hole_block", openings=False) is True
     # part of the top hidden (three corners, low fill) and no opening seen: a hole block stays possible
     partial = size(0.045, 0.040, None, corners=3, fill=0.7)
     assert size_fits_type(partial, "hole_block") is True and size_fits_type(partial, "slot_block") is True

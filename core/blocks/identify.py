@@ -126,7 +126,7 @@ TOP_SEEN_FILL = 0.9
 """Footprint fill above which (with four corners reached) a block's whole top is in view."""
 
 
-def size_fits_type(size: "BlockSize | None", type_name: str) -> bool | None:
+def size_fits_type(size: "BlockSize | None", type_name: str, openings: bool = True) -> bool | None:
     """Whether a block measured from depth (:class:`cell.core.depth.measure.BlockSize`, m) can
     be a ``type_name`` resting upright on the table: its height within
     :data:`HEIGHT_TOLERANCE` of the type's, and neither footprint side more than
@@ -136,7 +136,7 @@ def size_fits_type(size: "BlockSize | None", type_name: str) -> bool | None:
     also needs a footprint that leaves the corners of its rectangle empty
     (:data:`ROUND_MAX_CORNERS`), a box-shaped one a footprint that reaches them
     (:data:`BOX_MIN_CORNERS`); a hole or slot block its own opening where its top is seen
-    (:data:`OPENINGS`)."""
+    (:data:`OPENINGS`; ``openings=False``: sizes only)."""
     from cell.core.blocks.catalog import all_blocks
 
     if size is None:
@@ -152,7 +152,7 @@ def size_fits_type(size: "BlockSize | None", type_name: str) -> bool | None:
         return False
     if not spec.symmetries.continuous and size.corners < BOX_MIN_CORNERS:
         return False
-    if type_name in OPENINGS:
+    if openings and type_name in OPENINGS:
         if size.cavity is not None and size.cavity != OPENINGS[type_name]:
             return False
         if size.cavity is None and size.corners == 4 and size.fill >= TOP_SEEN_FILL:

@@ -114,7 +114,9 @@ class MdetrConfig:
     instead of its whole box, whose corners show the table around a slanted block (False = the
     box); ``decided_anchors``: with ``verify_relation``, an anchor whose measured size fits the
     anchor phrase's type outranks those whose fit is undecidable
-    (:func:`~cell.plugins.grounding.mdetr.attributes.verify_colors`).
+    (:func:`~cell.plugins.grounding.mdetr.attributes.verify_colors`); ``verify_openings``: a
+    type fit also reads the opening in the block's top, which tells hole blocks, slot blocks and
+    cubes apart (:func:`cell.core.blocks.identify.size_fits_type`; False = sizes only).
     """
 
     weights: str = ""
@@ -133,6 +135,7 @@ class MdetrConfig:
     cue_weight: float = 50.0
     color_on_block: bool = True
     decided_anchors: bool = True
+    verify_openings: bool = True
 
 
 @dataclass

@@ -116,7 +116,7 @@ class MdetrGrounder(Grounder):
             out = self.model(x, tf.features, tf.mask)
         decisions = predict_roles(out, 0, tf.offsets[0], text=instruction if self.config.decode_spans else None,
                                   cue_weight=self.config.cue_weight)
-        meas = DepthMeasure(depth, K) if depth is not None and K is not None else None
+        meas = DepthMeasure(depth, K, openings=self.config.verify_openings) if depth is not None and K is not None else None
         if self.config.verify_color:
             from cell.core.data.grounding import box_iou
             from cell.plugins.grounding.mdetr.attributes import verify_colors
@@ -183,10 +183,12 @@ class DepthMeasure:
     """Candidates' blocks measured from ``depth`` (H×W m; ``K`` 3×3), cached per query: the
     block's pixels (:func:`cell.core.depth.segment.segment_block`), its size
     (:func:`cell.core.depth.measure.measure_region`) and centre. ``fits`` and ``locate`` are the
-    callables :func:`~.attributes.verify_colors` takes."""
+    callables :func:`~.attributes.verify_colors` takes; ``openings``: whether a type fit also
+    reads the opening in the block's top (:func:`cell.core.blocks.identify.size_fits_type`)."""
 
-    def __init__(self, depth: np.ndarray, K: np.ndarray) -> None:
+    def __init__(self, depth: np.ndarray, K: np.ndarray, openings: bool = True) -> None:
         self.depth, self.K = depth, K
+        self.openings = openings
         H, W = np.asarray(depth).shape[:2]
         self.scale = np.array([W, H, W, H], float)
         self._found: dict[int, Any] = {}
@@ -226,7 +228,7 @@ class DepthMeasure:
             return False  # no block stands out of the table in this box: it is no block of any type
         if c.query not in self._size:
             self._size[c.query] = measure_region(region)
-        return size_fits_type(self._size[c.query], type_name)
+        return size_fits_type(self._size[c.query], type_name, openings=self.openings)
 
     def is_block(self, c: Any) -> bool:
         """Whether the candidate's box holds a block standing out of the table."""

@@ -1,0 +1,80 @@
+"""The mdetr grounder's depth checks switched on one after another, side by side on the same images
+(RGB-D): Table I (COCO AP / AP50 via pycocotools, as ``cell eval grounding``) and the role boxes
+missed (IoU < 0.5 of 2 × images) per variant.
+
+    python benchmarks/bench_grounding_checks.py --data data2/dev [--images 1000] [--threads 1] [--json]
+
+Variants (each adds one switch to the one before it; the last is the shipped default):
+
+- ``session6``: colours read on whole boxes, any anchor that may fit, sizes only;
+- ``+color_on_block``: colours read on the candidate block's own depth pixels;
+- ``+decided_anchors``: a relation anchor that fits its type outranks undecidable ones;
+- ``+openings``: hole block / slot block / cube told apart by the opening in the top.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+
+import numpy as np
+
+VARIANTS: dict[str, dict[str, bool]] = {
+    "session6": dict(color_on_block=False, decided_anchors=False, verify_openings=False),
+    "+color_on_block": dict(color_on_block=True, decided_anchors=False, verify_openings=False),
+    "+decided_anchors": dict(color_on_block=True, decided_anchors=True, verify_openings=False),
+    "+openings": dict(color_on_block=True, decided_anchors=True, verify_openings=True),
+}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--images", type=int, default=0, help="first N images (0 = all)")
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    args = ap.parse_args()
+    from tqdm import tqdm
+
+    from cell.core.data.grounding import box_iou
+    from cell.plugins.grounding.mdetr.config import MdetrConfig
+    from cell.plugins.grounding.mdetr.data import load_examples, read_depth_of, read_resized
+    from cell.plugins.grounding.mdetr.eval import table_one
+    from cell.plugins.grounding.mdetr.grounder import MdetrGrounder
+
+    g = MdetrGrounder(MdetrConfig(num_threads=args.threads))
+    g.setup()
+    base = g.config
+    exs = load_examples(args.data, limit=args.images)
+    preds: dict[str, list] = {v: [] for v in VARIANTS}
+    misses = dict.fromkeys(VARIANTS, 0)
+    for ex in tqdm(exs, desc="images"):
+        rgb = read_resized(ex.path, (ex.width, ex.height))
+        depth, K = read_depth_of(ex)
+        scale = np.array([ex.width, ex.height] * 2, float)
+        for name, switches in VARIANTS.items():
+            g.config = dataclasses.replace(base, **switches)
+            dec, _ = g.infer(rgb, ex.caption, depth, K)
+            p = {r: (dec[r].best.box_xyxy * scale, dec[r].confidence()) for r in ("target", "base")}
+            misses[name] += sum(box_iou(p[r][0], ex.boxes[r]) < 0.5 for r in p)
+            preds[name].append(p)
+    g.config = base
+    out = {}
+    for name in VARIANTS:
+        m = table_one([e.boxes for e in exs], preds[name], [(e.width, e.height) for e in exs])
+        out[name] = {"AP": round(m["AP"], 4), "AP50": round(m["AP50"], 4), "AP75": round(m["AP75"], 4),
+                     "p_at_1_target": round(m["p_at_1_target"], 4), "p_at_1_base": round(m["p_at_1_base"], 4),
+                     "role_misses": int(misses[name]), "images": len(exs)}
+    if args.json:
+        print(json.dumps({"data": args.data, "variants": out}))
+        return
+    print(f"{'variant':<18} {'AP':>7} {'AP50':>7} {'AP75':>7} {'P@1 t':>7} {'P@1 b':>7} {'misses':>7}   ({args.data}, "
+          f"{len(exs)} images, {2 * len(exs)} role boxes)")
+    for name, m in out.items():
+        print(f"{name:<18} {m['AP']:7.4f} {m['AP50']:7.4f} {m['AP75']:7.4f} {m['p_at_1_target']:7.4f} "
+              f"{m['p_at_1_base']:7.4f} {m['role_misses']:7d}")
+
+
+if __name__ == "__main__":
+    main()
