@@ -38,11 +38,13 @@ def main() -> None:
     from tqdm import tqdm
 
     from cell.core.data.grounding import box_iou
+    from cell.core.logs import configure_logging
     from cell.plugins.grounding.mdetr.config import MdetrConfig
     from cell.plugins.grounding.mdetr.data import load_examples, read_depth_of, read_resized
     from cell.plugins.grounding.mdetr.eval import table_one
     from cell.plugins.grounding.mdetr.grounder import MdetrGrounder
 
+    configure_logging(level="warning")
     g = MdetrGrounder(MdetrConfig(num_threads=args.threads))
     g.setup()
     base = g.config
@@ -69,7 +71,7 @@ def main() -> None:
     if args.json:
         print(json.dumps({"data": args.data, "variants": out}))
         return
-    print(f"{'variant':<18} {'AP':>7} {'AP50':>7} {'AP75':>7} {'P@1 t':>7} {'P@1 b':>7} {'misses':>7}   ({args.data}, "
+    print(f"{"variant":<18} {'AP':>7} {'AP50':>7} {'AP75':>7} {'P@1 t':>7} {'P@1 b':>7} {'misses':>7}   ({args.data}, "
           f"{len(exs)} images, {2 * len(exs)} role boxes)")
     for name, m in out.items():
         print(f"{name:<18} {m['AP']:7.4f} {m['AP50']:7.4f} {m['AP75']:7.4f} {m['p_at_1_target']:7.4f} "
