@@ -71,7 +71,7 @@ def main() -> None:
     if args.json:
         print(json.dumps({"data": args.data, "variants": out}))
         return
-    print(f"{"variant":<18} {'AP':>7} {'AP50':>7} {'AP75':>7} {'P@1 t':>7} {'P@1 b':>7} {'misses':>7}   ({args.data}, "
+    print(f"{'variant':<18} {'AP':>7} {'AP50':>7} {'AP75':>7} {'P@1 t':>7} {'P@1 b':>7} {'misses':>7}   ({args.data}, "
           f"{len(exs)} images, {2 * len(exs)} role boxes)")
     for name, m in out.items():
         print(f"{name:<18} {m['AP']:7.4f} {m['AP50']:7.4f} {m['AP75']:7.4f} {m['p_at_1_target']:7.4f} "
