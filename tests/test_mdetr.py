@@ -134,6 +134,31 @@ def test_training_data_from_several_folders_keeps_every_image(tmp_path) -> None:
         load_examples_from(" , ")
 
 
+def test_not_in_view_calibration_reads_the_decoded_phrases(tmp_path) -> None:
+    """``collect_scores`` scores one absent role per caption and the weaker present role, both in
+    0..1, decoded over the mentions or by the tagger's argmax; ``best_threshold`` never refuses
+    more true captions than allowed."""
+    from cell.core.text.encoder import TextEncoder
+    from cell.plugins.grounding.mdetr.calibrate import best_threshold, collect_scores
+    from cell.plugins.grounding.mdetr.data import GroundingData, load_examples
+    from cell.plugins.grounding.mdetr.model import MDETR
+    from cell.plugins.grounding.mdetr.toydata import write_toy_dataset
+
+    torch.manual_seed(0)
+    write_toy_dataset(tmp_path / "toy", n=6, seed=0, size=(64, 48))
+    cfg = MdetrModelConfig(**TINY)
+    data = GroundingData(load_examples(tmp_path / "toy"), cfg.image_size, TextEncoder().load(), cfg.num_token_slots)
+    model = MDETR(cfg)
+    for cue in (50.0, None):
+        absent, present = collect_scores(model, data, list(range(len(data))), cue_weight=cue)
+        assert absent.shape == present.shape == (len(data),)
+        assert np.all((absent >= 0) & (absent <= 1)) and np.all((present >= 0) & (present <= 1))
+    t, a, p = best_threshold(np.array([0.01, 0.02, 0.5]), np.array([0.3, 0.6, 0.7, 0.9]), 0.25)
+    assert p == 0.25 and a == 1.0 and 0.5 < t <= 0.6  # refusing 0.3 (1 of 4 true) buys the absent 0.5
+    t0, a0, p0 = best_threshold(np.array([0.01, 0.02, 0.5]), np.array([0.3, 0.6, 0.7, 0.9]), 0.0)
+    assert p0 == 0.0 and a0 == 2 / 3 and 0.02 < t0 <= 0.3
+
+
 def test_own_weights_roundtrip(tmp_path) -> None:
     from cell.plugins.grounding.mdetr.checkpoint import load_weights, save_weights
     from cell.plugins.grounding.mdetr.model import MDETR

@@ -4,7 +4,8 @@
 
 For the first N images, the score of the replaced role in each absent-referent caption
 (:func:`~cell.plugins.grounding.mdetr.data.absent_variant`) and the lower role score of each
-original caption are collected; the threshold is written into the weights' metadata as ``min_score`` (the grounder's default): by default the
+original caption are collected (the phrases decoded over the captions' mentions, as the grounder
+reads them); the threshold is written into the weights' metadata as ``min_score`` (the grounder's default): by default the
 threshold refusing the most absent referents while refusing at most 2 % of the true captions.
 """
 
@@ -19,8 +20,11 @@ from typing import Any
 import numpy as np
 
 
-def collect_scores(model: Any, data: Any, indices: list[int], batch_size: int = 32) -> tuple[np.ndarray, np.ndarray]:
-    """(scores of absent roles, min role scores of present captions)."""
+def collect_scores(model: Any, data: Any, indices: list[int], batch_size: int = 32,
+                   cue_weight: float | None = 50.0) -> tuple[np.ndarray, np.ndarray]:
+    """(scores of absent roles, min role scores of present captions). The phrases are decoded
+    over the captions' mentions as the grounder does (``mdetr.decode_spans`` with
+    ``cue_weight``; None: the role tagger's per-token argmax)."""
     import torch
 
     from cell.plugins.grounding.mdetr.roles import predict_roles
@@ -35,7 +39,8 @@ def collect_scores(model: Any, data: Any, indices: list[int], batch_size: int = 
                 out = model(model.normalize_images(images), feats, mask)
                 for b, i in enumerate(chunk):
                     off = data.negatives[i][4] if neg else data.text[i][1]
-                    dec = predict_roles(out, b, off)
+                    text = None if cue_weight is None else (data.negatives[i][1] if neg else data.examples[i].caption)
+                    dec = predict_roles(out, b, off, text=text, cue_weight=cue_weight or 0.0)
                     if neg:
                         absent.append(dec[data.negatives[i][0]].best.score)
                     else:
