@@ -1,7 +1,8 @@
 """Latency of the mdetr grounder: one 640×480 image + one instruction → target and base boxes
 (resize, text encoding, network, joint role decision), median over N runs on this CPU, side by
 side: RGB only (the paper's input) and RGB-D (plus the depth type checks and box refinement that
-run in `cell run`), interleaved run by run.
+run in `cell run`), and RGB-D without the session-7 checks (``rgbd_session6``: colours on whole
+boxes, any anchor, sizes only), interleaved run by run.
 
     python benchmarks/bench_mdetr.py [--runs 50] [--threads 2] [--weights FILE]
 
@@ -45,12 +46,19 @@ def main() -> int:
         gen.close()
     rgb, depth = s.rgb, s.depth
     cam = Camera(CameraIntrinsics.from_K(s.K, rgb.shape[1], rgb.shape[0]), s.T_world_cam)
-    observations = {"rgb": Observation(rgb=rgb, camera=cam), "rgbd": Observation(rgb=rgb, camera=cam, depth=depth)}
+    import dataclasses
+
+    rgbd = Observation(rgb=rgb, camera=cam, depth=depth)
+    observations = {"rgb": Observation(rgb=rgb, camera=cam), "rgbd": rgbd, "rgbd_session6": rgbd}
     g = MdetrGrounder(MdetrConfig(weights=args.weights, num_threads=args.threads))
     g.setup()
+    configs = {"rgb": g.config, "rgbd": g.config,
+               "rgbd_session6": dataclasses.replace(g.config, color_on_block=False, decided_anchors=False,
+                                                    verify_openings=False)}
     text = s.task.instruction
     for i in range(3):
-        for obs in observations.values():
+        for mode, obs in observations.items():
+            g.config = configs[mode]
             try:
                 g.ground(obs, f"{text} ({i})")
             except GroundingError:
@@ -58,9 +66,10 @@ def main() -> int:
     times: dict[str, list[float]] = {k: [] for k in observations}
     for i in range(args.runs):
         for mode, obs in observations.items():
+            g.config = configs[mode]
             t0 = time.perf_counter()
             try:
-                g.ground(obs, f"{text}{' ' * (i % 7)}{'.' * (1 + i // 7)}{'!' if mode == 'rgbd' else ''}")
+                g.ground(obs, f"{text}{' ' * (i % 7)}{'.' * (1 + i // 7)}{'!' * ('rgbd' in mode)}{'?' * (mode == 'rgbd_session6')}")
             except GroundingError:
                 pass
             times[mode].append(1000 * (time.perf_counter() - t0))
