@@ -84,3 +84,24 @@ def test_rendered_hole_and_slot_blocks_show_their_own_opening() -> None:
     assert "slot" not in seen["hole_block"] and "hole" not in seen["slot_block"]
     assert np.mean([c == "hole" for c in seen["hole_block"]]) >= 0.7
     assert np.mean([c == "slot" for c in seen["slot_block"]]) >= 0.7
+
+
+def test_a_box_over_two_touching_blocks_is_not_measured_as_one_block() -> None:
+    """``DepthMeasure.single_block``: a lone 40 mm cube measures as a block of some type; two
+    touching cubes of the same height are one region that no single type fits (the grounder's
+    confidence drops for such a box, ``RoleDecision.measured``)."""
+    from cell.plugins.grounding.mdetr.grounder import DepthMeasure
+    from cell.plugins.grounding.mdetr.roles import RoleCandidate
+
+    K = np.array([[600.0, 0, 320], [0, 600, 240], [0, 0, 1]])
+    depth = np.full((480, 640), 0.5, np.float32)
+    depth[100:148, 100:148] = 0.46  # a 40 mm cube, 40 mm tall (1 px ≈ 0.83 mm at 0.5 m)
+    depth[300:348, 300:396] = 0.46  # two such cubes side by side: one 80 × 40 × 40 region
+    scale = np.array([640, 480, 640, 480], float)
+    meas = DepthMeasure(depth, K)
+    lone = RoleCandidate(0, np.array([98.0, 98, 150, 150]) / scale, 0.9)
+    pair = RoleCandidate(1, np.array([298.0, 298, 350, 350]) / scale, 0.9)  # the box covers the left cube only
+    table = RoleCandidate(2, np.array([450.0, 100, 500, 150]) / scale, 0.9)
+    assert meas.single_block(lone) is True
+    assert meas.single_block(pair) is False
+    assert meas.single_block(table) is False

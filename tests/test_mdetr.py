@@ -265,3 +265,8 @@ def test_role_confidence_is_the_margin_over_the_strongest_alternative() -> None:
     worst = RoleDecision(best, (), None, color="green", color_fit=False, type_fit=False, relation_fit=False)
     assert worst.failed_checks() == 3 and abs(worst.confidence() - 0.9 * F ** 3) < 1e-12
     assert RoleDecision(best, (), None, type_fit=None, relation_fit=None).failed_checks() == 0
+    # a box whose block depth could not measure as one block is less sure; without depth, no change
+    from cell.plugins.grounding.mdetr.roles import UNMEASURED_FACTOR as U
+    assert abs(RoleDecision(best, (), None, measured=False).confidence() - 0.9 * U) < 1e-12
+    assert RoleDecision(best, (), None, measured=True).confidence() == 0.9
+    assert RoleDecision(best, (), None, measured=None).confidence() == 0.9

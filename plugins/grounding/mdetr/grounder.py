@@ -127,6 +127,9 @@ class MdetrGrounder(Grounder):
                                       is_block=meas.is_block if meas is not None and self.config.verify_type else None,
                                       pixels=meas.pixels if meas is not None and self.config.color_on_block else None,
                                       decided_anchors=self.config.decided_anchors)
+        if meas is not None:
+            from dataclasses import replace
+            decisions = {r: replace(d, measured=meas.single_block(d.best)) for r, d in decisions.items()}
         if self.config.refine_boxes and meas is not None:
             decisions = refine_decisions(decisions, meas)
         return decisions, tf.offsets[0]
@@ -229,6 +232,22 @@ class DepthMeasure:
         if c.query not in self._size:
             self._size[c.query] = measure_region(region)
         return size_fits_type(self._size[c.query], type_name, openings=self.openings)
+
+    def single_block(self, c: Any) -> bool:
+        """Whether the candidate's block pixels measure as one block of some type (a type fits
+        its size for sure); False for no clean region, or one that is too tall or fits no type
+        (several blocks piled or touching)."""
+        from cell.core.blocks.identify import size_fits_type
+        from cell.core.blocks.vocabulary import BLOCK_TYPES
+        from cell.core.depth.measure import measure_region
+
+        region = self._region(c)
+        if region is None:
+            return False
+        if c.query not in self._size:
+            self._size[c.query] = measure_region(region)
+        size = self._size[c.query]
+        return any(size_fits_type(size, t, openings=self.openings) is True for t in BLOCK_TYPES)
 
     def is_block(self, c: Any) -> bool:
         """Whether the candidate's box holds a block standing out of the table."""

@@ -29,6 +29,10 @@ ROLE_INDEX = {"target": 1, "base": 2}
 FAILED_CHECK_FACTOR = 0.1
 """The confidence of a role decision is scaled by this for each named check its chosen candidate
 fails (:meth:`RoleDecision.confidence`; chosen on data2/dev: AP50 0.9832 → 0.9839)."""
+UNMEASURED_FACTOR = 0.1
+"""The confidence of a role decision is scaled by this when depth could not measure the chosen
+box's block as a single block (:attr:`RoleDecision.measured`; chosen on data2/dev: AP50 0.9839 →
+0.9845, AP 0.963 → 0.970): its box may cover several."""
 
 
 @dataclass(frozen=True)
@@ -50,7 +54,9 @@ class RoleDecision:
     and alternatives), for a joint re-decision of both roles. ``type_name`` / ``type_fit``: the
     block type the phrase names and whether the chosen block's measured size fits it (None when
     not verified); ``relation_fit``: whether the chosen block lies on the side of an anchor its
-    phrase's spatial relation names (None when not verified)."""
+    phrase's spatial relation names (None when not verified). ``measured``: whether depth
+    measured the chosen box's block as one block of some type (False: no clean region, or a
+    region no single type fits — blocks piled or touching; None without depth)."""
 
     best: RoleCandidate
     alternatives: tuple[RoleCandidate, ...]
@@ -61,6 +67,7 @@ class RoleDecision:
     type_name: str | None = None
     type_fit: bool | None = None
     relation_fit: bool | None = None
+    measured: bool | None = None
 
     def candidates(self) -> tuple[RoleCandidate, ...]:
         """``pool`` when it is known, else the best and the alternatives."""
@@ -78,10 +85,13 @@ class RoleDecision:
         the strongest remaining alternative (the ambiguity margin; the alternatives are only
         candidates that also satisfy the role's checks), times :data:`FAILED_CHECK_FACTOR` for
         each check the chosen candidate fails (:meth:`failed_checks`; on data2/dev about half
-        of such decisions were wrong, against 1 % overall). Ranks the boxes for AP."""
+        of such decisions were wrong, against 1 % overall), and by :data:`UNMEASURED_FACTOR` when
+        depth could not measure its block as one block (``measured`` False; on data2/dev 12 of
+        120 such boxes were wrong). Ranks the boxes for AP."""
         rival = max((a.score for a in self.alternatives), default=0.0)
         margin = min(max(self.best.score - rival, 0.0), 1.0)
-        return float(margin * FAILED_CHECK_FACTOR ** self.failed_checks())
+        unmeasured = UNMEASURED_FACTOR if self.measured is False else 1.0
+        return float(margin * FAILED_CHECK_FACTOR ** self.failed_checks() * unmeasured)
 
 
 def role_probs_from_spans(offsets: np.ndarray, spans: dict[str, tuple[int, int]], L: int) -> Tensor:
