@@ -86,8 +86,8 @@ class RoleDecision:
         candidates that also satisfy the role's checks), times :data:`FAILED_CHECK_FACTOR` for
         each check the chosen candidate fails (:meth:`failed_checks`; on data2/dev about half
         of such decisions were wrong, against 1 % overall), and by :data:`UNMEASURED_FACTOR` when
-        depth could not measure its block as one block (``measured`` False; on data2/dev 12 of
-        120 such boxes were wrong). Ranks the boxes for AP."""
+        depth could not measure its block as one block (``measured`` False; on data2/dev 13 of
+        114 such boxes were wrong). Ranks the boxes for AP."""
         rival = max((a.score for a in self.alternatives), default=0.0)
         margin = min(max(self.best.score - rival, 0.0), 1.0)
         unmeasured = UNMEASURED_FACTOR if self.measured is False else 1.0
