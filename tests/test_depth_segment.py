@@ -132,9 +132,9 @@ def test_find_block_says_why_nothing_was_refined() -> None:
     assert find_block(depth, K, np.array([500.0, 350, 560, 400])).status == "no_block"
     assert find_block(np.zeros((H, W), np.float32), K, truth["a"]).status == "no_plane"
     wide = find_block(depth, K, np.array([290.0, 190, 420, 270]), BoxRefineConfig(min_iou=0.9))
-    assert wide.status == "mismatch" and wide.shows_block and wide.region is None
+    assert wide.status == "mismatch" and wide.region is None
     found = find_block(depth, K, truth["c"] + np.array([-3.0, -2, 3, 2]))
-    assert found.status == "found" and found.shows_block
+    assert found.status == "found" and found.box is not None
     rows, cols = found.region.rows, found.region.cols
     assert len(rows) == len(found.region.points)
     # every listed pixel is on block c, and they cover nearly all of its 20×25 px

@@ -76,11 +76,6 @@ class BlockFind:
     box: np.ndarray | None = None
     region: BlockRegion | None = None
 
-    @property
-    def shows_block(self) -> bool:
-        """Whether depth shows something standing out of the table in the box."""
-        return self.status in ("found", "mismatch")
-
 
 def _overlaps(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     """(IoU, intersection / the smaller area) of two xyxy boxes."""

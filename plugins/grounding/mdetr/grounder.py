@@ -220,18 +220,26 @@ class DepthMeasure:
         region = self._region(c)
         return None if region is None or region.rows is None else (region.rows, region.cols)
 
-    def fits(self, c: Any, type_name: str) -> bool | None:
-        """Whether the candidate's block can be a ``type_name`` (None: undecidable); False for a
-        box in which depth shows no block."""
-        from cell.core.blocks.identify import size_fits_type
+    def _measured(self, c: Any) -> Any:
+        """The candidate's :class:`~cell.core.depth.measure.BlockSize` (cached), or None when
+        depth shows no block in its box."""
         from cell.core.depth.measure import measure_region
 
         region = self._region(c)
         if region is None:
-            return False  # no block stands out of the table in this box: it is no block of any type
+            return None
         if c.query not in self._size:
             self._size[c.query] = measure_region(region)
-        return size_fits_type(self._size[c.query], type_name, openings=self.openings)
+        return self._size[c.query]
+
+    def fits(self, c: Any, type_name: str) -> bool | None:
+        """Whether the candidate's block can be a ``type_name`` (None: undecidable); False for a
+        box in which depth shows no block."""
+        from cell.core.blocks.identify import size_fits_type
+
+        if self._region(c) is None:
+            return False  # no block stands out of the table in this box: it is no block of any type
+        return size_fits_type(self._measured(c), type_name, openings=self.openings)
 
     def single_block(self, c: Any) -> bool:
         """Whether the candidate's block pixels measure as one block of some type (a type fits
@@ -239,14 +247,10 @@ class DepthMeasure:
         (several blocks piled or touching)."""
         from cell.core.blocks.identify import size_fits_type
         from cell.core.blocks.vocabulary import BLOCK_TYPES
-        from cell.core.depth.measure import measure_region
 
-        region = self._region(c)
-        if region is None:
+        if self._region(c) is None:
             return False
-        if c.query not in self._size:
-            self._size[c.query] = measure_region(region)
-        size = self._size[c.query]
+        size = self._measured(c)
         return any(size_fits_type(size, t, openings=self.openings) is True for t in BLOCK_TYPES)
 
     def is_block(self, c: Any) -> bool:
