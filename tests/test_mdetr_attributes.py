@@ -191,3 +191,70 @@ def test_a_decided_anchor_outranks_undecided_ones() -> None:
     sure = verify_colors(dec, _image(), text, _iou, locate=lambda c: where[c.query], fits=fits, decided_anchors=True)
     assert sure["target"].best.query == 0 and sure["target"].relation_fit is True
     assert sure["target"].alternatives == ()  # the peg is the anchor, no rival
+
+
+def _span(text: str, phrase: str) -> tuple[int, int]:
+    i = text.index(phrase)
+    return i, i + len(phrase)
+
+
+def test_a_box_without_a_block_satisfies_no_role() -> None:
+    """"the piece behind the green piece": the right candidate's relation cannot be confirmed
+    (False) and a box in which depth shows no block has no centre (undecided). With
+    ``blocks_only`` the box without a block no longer wins on the undecided relation; the
+    network's choice stands, its relation check failed."""
+    text = "put the piece behind the green piece on the white block"
+    where = {0: np.array([0.0, 0.0, 0.40]), 1: None, 2: np.array([0.0, 0.0, 0.45]), 3: np.array([0.1, 0.0, 0.5])}
+    piece, empty, green, white = (_cand(0, RED, 0.9), _cand(1, [0, 70, 15, 95], 0.01), _cand(2, BLUE, 0.05),
+                                  _cand(3, WHITE, 0.9))
+    img = _image()
+    img[20:60, 120:160] = COLORS["green"]
+    dec = {"target": RoleDecision(piece, (empty,), _span(text, "the piece behind the green piece"), pool=(piece, empty, green, white)),
+           "base": RoleDecision(white, (), _span(text, "the white block"), pool=(white, piece, empty, green))}
+    kw = dict(locate=lambda c: where[c.query], is_block=lambda c: where[c.query] is not None,
+              fits=lambda c, t: None)
+    loose = verify_colors(dec, img, text, _iou, **kw)
+    assert loose["target"].best.query == 1  # no block, so no centre: its relation counts as holding
+    strict = verify_colors(dec, img, text, _iou, blocks_only=True, **kw)
+    assert strict["target"].best.query == 0 and strict["target"].relation_fit is False
+
+
+def test_a_merged_region_leaves_the_relation_undecided() -> None:
+    """A referent whose depth pixels are merged with a neighbour's (``measured`` False) has no
+    reliable centre: with ``measured`` its relation is undecided instead of failed."""
+    text = "put the piece behind the blue piece on the white block"
+    where = {0: np.array([0.0, 0.0, 0.40]), 2: np.array([0.0, 0.0, 0.45]), 3: np.array([0.1, 0.0, 0.5])}
+    piece, blue, white = _cand(0, RED, 0.9), _cand(2, BLUE, 0.05), _cand(3, WHITE, 0.9)
+    dec = {"target": RoleDecision(piece, (), _span(text, "the piece behind the blue piece"), pool=(piece, blue, white)),
+           "base": RoleDecision(white, (), _span(text, "the white block"), pool=(white, piece, blue))}
+    kw = dict(locate=lambda c: where[c.query])
+    assert verify_colors(dec, _image(), text, _iou, **kw)["target"].relation_fit is False
+    out = verify_colors(dec, _image(), text, _iou, measured=lambda c: c.query != 0, **kw)
+    assert out["target"].relation_fit is None
+
+
+def test_an_anchor_that_leaves_two_referents_is_not_the_one_meant() -> None:
+    """"the stick left of the block with a groove": two candidates may be the slot block (their
+    sizes are undecidable). Left of the far one lie both sticks, left of the near one only one:
+    the expression names one stick, so the near one is the anchor and its stick wins over the
+    one the network prefers."""
+    from cell.plugins.grounding.mdetr.attributes import uniquely_denoting_anchors
+
+    text = "put the stick left of the block with a groove on the white block"
+    where = {0: np.array([-0.07, 0.0, 0.4]), 1: np.array([0.0, 0.0, 0.4]), 2: np.array([-0.05, 0.0, 0.4]),
+             3: np.array([0.05, 0.0, 0.4]), 4: np.array([0.0, 0.1, 0.5])}
+    fit = {0: True, 1: True, 2: None, 3: None, 4: False}
+    far_stick, near_stick = _cand(0, [0, 0, 10, 10], 0.01), _cand(1, [30, 0, 40, 10], 0.9)
+    near_block, far_block, white = _cand(2, [12, 0, 28, 20], 0.0), _cand(3, [170, 0, 190, 20], 0.0), _cand(4, WHITE, 0.9)
+    pool = (near_stick, far_stick, near_block, far_block, white)
+    dec = {"target": RoleDecision(near_stick, (far_stick,), _span(text, "the stick left of the block with a groove"), pool=pool),
+           "base": RoleDecision(white, (), _span(text, "the white block"), pool=(white, *pool[:4]))}
+    fits = lambda c, t: fit[c.query] if t == "peg" else (None if c.query in (2, 3) else False)  # noqa: E731
+    kw = dict(locate=lambda c: where[c.query], fits=fits, decided_anchors=True)
+    assert verify_colors(dec, _image(), text, _iou, **kw)["target"].best.query == 1
+    out = verify_colors(dec, _image(), text, _iou, unique_anchors=True, **kw)
+    assert out["target"].best.query == 0 and out["target"].relation_fit is True
+    anchors = [(near_block, where[2]), (far_block, where[3])]
+    sticks = [(near_stick, where[1]), (far_stick, where[0])]
+    assert uniquely_denoting_anchors("left", anchors, sticks, _iou) == {2}
+    assert uniquely_denoting_anchors("right", anchors, sticks, _iou) == {2}  # right of the near block: one stick

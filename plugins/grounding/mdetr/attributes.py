@@ -124,9 +124,29 @@ def relation_holds(kind: str, p: np.ndarray, anchor: np.ndarray, margin: float =
     return bool(d[kind] > margin)
 
 
+def uniquely_denoting_anchors(kind: str, anchors: list, referents: list, iou_fn) -> set[int]:
+    """Queries of the ``anchors`` ((candidate, camera-frame point m)) under which exactly one
+    block of ``referents`` ((candidate, point), best first; candidates overlapping by IoU > 0.5
+    count as one block) lies on the ``kind`` side: a referring expression names its referent
+    uniquely, so an anchor that leaves two blocks of the referent's description on that side is
+    not the one the speaker meant."""
+    out = set()
+    for a, pa in anchors:
+        seen: list = []
+        for x, px in referents:
+            if x.query == a.query or iou_fn(a.box_xyxy, x.box_xyxy) > 0.5 or not relation_holds(kind, px, pa):
+                continue
+            if all(iou_fn(x.box_xyxy, y.box_xyxy) <= 0.5 for y in seen):
+                seen.append(x)
+        if len(seen) == 1:
+            out.add(a.query)
+    return out
+
+
 def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, min_fraction: float = MIN_FRACTION,
                   min_score: float = 0.02, top_k: int = 8, mention: bool = True, fits=None, locate=None,
-                  is_block=None, pixels=None, decided_anchors: bool = False) -> dict:
+                  is_block=None, pixels=None, decided_anchors: bool = False,
+                  blocks_only: bool = False, measured=None, unique_anchors: bool = False) -> dict:
     """Re-decide target and base of one image (``roles.RoleDecision``; boxes normalised xyxy)
     jointly, with the colours their phrases name as constraints.
 
@@ -203,8 +223,16 @@ def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, mi
             anchor_queries = {a.query for a, _ in located}
             sure = {a.query for a, _ in located
                     if decided_anchors and a_type is not None and fits is not None and fits(a, a_type) is True}
+            where = {x.query: (locate(x) if measured is None or measured(x) else None) for x in pools[role]}
+            if unique_anchors:
+                usable = [(a, p) for a, p in located if not sure or a.query in sure]
+                matching = [x for x in pools[role] if where[x.query] is not None and shows[role][id(x)]
+                            and typed[role][id(x)] is not False and (is_block is None or is_block(x))]
+                keep = uniquely_denoting_anchors(kind, usable, [(x, where[x.query]) for x in matching], iou_fn)
+                if keep and len(keep) < len(usable):
+                    sure = keep
             for x in pools[role]:
-                px = locate(x)
+                px = where[x.query]
                 others = [p for a, p in located if a.query != x.query and iou_fn(a.box_xyxy, x.box_xyxy) <= 0.5
                           and (not sure or a.query in sure)]
                 if not others:  # the only anchor in view is the referent is impossible; none at all: undecided
@@ -227,6 +255,8 @@ def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, mi
 
     def ok(role: str, x) -> bool:  # type: ignore[no-untyped-def]
         if typed[role][id(x)] is False or related[role].get(id(x)) is False:
+            return False
+        if blocks_only and is_block is not None and not is_block(x):
             return False
         return shows[role][id(x)] and (colors[role] is None or enough(x))
 

@@ -116,7 +116,16 @@ class MdetrConfig:
     anchor phrase's type outranks those whose fit is undecidable
     (:func:`~cell.plugins.grounding.mdetr.attributes.verify_colors`); ``verify_openings``: a
     type fit also reads the opening in the block's top, which tells hole blocks, slot blocks and
-    cubes apart (:func:`cell.core.blocks.identify.size_fits_type`; False = sizes only).
+    cubes apart (:func:`cell.core.blocks.identify.size_fits_type`; False = sizes only);
+    ``blocks_only``: with depth and ``verify_type``, a candidate in whose box no block stands out
+    of the table satisfies no role, whatever its phrase names (False = only phrases naming a type
+    demand a block); ``relation_on_measured``: with ``verify_relation``, a referent whose depth
+    pixels do not measure as one block (piled or touching blocks, whose centre is not the
+    block's) leaves its relation undecided (False = its region's centre is used);
+    ``unique_anchors``: with ``verify_relation``, where several candidates may be a relation's
+    anchor, only those under which exactly one block of the referent's description lies on the
+    named side are kept, as a referring expression names its referent uniquely (False = any
+    anchor).
     """
 
     weights: str = ""
@@ -136,6 +145,9 @@ class MdetrConfig:
     color_on_block: bool = True
     decided_anchors: bool = True
     verify_openings: bool = True
+    blocks_only: bool = True
+    relation_on_measured: bool = True
+    unique_anchors: bool = True
 
 
 @dataclass

@@ -126,7 +126,10 @@ class MdetrGrounder(Grounder):
                                       min_score=self.config.color_min_score, fits=fits, locate=locate,
                                       is_block=meas.is_block if meas is not None and self.config.verify_type else None,
                                       pixels=meas.pixels if meas is not None and self.config.color_on_block else None,
-                                      decided_anchors=self.config.decided_anchors)
+                                      decided_anchors=self.config.decided_anchors,
+                                      blocks_only=self.config.blocks_only,
+                                      measured=meas.single_block if meas is not None and self.config.relation_on_measured else None,
+                                      unique_anchors=self.config.unique_anchors)
         if meas is not None:
             from dataclasses import replace
             decisions = {r: replace(d, measured=meas.single_block(d.best)) for r, d in decisions.items()}
