@@ -55,6 +55,24 @@ def test_a_block_cut_in_two_by_an_occluder_keeps_both_parts() -> None:
     assert out is not None and box_iou(out, truth["a"]) > 0.95
 
 
+def test_a_part_hidden_behind_an_occluder_outside_the_box_joins_the_block() -> None:
+    """A block half hidden by one in front of it: the detector's box covers the upper part; the
+    lower part, mostly outside that box, lies beyond the occluder and joins the block
+    (``join_occluded``). A separate block beside the box with nothing in front of it stays out."""
+    depth, truth = table_with_blocks()
+    depth[200:300, 300:360] = 0.47  # a, now 100 px tall
+    depth[240:255, 280:380] = 0.40  # an occluder across it, well in front
+    depth[275:300, 240:295] = 0.47  # another block left of a's lower part, same height, on the table
+    full = np.array([300.0, 200, 360, 300])
+    upper = np.array([298.0, 198, 362, 275])  # the detector saw the upper part, the occluder, a little below
+    out = refine_box(depth, K, upper)
+    assert out is not None and box_iou(out, full) > 0.95
+    alone = refine_box(depth, K, upper, BoxRefineConfig(join_occluded=False))
+    assert alone is not None and alone[3] <= 241  # without the join: the upper part only
+    beside = refine_box(depth, K, np.array([238.0, 273, 297, 302]))
+    assert beside is not None and box_iou(beside, np.array([240.0, 275, 295, 300])) > 0.95
+
+
 def test_nothing_is_refined_without_a_block_or_a_plane() -> None:
     depth, _ = table_with_blocks()
     assert refine_box(depth, K, np.array([500.0, 350, 560, 400])) is None  # only table

@@ -9,7 +9,9 @@ pixels of a search window (the box grown by
 their 4-neighbours unless the depth between them jumps by more than ``jump`` (+ ``jump_rel`` ×
 depth), and split into connected regions. The block is the region with the most pixels inside
 the box, joined by regions lying almost wholly inside it (a block cut in two by something in
-front of it); the regions are then grown by ``grow`` px into pixels at least ``base_height`` above
+front of it), and by regions lying at least ``occluded_inside`` inside it that a third region
+borders in front of both, across a depth jump (the part of a block beyond the object hiding its
+middle; ``join_occluded``); the regions are then grown by ``grow`` px into pixels at least ``base_height`` above
 the plane (the block's foot, just above the table). The refined box is the bounding box of
 those pixels (xyxy px, exclusive right/bottom edges, as the datasets' visible boxes).
 
@@ -49,6 +51,8 @@ class BoxRefineConfig:
     ring_margin: float = 1.0
     plane_points: int = 1200
     plane_iterations: int = 80
+    join_occluded: bool = True
+    occluded_inside: float = 0.3
 
 
 @dataclass(frozen=True)
@@ -108,6 +112,26 @@ def _components(valid: np.ndarray, z: np.ndarray, thr: np.ndarray) -> tuple[int,
     n, labels = connected_components(g, directed=False)
     labels = labels.reshape(h, w)
     return n, labels
+
+
+def _split_by_occluder(labels: np.ndarray, above: np.ndarray, z: np.ndarray, thr: np.ndarray, main: int) -> np.ndarray:
+    """Per region: whether it and region ``main`` are both bordered by a third region lying in
+    front of them (nearer the camera across a depth jump), so that they may be one block cut in
+    two by what stands in front of it."""
+    n = int(labels.max()) + 1
+    near_of = np.zeros((n, n), bool)  # near_of[a, b]: region a borders region b in front of it
+    for la, lb, za, zb, ok in ((labels[:, :-1], labels[:, 1:], z[:, :-1], z[:, 1:], above[:, :-1] & above[:, 1:]),
+                               (labels[:-1, :], labels[1:, :], z[:-1, :], z[1:, :], above[:-1, :] & above[1:, :])):
+        t = thr[: la.shape[0], : la.shape[1]]
+        jump = ok & (la != lb) & (np.abs(za - zb) >= t)
+        a, b, front = la[jump], lb[jump], za[jump] < zb[jump]
+        near_of[a[front], b[front]] = True
+        near_of[b[~front], a[~front]] = True
+    occluders = near_of[:, main]
+    occluders[main] = False
+    out = near_of[occluders].any(axis=0) if occluders.any() else np.zeros(n, bool)
+    out[main] = False
+    return out & ~occluders
 
 
 def refine_box(depth: np.ndarray, K: np.ndarray, box_xyxy: np.ndarray, config: BoxRefineConfig | None = None,
@@ -183,6 +207,9 @@ def _refine_once(depth: np.ndarray, K: np.ndarray, box: np.ndarray, plane: Plane
         return None, False, None
     keep = (n_in >= cfg.inside_fraction * np.maximum(total, 1)) & (total >= 0.15 * total[main])
     keep[main] = True
+    if cfg.join_occluded:
+        split = _split_by_occluder(labels, above, z, thr, main)
+        keep |= split & (n_in >= cfg.occluded_inside * np.maximum(total, 1)) & (total >= cfg.min_pixels)
     mask = keep[labels] & above
     if cfg.grow > 0:
         import cv2
