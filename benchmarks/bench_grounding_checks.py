@@ -9,7 +9,13 @@ Variants (each adds one switch to the one before it; the last is the shipped def
 - ``session6``: colours read on whole boxes, any anchor that may fit, sizes only;
 - ``+color_on_block``: colours read on the candidate block's own depth pixels;
 - ``+decided_anchors``: a relation anchor that fits its type outranks undecidable ones;
-- ``+openings``: hole block / slot block / cube told apart by the opening in the top.
+- ``+openings``: hole block / slot block / cube told apart by the opening in the top;
+- ``+blocks_only``: a box in which depth shows no block satisfies no role (session 8);
+- ``+relation_on_measured``: a referent's relation is read only on pixels measuring as one block;
+- ``+unique_anchors``: of several possible anchors, those under which one referent lies on the side;
+- ``+join_occluded``: a block part beyond an occluder joins the block.
+
+The confidence that ranks the boxes is the shipped one (``RoleDecision.confidence``) for every variant.
 """
 
 from __future__ import annotations
@@ -20,11 +26,20 @@ import json
 
 import numpy as np
 
+S8_OFF = dict(blocks_only=False, relation_on_measured=False, unique_anchors=False, join_occluded=False)
 VARIANTS: dict[str, dict[str, bool]] = {
-    "session6": dict(color_on_block=False, decided_anchors=False, verify_openings=False),
-    "+color_on_block": dict(color_on_block=True, decided_anchors=False, verify_openings=False),
-    "+decided_anchors": dict(color_on_block=True, decided_anchors=True, verify_openings=False),
-    "+openings": dict(color_on_block=True, decided_anchors=True, verify_openings=True),
+    "session6": dict(color_on_block=False, decided_anchors=False, verify_openings=False, **S8_OFF),
+    "+color_on_block": dict(color_on_block=True, decided_anchors=False, verify_openings=False, **S8_OFF),
+    "+decided_anchors": dict(color_on_block=True, decided_anchors=True, verify_openings=False, **S8_OFF),
+    "+openings": dict(color_on_block=True, decided_anchors=True, verify_openings=True, **S8_OFF),
+    "+blocks_only": dict(color_on_block=True, decided_anchors=True, verify_openings=True,
+                         **{**S8_OFF, "blocks_only": True}),
+    "+relation_on_measured": dict(color_on_block=True, decided_anchors=True, verify_openings=True,
+                                  **{**S8_OFF, "blocks_only": True, "relation_on_measured": True}),
+    "+unique_anchors": dict(color_on_block=True, decided_anchors=True, verify_openings=True,
+                            **{**S8_OFF, "blocks_only": True, "relation_on_measured": True, "unique_anchors": True}),
+    "+join_occluded": dict(color_on_block=True, decided_anchors=True, verify_openings=True, blocks_only=True,
+                           relation_on_measured=True, unique_anchors=True, join_occluded=True),
 }
 
 
@@ -71,10 +86,10 @@ def main() -> None:
     if args.json:
         print(json.dumps({"data": args.data, "variants": out}))
         return
-    print(f"{'variant':<18} {'AP':>7} {'AP50':>7} {'AP75':>7} {'P@1 t':>7} {'P@1 b':>7} {'misses':>7}   ({args.data}, "
+    print(f"{'variant':<22} {'AP':>7} {'AP50':>7} {'AP75':>7} {'P@1 t':>7} {'P@1 b':>7} {'misses':>7}   ({args.data}, "
           f"{len(exs)} images, {2 * len(exs)} role boxes)")
     for name, m in out.items():
-        print(f"{name:<18} {m['AP']:7.4f} {m['AP50']:7.4f} {m['AP75']:7.4f} {m['p_at_1_target']:7.4f} "
+        print(f"{name:<22} {m['AP']:7.4f} {m['AP50']:7.4f} {m['AP75']:7.4f} {m['p_at_1_target']:7.4f} "
               f"{m['p_at_1_base']:7.4f} {m['role_misses']:7d}")
 
 

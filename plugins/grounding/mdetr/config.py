@@ -125,7 +125,9 @@ class MdetrConfig:
     ``unique_anchors``: with ``verify_relation``, where several candidates may be a relation's
     anchor, only those under which exactly one block of the referent's description lies on the
     named side are kept, as a referring expression names its referent uniquely (False = any
-    anchor).
+    anchor); ``join_occluded``: with depth, a part of a block beyond something standing in front
+    of it joins the block's pixels (:class:`cell.core.depth.segment.BoxRefineConfig`; False = only
+    parts lying almost wholly inside the box).
     """
 
     weights: str = ""
@@ -148,6 +150,7 @@ class MdetrConfig:
     blocks_only: bool = True
     relation_on_measured: bool = True
     unique_anchors: bool = True
+    join_occluded: bool = True
 
 
 @dataclass

@@ -116,7 +116,8 @@ class MdetrGrounder(Grounder):
             out = self.model(x, tf.features, tf.mask)
         decisions = predict_roles(out, 0, tf.offsets[0], text=instruction if self.config.decode_spans else None,
                                   cue_weight=self.config.cue_weight)
-        meas = DepthMeasure(depth, K, openings=self.config.verify_openings) if depth is not None and K is not None else None
+        meas = (DepthMeasure(depth, K, openings=self.config.verify_openings, join_occluded=self.config.join_occluded)
+                if depth is not None and K is not None else None)
         if self.config.verify_color:
             from cell.core.data.grounding import box_iou
             from cell.plugins.grounding.mdetr.attributes import verify_colors
@@ -190,11 +191,16 @@ class DepthMeasure:
     block's pixels (:func:`cell.core.depth.segment.segment_block`), its size
     (:func:`cell.core.depth.measure.measure_region`) and centre. ``fits`` and ``locate`` are the
     callables :func:`~.attributes.verify_colors` takes; ``openings``: whether a type fit also
-    reads the opening in the block's top (:func:`cell.core.blocks.identify.size_fits_type`)."""
+    reads the opening in the block's top (:func:`cell.core.blocks.identify.size_fits_type`);
+    ``join_occluded``: a block part beyond an occluder joins the block
+    (:class:`~cell.core.depth.segment.BoxRefineConfig`)."""
 
-    def __init__(self, depth: np.ndarray, K: np.ndarray, openings: bool = True) -> None:
+    def __init__(self, depth: np.ndarray, K: np.ndarray, openings: bool = True, join_occluded: bool = True) -> None:
+        from cell.core.depth.segment import BoxRefineConfig
+
         self.depth, self.K = depth, K
         self.openings = openings
+        self.refine = BoxRefineConfig(join_occluded=join_occluded)
         H, W = np.asarray(depth).shape[:2]
         self.scale = np.array([W, H, W, H], float)
         self._found: dict[int, Any] = {}
@@ -205,7 +211,7 @@ class DepthMeasure:
         from cell.core.depth.segment import find_block
 
         if c.query not in self._found:
-            self._found[c.query] = find_block(self.depth, self.K, c.box_xyxy * self.scale)
+            self._found[c.query] = find_block(self.depth, self.K, c.box_xyxy * self.scale, self.refine)
         return self._found[c.query]
 
     def segment(self, c: Any) -> Any:
