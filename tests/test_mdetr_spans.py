@@ -121,3 +121,26 @@ def test_the_action_is_read_outside_the_references() -> None:
     probs = _probs(text, offs, {"target": spans[0], "base": spans[1]}, confidence=0.6)
     dec = decode_roles(text, probs, mask, offs, cue_weight=50.0)
     assert (dec.target.text, dec.base.text) == (t, b)
+
+
+def test_a_relation_anchor_is_no_phrase_of_its_own_with_maximal_mentions() -> None:
+    """"the cylinder in front of the ivory cylinder is the base": a tagger that marks only the
+    anchor "the ivory cylinder" as base gives the base phrase to the anchor; with ``maximal`` the
+    base is the whole relational reference. A longer reading that runs into the other phrase
+    ("the peg in front of the red block") does not stop "the peg" from being the target."""
+    text = "the cylinder in front of the ivory cylinder is the base: place the square block behind it"
+    offs, mask = _words(text)
+    anchor, target = text.index("the ivory"), text.index("the square")
+    probs = _probs(text, offs, {"target": (target, target + len("the square block")),
+                                "base": (anchor, anchor + len("the ivory cylinder"))})
+    loose = decode_roles(text, probs, mask, offs, cue_weight=0.0)
+    assert loose is not None and loose.base.text == "the ivory cylinder"
+    strict = decode_roles(text, probs, mask, offs, cue_weight=0.0, maximal=True)
+    assert strict is not None and strict.base.text == "the cylinder in front of the ivory cylinder"
+    assert strict.target.text == "the square block"
+    text = "place the peg in front of the red block"
+    offs, mask = _words(text)
+    probs = _probs(text, offs, {"target": (text.index("the peg"), text.index(" in front")),
+                                "base": (text.index("the red"), len(text))})
+    dec = decode_roles(text, probs, mask, offs, cue_weight=0.0, maximal=True)
+    assert dec is not None and (dec.target.text, dec.base.text) == ("the peg", "the red block")

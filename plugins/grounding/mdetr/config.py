@@ -127,7 +127,9 @@ class MdetrConfig:
     named side are kept, as a referring expression names its referent uniquely (False = any
     anchor); ``join_occluded``: with depth, a part of a block beyond something standing in front
     of it joins the block's pixels (:class:`cell.core.depth.segment.BoxRefineConfig`; False = only
-    parts lying almost wholly inside the box).
+    parts lying almost wholly inside the box); ``maximal_mentions``: with ``decode_spans``, a
+    role's phrase is not a mention nested in a longer one that leaves the other phrase out (the
+    anchor of a relational reference; :func:`~cell.plugins.grounding.mdetr.spans.decode_roles`).
     """
 
     weights: str = ""
@@ -151,6 +153,7 @@ class MdetrConfig:
     relation_on_measured: bool = True
     unique_anchors: bool = True
     join_occluded: bool = True
+    maximal_mentions: bool = True
 
 
 @dataclass

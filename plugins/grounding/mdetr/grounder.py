@@ -115,7 +115,7 @@ class MdetrGrounder(Grounder):
             x = self.model.normalize_images(torch.from_numpy(img)[None])
             out = self.model(x, tf.features, tf.mask)
         decisions = predict_roles(out, 0, tf.offsets[0], text=instruction if self.config.decode_spans else None,
-                                  cue_weight=self.config.cue_weight)
+                                  cue_weight=self.config.cue_weight, maximal=self.config.maximal_mentions)
         meas = (DepthMeasure(depth, K, openings=self.config.verify_openings, join_occluded=self.config.join_occluded)
                 if depth is not None and K is not None else None)
         if self.config.verify_color:

@@ -84,11 +84,30 @@ def _cues(text: str, mentions: list[Mention], i: int, k: int) -> tuple[float, fl
             float(governed_by(text, b, p)) - float(governed_by(text, b, v)))
 
 
+def _arguments(ms: list[Mention], i: int, k: int) -> bool:
+    """Whether mentions ``i`` and ``k`` can be the action's two arguments: every mention of the
+    instruction overlaps one of them (an instruction names its two blocks, nothing else), and
+    neither lies inside a longer mention that leaves the other out. In "the cylinder in front of
+    the ivory cylinder is the base: place the square block behind it" the nested "the ivory
+    cylinder" is the relation's anchor, part of the longer reference; a longer reading that runs
+    into the other phrase ("the peg in front of the red block" of "place the peg in front of the
+    red block") does not count."""
+    t, b = ms[i], ms[k]
+    if not all(n.overlaps(t) or n.overlaps(b) for n in ms):
+        return False
+    for m, other in ((t, b), (b, t)):
+        if any(n.start <= m.start and m.end <= n.end and (n.end - n.start) > (m.end - m.start)
+               and not n.overlaps(other) for n in ms):
+            return False
+    return True
+
+
 def decode_roles(text: str, role_probs: Tensor, text_mask: Tensor, offsets: np.ndarray,
-                 cue_weight: float = CUE_WEIGHT) -> DecodedRoles | None:
+                 cue_weight: float = CUE_WEIGHT, maximal: bool = False) -> DecodedRoles | None:
     """The most likely (target, base) pair of mentions of ``text`` under the tagger's token
     probabilities ``role_probs`` (L×3: other, target, base); None with fewer than two mentions
-    or when no mention covers a token."""
+    or when no mention covers a token. ``maximal``: pairs that can be the action's two
+    arguments (:func:`_arguments`) come first."""
     ms = find_mentions(text)
     if len(ms) < 2:
         return None
@@ -105,6 +124,7 @@ def decode_roles(text: str, role_probs: Tensor, text_mask: Tensor, offsets: np.n
             if i != k and not ms[i].overlaps(ms[k]):
                 cue = sum(_cues(text, ms, i, k)) if cue_weight else 0.0
                 score = float(gain_t[i] + gain_b[k] + cue_weight * cue)
-                if best is None or score > best[0]:
-                    best = (score, i, k)
+                key = (bool(maximal and _arguments(ms, i, k)), score)
+                if best is None or key > best[0]:
+                    best = (key, i, k)
     return None if best is None else DecodedRoles(ms[best[1]], ms[best[2]])
