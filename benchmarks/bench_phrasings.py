@@ -1,6 +1,7 @@
 """How the mdetr grounder reads phrasings it was not trained on: the role tagger's per-token
-argmax, the tagger decoded over the instruction's mentions, and the decoding with the action
-phrasing's cue (the shipped default), side by side on the same images, per sentence template.
+argmax, the tagger decoded over the instruction's mentions, the decoding with the action
+phrasing's cue (session 7), and with the two phrases the instruction's arguments (the shipped
+default, ``maximal_mentions``), side by side on the same images, per sentence template.
 
     python benchmarks/bench_phrasings.py --data data2/val_heldout data2/val_novel [--images 300]
 
@@ -21,8 +22,9 @@ import numpy as np
 
 VARIANTS = {
     "tagger_argmax": {"decode_spans": False},
-    "mentions": {"decode_spans": True, "cue_weight": 0.0},
-    "mentions+cue": {},
+    "mentions": {"decode_spans": True, "cue_weight": 0.0, "maximal_mentions": False},
+    "mentions+cue": {"maximal_mentions": False},
+    "mentions+cue+arguments": {},
 }
 
 

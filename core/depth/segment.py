@@ -119,19 +119,23 @@ def _split_by_occluder(labels: np.ndarray, above: np.ndarray, z: np.ndarray, thr
     front of them (nearer the camera across a depth jump), so that they may be one block cut in
     two by what stands in front of it."""
     n = int(labels.max()) + 1
-    near_of = np.zeros((n, n), bool)  # near_of[a, b]: region a borders region b in front of it
+    out = np.zeros(n, bool)
+    pairs = []
     for la, lb, za, zb, ok in ((labels[:, :-1], labels[:, 1:], z[:, :-1], z[:, 1:], above[:, :-1] & above[:, 1:]),
                                (labels[:-1, :], labels[1:, :], z[:-1, :], z[1:, :], above[:-1, :] & above[1:, :])):
         t = thr[: la.shape[0], : la.shape[1]]
         jump = ok & (la != lb) & (np.abs(za - zb) >= t)
         a, b, front = la[jump], lb[jump], za[jump] < zb[jump]
-        near_of[a[front], b[front]] = True
-        near_of[b[~front], a[~front]] = True
-    occluders = near_of[:, main]
-    occluders[main] = False
-    out = near_of[occluders].any(axis=0) if occluders.any() else np.zeros(n, bool)
+        pairs.append(np.stack([np.where(front, a, b), np.where(front, b, a)], axis=1))  # (near, far)
+    near_far = np.unique(np.concatenate(pairs), axis=0) if pairs else np.zeros((0, 2), int)
+    occluders = set(near_far[near_far[:, 1] == main, 0].tolist()) - {main}
+    if not occluders:
+        return out
+    behind = near_far[np.isin(near_far[:, 0], list(occluders)), 1]
+    out[behind] = True
     out[main] = False
-    return out & ~occluders
+    out[list(occluders)] = False
+    return out
 
 
 def refine_box(depth: np.ndarray, K: np.ndarray, box_xyxy: np.ndarray, config: BoxRefineConfig | None = None,
