@@ -13,7 +13,8 @@ Variants (each adds one switch to the one before it; the last is the shipped def
 - ``+blocks_only``: a box in which depth shows no block satisfies no role (session 8);
 - ``+relation_on_measured``: a referent's relation is read only on pixels measuring as one block;
 - ``+unique_anchors``: of several possible anchors, those under which one referent lies on the side;
-- ``+join_occluded``: a block part beyond an occluder joins the block.
+- ``+join_occluded``: a block part beyond an occluder joins the block;
+- ``+maximal_mentions``: the target and base phrases are the instruction's two arguments.
 
 The confidence that ranks the boxes is the shipped one (``RoleDecision.confidence``) for every variant.
 """
@@ -26,7 +27,8 @@ import json
 
 import numpy as np
 
-S8_OFF = dict(blocks_only=False, relation_on_measured=False, unique_anchors=False, join_occluded=False)
+S8_OFF = dict(blocks_only=False, relation_on_measured=False, unique_anchors=False, join_occluded=False,
+              maximal_mentions=False)
 VARIANTS: dict[str, dict[str, bool]] = {
     "session6": dict(color_on_block=False, decided_anchors=False, verify_openings=False, **S8_OFF),
     "+color_on_block": dict(color_on_block=True, decided_anchors=False, verify_openings=False, **S8_OFF),
@@ -39,7 +41,9 @@ VARIANTS: dict[str, dict[str, bool]] = {
     "+unique_anchors": dict(color_on_block=True, decided_anchors=True, verify_openings=True,
                             **{**S8_OFF, "blocks_only": True, "relation_on_measured": True, "unique_anchors": True}),
     "+join_occluded": dict(color_on_block=True, decided_anchors=True, verify_openings=True, blocks_only=True,
-                           relation_on_measured=True, unique_anchors=True, join_occluded=True),
+                           relation_on_measured=True, unique_anchors=True, join_occluded=True, maximal_mentions=False),
+    "+maximal_mentions": dict(color_on_block=True, decided_anchors=True, verify_openings=True, blocks_only=True,
+                              relation_on_measured=True, unique_anchors=True, join_occluded=True, maximal_mentions=True),
 }
 
 

@@ -185,6 +185,12 @@ def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, mi
     on the box, where known. ``decided_anchors``: an anchor whose measured size fits the anchor's
     type outranks those whose fit is undecidable: where some candidate fits it, the anchor is one
     of those (and such a candidate, when it is the only one, is the anchor, not the referent).
+    ``blocks_only`` (with ``is_block``): a candidate in whose box no block stands out of the table
+    satisfies no role. ``measured(candidate) -> bool``: whether its depth pixels measure as one
+    block; a referent that does not leaves its relation undecided (its pixels' centre lies between
+    it and a touching neighbour). ``unique_anchors``: of several possible anchors, only those
+    under which exactly one candidate of the referent's description lies on the named side
+    (:func:`uniquely_denoting_anchors`).
     """
     H, W = rgb.shape[:2]
     scale = np.array([W, H, W, H], float)
