@@ -27,24 +27,21 @@ import json
 
 import numpy as np
 
-S8_OFF = dict(blocks_only=False, relation_on_measured=False, unique_anchors=False, join_occluded=False,
-              maximal_mentions=False)
-VARIANTS: dict[str, dict[str, bool]] = {
-    "session6": dict(color_on_block=False, decided_anchors=False, verify_openings=False, **S8_OFF),
-    "+color_on_block": dict(color_on_block=True, decided_anchors=False, verify_openings=False, **S8_OFF),
-    "+decided_anchors": dict(color_on_block=True, decided_anchors=True, verify_openings=False, **S8_OFF),
-    "+openings": dict(color_on_block=True, decided_anchors=True, verify_openings=True, **S8_OFF),
-    "+blocks_only": dict(color_on_block=True, decided_anchors=True, verify_openings=True,
-                         **{**S8_OFF, "blocks_only": True}),
-    "+relation_on_measured": dict(color_on_block=True, decided_anchors=True, verify_openings=True,
-                                  **{**S8_OFF, "blocks_only": True, "relation_on_measured": True}),
-    "+unique_anchors": dict(color_on_block=True, decided_anchors=True, verify_openings=True,
-                            **{**S8_OFF, "blocks_only": True, "relation_on_measured": True, "unique_anchors": True}),
-    "+join_occluded": dict(color_on_block=True, decided_anchors=True, verify_openings=True, blocks_only=True,
-                           relation_on_measured=True, unique_anchors=True, join_occluded=True, maximal_mentions=False),
-    "+maximal_mentions": dict(color_on_block=True, decided_anchors=True, verify_openings=True, blocks_only=True,
-                              relation_on_measured=True, unique_anchors=True, join_occluded=True, maximal_mentions=True),
-}
+STEPS = ("color_on_block", "decided_anchors", "verify_openings", "blocks_only", "relation_on_measured",
+         "unique_anchors", "join_occluded", "maximal_mentions")
+"""The grounder switches in the order they were added; ``session6`` has them all off."""
+NAMES = {"verify_openings": "openings"}
+
+
+def _variants() -> dict[str, dict[str, bool]]:
+    """Each variant switches on one more of :data:`STEPS` than the one before."""
+    out = {"session6": dict.fromkeys(STEPS, False)}
+    for i, step in enumerate(STEPS):
+        out["+" + NAMES.get(step, step)] = {s: j <= i for j, s in enumerate(STEPS)}
+    return out
+
+
+VARIANTS: dict[str, dict[str, bool]] = _variants()
 
 
 def main() -> None:

@@ -127,7 +127,7 @@ def _split_by_occluder(labels: np.ndarray, above: np.ndarray, z: np.ndarray, thr
         jump = ok & (la != lb) & (np.abs(za - zb) >= t)
         a, b, front = la[jump], lb[jump], za[jump] < zb[jump]
         pairs.append(np.stack([np.where(front, a, b), np.where(front, b, a)], axis=1))  # (near, far)
-    near_far = np.unique(np.concatenate(pairs), axis=0) if pairs else np.zeros((0, 2), int)
+    near_far = np.unique(np.concatenate(pairs), axis=0)
     occluders = set(near_far[near_far[:, 1] == main, 0].tolist()) - {main}
     if not occluders:
         return out

@@ -127,9 +127,11 @@ class MdetrConfig:
     named side are kept, as a referring expression names its referent uniquely (False = any
     anchor); ``join_occluded``: with depth, a part of a block beyond something standing in front
     of it joins the block's pixels (:class:`cell.core.depth.segment.BoxRefineConfig`; False = only
-    parts lying almost wholly inside the box); ``maximal_mentions``: with ``decode_spans``, a
-    role's phrase is not a mention nested in a longer one that leaves the other phrase out (the
-    anchor of a relational reference; :func:`~cell.plugins.grounding.mdetr.spans.decode_roles`).
+    parts lying almost wholly inside the box); ``maximal_mentions``: with ``decode_spans``,
+    pairs of phrases that can be the instruction's two arguments are preferred: every mention
+    overlaps one of them, and neither is nested in a longer mention that leaves the other out (a
+    relation's anchor); where no pair qualifies the tagger decides as before
+    (:func:`~cell.plugins.grounding.mdetr.spans.decode_roles`).
     """
 
     weights: str = ""
