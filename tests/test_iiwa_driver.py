@@ -35,10 +35,10 @@ def test_toppra_move_reaches_goal_with_bounded_steps(driver):
     driver.execute(traj)
     q1 = driver.joint_state().q
     assert np.max(np.abs(q1 - goal)) < 1e-3
-    assert np.max(np.abs(driver.client.streamer.hold - goal)) < 1e-9
+    assert np.max(np.abs(driver.client.session.hold - goal)) < 1e-9
     lim = driver.guard.v_max * driver.client.session.command_period
     assert driver.last_job.max_step <= float(np.max(lim))
-    assert driver.client.streamer.max_step_seen <= float(np.max(lim))
+    assert driver.client.session.max_step_seen <= float(np.max(lim))
 
 
 def test_one_radian_jump_is_refused_before_motion(driver):
@@ -46,11 +46,11 @@ def test_one_radian_jump_is_refused_before_motion(driver):
     q = np.vstack([q0, q0 + [1.0, 0, 0, 0, 0, 0, 0]])
     traj = JointTrajectory(t=np.array([0.0, 0.005]), q=q, qd=np.zeros_like(q), qdd=np.zeros_like(q),
                            joint_names=JOINT_NAMES)
-    hold = driver.client.streamer.hold.copy()
+    hold = driver.client.session.hold.copy()
     with pytest.raises(SafetyViolation) as ei:
         driver.execute(traj)
     assert ei.value.joint == "iiwa_joint_1" and ei.value.quantity == "velocity"
-    assert np.array_equal(driver.client.streamer.hold, hold)
+    assert np.array_equal(driver.client.session.hold, hold)
 
 
 def test_devices_and_oracle_without_a_simulated_plant(driver):

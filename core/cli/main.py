@@ -86,6 +86,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except CellError as exc:
         err(f"{type(exc).__name__}: {exc}")
         return 1
+    except KeyboardInterrupt:
+        err("interrupted")
+        return 130
 
 
 if __name__ == "__main__":  # pragma: no cover

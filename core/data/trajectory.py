@@ -35,12 +35,20 @@ class JointTrajectory:
             i = int(np.argmax(np.diff(t) <= 0))
             raise ValidationError(f"t must be strictly increasing (t[{i}]={t[i]}, t[{i+1}]={t[i+1]})", field="t")
         object.__setattr__(self, "t", t)
-        q = frozen_array(self.q, "q", shape=(t.shape[0], None))
-        object.__setattr__(self, "q", q)
+        q = frozen_array(self.q, "q", shape=(t.shape[0], None), finite=False)
         n = q.shape[1]
+        arrays = {"q": q}
         for f in ("qd", "qdd"):
-            object.__setattr__(self, f, frozen_array(getattr(self, f), f, shape=(t.shape[0], n)))
-        object.__setattr__(self, "joint_names", _names(self.joint_names, n, "joint_names"))
+            arrays[f] = frozen_array(getattr(self, f), f, shape=(t.shape[0], n), finite=False)
+        names = _names(self.joint_names, n, "joint_names")
+        for f, arr in arrays.items():
+            bad = ~np.isfinite(arr)
+            if bad.any():
+                k, j = (int(v) for v in np.argwhere(bad)[0])
+                raise ValidationError(f"{f} is not finite for joint {names[j]} at sample {k} (t = {t[k]:.4g} s): "
+                                      f"{arr[k, j]}", field=f, value=names[j])
+            object.__setattr__(self, f, arr)
+        object.__setattr__(self, "joint_names", names)
 
     @property
     def duration(self) -> float:

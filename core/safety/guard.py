@@ -17,7 +17,7 @@ Two entry points:
   keeps sending the last good command (hold position) and stops the motion.**
 
 Both raise :class:`cell.core.errors.SafetyViolation` with ``joint`` (name), ``quantity``
-(``joint_names``, ``nan``, ``start``, ``position``, ``velocity``, ``acceleration``), ``value``
+(``joint_names``, ``nan``, ``start``, ``position``, ``velocity``, ``acceleration``, ``period``), ``value``
 and ``limit`` in SI units (rad, rad/s, rad/s²). Pure numpy; a 10 s trajectory at 5 ms checks
 in about a millisecond.
 """
@@ -28,6 +28,17 @@ import numpy as np
 
 from cell.core.data import JointLimits, JointTrajectory
 from cell.core.errors import SafetyViolation
+
+def _check_period(dt: float) -> None:
+    """A command period must be a positive, finite number of seconds."""
+    try:
+        ok = float(dt) > 0.0 and np.isfinite(float(dt))
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise SafetyViolation(f"the command period must be a positive, finite time in s, got {dt!r}", quantity="period",
+                              value=None, limit=None)
+
 
 _UNITS = {"position": "rad", "start": "rad", "velocity": "rad/s", "acceleration": "rad/s²"}
 
@@ -112,6 +123,7 @@ class SafetyGuard:
         after the stream (a hold sample is prepended / appended for the finite differences).
         Raises :class:`SafetyViolation` on the earliest violation in time.
         """
+        _check_period(dt)
         if tuple(traj.joint_names) != self.names:
             raise SafetyViolation(
                 f"trajectory joints {list(traj.joint_names)} do not match the guarded arm's {list(self.names)}",
@@ -147,8 +159,12 @@ class SafetyGuard:
     def check_command(self, q_cmd: np.ndarray, q_prev_cmd: np.ndarray, dt: float) -> None:
         """Per-cycle check of the next command ``q_cmd`` (rad) after ``q_prev_cmd`` (rad), sent
         ``dt`` (s) apart: finite, inside the position limits less the margin, and
-        ``|q_cmd − q_prev_cmd| ≤ v_max·dt``. On :class:`SafetyViolation` the caller keeps
-        sending ``q_prev_cmd`` (holds the last good command) and aborts the motion."""
+        ``|q_cmd − q_prev_cmd| ≤ v_max·dt``. ``dt`` is the time that really elapses between the
+        two commands, measured on the caller's own clock (not a period the other side declares):
+        a step that is fine at the nominal period is refused when the commands come faster. On
+        :class:`SafetyViolation` the caller keeps sending ``q_prev_cmd`` (holds the last good
+        command) and aborts the motion."""
+        _check_period(dt)
         q = np.asarray(q_cmd, dtype=np.float64)
         if q.shape != self.lower.shape:
             raise SafetyViolation(f"command has shape {q.shape}, expected {self.lower.shape}", quantity="joint_names")

@@ -1,75 +1,77 @@
-"""The FRI client: one UDP socket, a real-time thread, and a joint-position overlay streamer.
+"""The FRI client: the arm's real-time loop in its own process, driven from this one.
 
-:class:`FriClient` binds ``bind_host:port`` (30200 by default), accepts datagrams only from the
-configured controller address (others are dropped and counted), runs :class:`FriSession`
-on its own thread and answers the sender. :class:`JointStreamer` is the client application:
-in monitoring states it echoes the commanded position, in COMMANDING_WAIT the ipo position, in
-COMMANDING_ACTIVE it holds its last command or streams a submitted trajectory.
+:class:`FriClient` binds the UDP socket here (so a bad address fails at once), then starts the
+FRI loop process (:mod:`.loop_process`), which inherits the socket and runs
+:class:`~cell.plugins.hardware.iiwa.loop.FriLoop`: it answers the controller every cycle,
+whatever perception or planning do in this process (they share no interpreter lock with it).
+The two processes talk through shared memory (:mod:`.link`): this side reads snapshots of the
+loop's state and writes command streams; a byte on a pipe wakes the loop, and closing the pipe
+stops it (so does this process dying).
 
-Streaming: :meth:`FriClient.submit` hands over a command stream (M×7 rad, one row per
-command period, already checked by :meth:`SafetyGuard.check_trajectory`). When the stream
-starts — on the first COMMANDING_ACTIVE cycle after submission — it is *rebased* on the
-position the controller holds then (the ipo position at activation, or our last command while
-active): the first row is moved there and the offset fades out linearly over the stream, so the
-goal is reached exactly and the first step is a normal one. An offset larger than the guard's
-``start_tolerance`` aborts instead. Every cycle the guard's :meth:`check_command` runs before
-sending; on a violation the last good command is held and the stream aborted. The stream is
-also aborted, holding, when the quality falls below GOOD, the safety state is not normal, or
-the session leaves COMMANDING_ACTIVE.
-
-The loop preallocates its receive buffer and the encoder template; decoding still creates small
-dicts per message. It runs in a thread of the caller's process (GIL shared): keep heavy Python
-work in other processes for 1–2 ms periods; 5 ms is the default.
+Streaming: :meth:`FriClient.submit` hands over a command stream (M×7 rad, one row per command
+period, already checked by :meth:`SafetyGuard.check_trajectory`); :class:`RemoteJob` reports how
+it ended. What the loop does with it — rebasing, the per-cycle guard on the client's own clock,
+holding on any failure — is :class:`~cell.plugins.hardware.iiwa.streamer.JointStreamer`.
 """
 
 from __future__ import annotations
 
+import ipaddress
+import json
 import os
-import select
 import socket
+import subprocess
 import sys
-import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
-from cell.plugins.hardware.iiwa._log import get_logger
 
-from cell.core.errors import DriverFault, NotConnected, SafetyViolation
+from cell.core.errors import ConfigError, DriverFault, NotConnected, SafetyViolation
 from cell.core.safety.guard import SafetyGuard
-from cell.plugins.hardware.iiwa.codec import DecodeError
+from cell.plugins.hardware.iiwa._log import get_logger
 from cell.plugins.hardware.iiwa.fri_schema import ConnectionQuality, SafetyState, SessionState
-from cell.plugins.hardware.iiwa.session import Command, FriSession
+from cell.plugins.hardware.iiwa.link import ErrKind, F, I, Layout, SharedLink, T
+from cell.plugins.hardware.iiwa.loop_process import guard_settings, set_realtime  # noqa: F401 - re-exported
+from cell.plugins.hardware.iiwa.session import SessionCounters
+from cell.plugins.hardware.iiwa.streamer import JointStreamer, StreamJob  # noqa: F401 - re-exported
 from cell.plugins.hardware.loopback import is_loopback  # noqa: F401 - re-exported (driver, commands)
 
 log = get_logger(__name__)
 
+START_TIMEOUT = 30.0
+"""s the loop process may take to start (it imports numpy and the FRI modules)."""
+_POLL = 0.001
 
-def set_realtime(priority: int | None, what: str) -> bool:
-    """Give the calling thread SCHED_FIFO ``priority`` if the OS allows it; False otherwise."""
-    if priority is None:
-        return False
+
+def _ipv4(host: str, what: str) -> str:
+    if host == "localhost":
+        return "127.0.0.1"
     try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
-        return True
-    except (AttributeError, OSError, PermissionError) as exc:
-        log.info("real-time scheduling not available", thread=what, error=str(exc))
-        return False
+        addr = ipaddress.ip_address(host)
+    except ValueError:
+        raise ConfigError(f"{what} {host!r} is not an IP address (FRI needs the controller's numeric KONI "
+                          f"address, e.g. 192.170.10.2)") from None
+    if addr.version != 4:
+        raise ConfigError(f"{what} {host} is IPv6: FRI runs over IPv4 on the controller's KONI port; use an IPv4 "
+                          f"address (127.0.0.1 for the emulator)")
+    return host
 
 
 @dataclass(frozen=True)
 class FriClientConfig:
-    """``controller_host``: the only address whose datagrams are accepted (the KONI side of the
-    controller, e.g. 192.170.10.2; 127.0.0.1 for the emulator). ``controller_port``: also
-    require this source port (None: any). ``bind_host``: local interface to bind (the PC's KONI
-    address, e.g. 192.170.10.1; 127.0.0.1 for the emulator). ``port``: local UDP port (30200,
-    as Sunrise's ``setPortOnRemote``). ``receive_timeout``: s without a datagram after the first
-    one → connection lost (None: max(10 ms, 5 × sendPeriod) as the notes recommend);
-    ``connect_timeout``: s to wait for the first datagram. ``switch_interval``: the process's
-    GIL switch interval (s) while the client runs (lower = the loop gets the GIL sooner;
-    None = leave as is). ``latency_window``: cycles kept for timing statistics.
-    ``realtime_priority``: SCHED_FIFO priority (1–99) of the loop thread where the OS allows
-    it (None: normal scheduling)."""
+    """``controller_host``: the only address whose datagrams are considered (the KONI side of
+    the controller, e.g. 192.170.10.2; 127.0.0.1 for the emulator). ``controller_port``: the
+    controller's source port (None: pinned on the first accepted datagram). ``bind_host``: local
+    interface to bind (the PC's KONI address, e.g. 192.170.10.1; 127.0.0.1 for the emulator).
+    ``port``: local UDP port (30200, as Sunrise's ``setPortOnRemote``; 0 = any free port).
+    ``receive_timeout``: s without an accepted datagram after the first one → connection lost
+    (None: max(10 ms, 5 × sendPeriod)); ``connect_timeout``: s to wait for the first one.
+    ``latency_window``: cycles kept for timing statistics. ``realtime_priority``: SCHED_FIFO
+    priority (1–99) of the loop process where the OS allows it (None: normal scheduling).
+    ``max_sequence_jump``: messages a sequence counter may jump ahead. ``stream_capacity``:
+    the longest command stream, in rows (65,536 = 5.5 min at 5 ms)."""
 
     controller_host: str = "127.0.0.1"
     controller_port: int | None = None
@@ -77,311 +79,376 @@ class FriClientConfig:
     port: int = 30200
     receive_timeout: float | None = None
     connect_timeout: float = 10.0
-    switch_interval: float | None = 0.0005
     latency_window: int = 20000
     realtime_priority: int | None = None
+    max_sequence_jump: int = 250
+    stream_capacity: int = 65536
+
+    def validate(self) -> None:
+        """Raise :class:`ConfigError` for addresses, ports or times the client cannot use."""
+        _ipv4(self.controller_host, "controller_host")
+        _ipv4(self.bind_host, "bind_host")
+        if not 0 <= self.port <= 65535:
+            raise ConfigError(f"port {self.port} out of range")
+        if self.controller_port is not None and not 1 <= self.controller_port <= 65535:
+            raise ConfigError(f"controller_port {self.controller_port} out of range")
+        for name in ("receive_timeout", "connect_timeout"):
+            v = getattr(self, name)
+            if v is not None and not (np.isfinite(v) and v > 0):
+                raise ConfigError(f"{name} must be a positive time in s, got {v}")
+        if self.max_sequence_jump < 1 or self.stream_capacity < 2 or self.latency_window < 1:
+            raise ConfigError("max_sequence_jump, stream_capacity and latency_window must be positive")
 
 
-@dataclass
-class StreamJob:
-    """A submitted command stream and its outcome."""
+@dataclass(frozen=True)
+class LinkState:
+    """A consistent snapshot of the FRI loop's state (joints in rad, times in s)."""
 
-    stream: np.ndarray
-    done: threading.Event = field(default_factory=threading.Event)
-    error: Exception | None = None
-    started_at: float | None = None
-    finished_at: float | None = None
-    index: int = 0
-    offset: np.ndarray | None = None
-    max_step: float = 0.0
-    """Largest |Δq| of any joint between two sent commands while this job ran (rad)."""
+    state: SessionState
+    quality: ConnectionQuality
+    safety_state: SafetyState
+    send_period_ms: int
+    receive_multiplier: int
+    monitor_seq: int
+    measured_q: list[float] | None
+    ipo_q: list[float] | None
+    commanded_q: list[float] | None
+    hold: np.ndarray | None
+    """The command the loop holds in COMMANDING_ACTIVE (rad), None outside it."""
+    timestamp: float
+    """The controller's time stamp of the last accepted message (Unix s)."""
+    counters: SessionCounters
+    max_step_seen: float
+    """Largest per-cycle |Δq| commanded while streaming, over the whole run (rad)."""
+    max_step_ratio: float
+    """Largest per-cycle |Δq| / (v_max · dt), dt on the loop's own clock."""
+    own_period: float
+    """The command period the loop measured (s)."""
+
+    @property
+    def sample_time(self) -> float:
+        return self.send_period_ms * 1e-3
+
+    @property
+    def command_period(self) -> float:
+        """Seconds between replies as the controller declares it (sendPeriod × multiplier)."""
+        return self.send_period_ms * 1e-3 * max(self.receive_multiplier, 1)
+
+
+class RemoteJob:
+    """A command stream running in the FRI loop process."""
+
+    def __init__(self, client: "FriClient", job_id: int, rows: int) -> None:
+        self._client = client
+        self.id = job_id
+        self.rows = rows
+        self._error: Exception | None = None
+        self._done = False
+        self.max_step = 0.0
+        """Largest |Δq| of any joint between two commands of this job (rad)."""
+
+    @property
+    def done(self) -> bool:
+        if not self._done:
+            self._poll()
+        return self._done
+
+    @property
+    def error(self) -> Exception | None:
+        """None when the stream ran to its end; else why it stopped (the arm holds)."""
+        self.done  # noqa: B018 - refresh
+        return self._error
+
+    def _poll(self) -> None:
+        i, f, t = self._client._snap()
+        if int(i[I.JOB_DONE]) == self.id:
+            self._done = True
+            self.max_step = float(f[F.JOB_MAX_STEP])
+            if int(i[I.JOB_STATUS]) == 2:
+                self._error = self._client._job_error(i, f, t)
+        elif int(i[I.JOB_ACK]) == self.id:
+            self.max_step = float(f[F.JOB_MAX_STEP])
+        if not self._done and not self._client.running:
+            self._done = True
+            self._error = NotConnected(f"FRI connection lost: {self._client.lost}")
 
     def wait(self, timeout: float | None = None) -> bool:
-        return self.done.wait(timeout)
-
-
-class JointStreamer:
-    """Joint-position overlay client application (see the module docstring)."""
-
-    def __init__(self, guard: SafetyGuard, n: int = 7) -> None:
-        self.guard = guard
-        self.n = n
-        self.hold: np.ndarray | None = None
-        """The last command sent in COMMANDING_ACTIVE (rad), None outside commanding."""
-        self._pending: StreamJob | None = None
-        self.job: StreamJob | None = None
-        self.max_step_seen = 0.0
-        """Largest per-cycle |Δq| sent while commanding, over the whole run (rad)."""
-        self.abort_reason: str | None = None
-
-    def submit(self, job: StreamJob) -> None:
-        if self._pending is not None or (self.job is not None and not self.job.done.is_set()):
-            raise DriverFault("a trajectory is already streaming")
-        self._pending = job
-
-    def cancel(self, reason: str) -> None:
-        """Abort the pending or running stream (the arm holds)."""
-        job = self._pending or self.job
-        self._pending = None
-        if job is not None and not job.done.is_set():
-            self._finish(job, DriverFault(reason))
-
-    def _finish(self, job: StreamJob, error: Exception | None) -> None:
-        job.error = error
-        job.finished_at = time.monotonic()
-        if error is not None:
-            self.abort_reason = str(error)
-            log.warning("fri stream aborted", reason=str(error), at_row=job.index)
-        if self.job is job:
-            self.job = None
-        job.done.set()
-
-    # --- LBRClient callbacks ----------------------------------------------------------------
-
-    def on_state_change(self, old: SessionState, new: SessionState, session: FriSession) -> None:
-        log.info("fri session state", old=old.name, new=new.name, quality=session.quality.name)
-        if old == SessionState.COMMANDING_ACTIVE:
-            self.hold = None
-            if self.job is not None:
-                self._finish(self.job, DriverFault(f"the controller ended the overlay (session {new.name}, "
-                                                   f"quality {session.quality.name}, safety "
-                                                   f"{session.safety_state.name}); the arm holds"))
-        if new == SessionState.IDLE and self._pending is not None:
-            self.cancel("the FRI session closed (IDLE)")
-
-    def monitor(self, session: FriSession) -> Command:
-        return Command(session.commanded_q)
-
-    def wait_for_command(self, session: FriSession) -> Command:
-        return session.echo_ipo()
-
-    def command(self, session: FriSession) -> Command:
-        if self.hold is None:
-            ipo = session.ipo_q
-            if ipo is None:
-                raise DecodeError("COMMANDING_ACTIVE without ipoData.jointPosition")
-            self.hold = np.array(ipo, dtype=np.float64)
-        prev = self.hold
-        bad = session.quality < ConnectionQuality.GOOD or session.safety_state != SafetyState.NORMAL_OPERATION
-        if self._pending is not None and self.job is None:
-            job, self._pending = self._pending, None
-            offset = prev - job.stream[0]
-            if bad:
-                self._finish(job, DriverFault(f"not streaming: quality {session.quality.name}, safety "
-                                              f"{session.safety_state.name}"))
-            elif np.any(np.abs(offset) > self.guard.start_tolerance):
-                j = int(np.argmax(np.abs(offset)))
-                self._finish(job, SafetyViolation(
-                    f"trajectory starts {abs(offset[j]):.4g} rad away from the held position of "
-                    f"{self.guard.names[j]} (tolerance {self.guard.start_tolerance})",
-                    joint=self.guard.names[j], quantity="start", value=float(offset[j]),
-                    limit=self.guard.start_tolerance))
-            else:
-                job.offset = offset
-                job.started_at = time.monotonic()
-                job.index = 1 if job.stream.shape[0] > 1 else 0  # row 0 + offset == the held position
-                self.job = job
-        job = self.job
-        if job is not None:
-            if bad:
-                self._finish(job, DriverFault(
-                    f"stopped streaming: connection quality {session.quality.name}, safety state "
-                    f"{session.safety_state.name}; the arm holds"))
-            else:
-                m = job.stream.shape[0]
-                k = job.index
-                w = 1.0 - k / (m - 1) if m > 1 else 0.0
-                q = job.stream[k] + job.offset * w
-                try:
-                    self.guard.check_command(q, prev, session.command_period)
-                except SafetyViolation as exc:
-                    self._finish(job, exc)
-                else:
-                    step = float(np.max(np.abs(q - prev)))
-                    job.max_step = max(job.max_step, step)
-                    self.max_step_seen = max(self.max_step_seen, step)
-                    self.hold = q
-                    job.index = k + 1
-                    if job.index >= m:
-                        self._finish(job, None)
-        return Command(self.hold.tolist())
+        """Wait until the stream ended (True) or ``timeout`` s passed (False)."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while not self.done:
+            if deadline is not None and time.monotonic() >= deadline:
+                return False
+            time.sleep(_POLL)
+        return True
 
 
 class FriClient:
-    """UDP transport and real-time thread around a :class:`FriSession`."""
+    """The FRI client for one arm of ``n_joints`` joints; see the module docstring."""
 
     def __init__(self, config: FriClientConfig, guard: SafetyGuard, n_joints: int = 7) -> None:
         self.config = config
-        self.streamer = JointStreamer(guard, n_joints)
-        self.session = FriSession(self.streamer, n_joints=n_joints)
-        self.foreign = 0
-        """Datagrams dropped because they came from another address than the controller's."""
-        self.lost: str | None = None
-        """Why the connection was lost (None while running)."""
-        self._sock: socket.socket | None = None
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
-        self._first = threading.Event()
-        self._state_cv = threading.Condition()
-        self._proc = np.zeros(config.latency_window)
-        self._gap = np.zeros(config.latency_window)
-        self._n_timing = 0
-        self._last_rx: float | None = None
-        self._old_switch: float | None = None
-        self.last_rx_time: float | None = None
+        self.guard = guard
+        self.n = n_joints
+        self._layout = Layout(n=n_joints, capacity=config.stream_capacity, window=config.latency_window)
+        self._link: SharedLink | None = None
+        self._proc: subprocess.Popen[bytes] | None = None
+        self._ctl: int | None = None
+        self._address: tuple[str, int] | None = None
+        self._job: RemoteJob | None = None
+        self._next_job = 0
+        self._lost_exit: str | None = None
 
     # --- lifecycle ----------------------------------------------------------------------------
 
     def start(self) -> "FriClient":
-        """Bind the socket and start the loop thread."""
-        if self._thread is not None:
+        """Bind the socket, start the loop process and wait until it runs."""
+        if self._proc is not None:
             return self
-        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.config.validate()
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
-            self._sock.bind((self.config.bind_host, self.config.port))
+            sock.bind((_ipv4(self.config.bind_host, "bind_host"), self.config.port))
         except OSError as exc:
-            self._sock.close()
-            self._sock = None
+            sock.close()
             raise NotConnected(f"cannot bind UDP {self.config.bind_host}:{self.config.port}: {exc}") from exc
-        self._sock.setblocking(False)
-        if self.config.switch_interval is not None:
-            self._old_switch = sys.getswitchinterval()
-            sys.setswitchinterval(min(self._old_switch, self.config.switch_interval))
-        self._stop.clear()
-        self.lost = None
-        self._thread = threading.Thread(target=self._run, name="fri-client", daemon=True)
-        self._thread.start()
-        log.info("fri client listening", bind=(self.config.bind_host, self.config.port),
-                 controller=self.config.controller_host)
+        self._address = sock.getsockname()
+        self._link = SharedLink(self._layout, create=True)
+        r, w = os.pipe()
+        c = self.config
+        lo = self._layout
+        settings = {"shm": self._link.name, "layout": {"n": lo.n, "capacity": lo.capacity, "window": lo.window},
+                    "socket_fd": sock.fileno(), "control_fd": r,
+                    "controller_host": _ipv4(c.controller_host, "controller_host"),
+                    "controller_port": c.controller_port, "receive_timeout": c.receive_timeout,
+                    "connect_timeout": c.connect_timeout, "realtime_priority": c.realtime_priority,
+                    "max_sequence_jump": c.max_sequence_jump, "guard": guard_settings(self.guard)}
+        try:
+            self._proc = subprocess.Popen(
+                [sys.executable, "-m", "cell.plugins.hardware.iiwa.loop_process", json.dumps(settings)],
+                pass_fds=(sock.fileno(), r), stdin=subprocess.DEVNULL, close_fds=True)
+        except OSError as exc:
+            os.close(r)
+            os.close(w)
+            sock.close()
+            self._close_link()
+            raise NotConnected(f"cannot start the FRI loop process: {exc}") from exc
+        os.close(r)
+        sock.close()  # the loop process holds the socket now
+        self._ctl = w
+        deadline = time.monotonic() + START_TIMEOUT
+        while not int(self._link.i[I.ALIVE]):
+            if self._proc.poll() is not None or time.monotonic() > deadline:
+                why = (f"exited with code {self._proc.returncode}" if self._proc.returncode is not None
+                       else f"did not start within {START_TIMEOUT:.0f} s")
+                self.stop()
+                raise NotConnected(f"the FRI loop process {why}")
+            time.sleep(0.005)
+        log.info("fri client listening", bind=self._address, controller=c.controller_host, pid=self._proc.pid)
         return self
 
     def stop(self) -> None:
-        """Stop the loop and close the socket (the controller will see missing replies)."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
-        if self._sock is not None:
-            self._sock.close()
-            self._sock = None
-        if self._old_switch is not None:
-            sys.setswitchinterval(self._old_switch)
-            self._old_switch = None
+        """Stop the loop process and release the socket (the controller sees missing replies)."""
+        if self._ctl is not None:
+            try:
+                os.close(self._ctl)
+            except OSError:
+                pass
+            self._ctl = None
+        if self._proc is not None:
+            try:
+                self._proc.wait(timeout=3.0)
+            except subprocess.TimeoutExpired:
+                self._proc.kill()
+                self._proc.wait(timeout=3.0)
+            if self._link is not None and int(self._link.i[I.ALIVE]) and self._lost_exit is None:
+                self._lost_exit = "stopped"
+        if self._link is not None:
+            self._final = self._link.snapshot()
+        self._close_link()
+
+    def _close_link(self) -> None:
+        if self._link is not None:
+            self._link.close()
+            self._link = None
+
+    def __enter__(self) -> "FriClient":
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    # --- state --------------------------------------------------------------------------------
+
+    def _snap(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if self._link is not None:
+            return self._link.snapshot()
+        final = getattr(self, "_final", None)
+        if final is None:
+            raise NotConnected("the FRI client is not running")
+        return final
 
     @property
     def address(self) -> tuple[str, int]:
         """The bound local address."""
-        if self._sock is None:
+        if self._address is None:
             raise NotConnected("the FRI client is not running")
-        return self._sock.getsockname()
+        return self._address
 
     @property
     def running(self) -> bool:
-        return self._thread is not None and self._thread.is_alive() and self.lost is None
+        """True while the loop process runs and the connection is not lost."""
+        if self._proc is None or self._link is None or self._proc.poll() is not None:
+            return False
+        return bool(self._link.i[I.ALIVE])
 
-    # --- use from other threads ---------------------------------------------------------------
+    @property
+    def lost(self) -> str | None:
+        """Why the loop ended (None while it runs)."""
+        if self.running:
+            return None
+        try:
+            i, _, t = self._snap()
+        except NotConnected:
+            return "not started"
+        text = SharedLink._decode(t[T.LOST])
+        if text:
+            return text
+        if self._proc is not None and self._proc.returncode is not None:
+            return f"the FRI loop process exited with code {self._proc.returncode}"
+        return self._lost_exit or "not running"
 
-    def wait_connected(self, timeout: float) -> bool:
-        """True once a first monitoring message was accepted."""
-        return self._first.wait(timeout)
+    @property
+    def session(self) -> LinkState:
+        """A snapshot of the loop's session (re-read on every access)."""
+        i, f, _ = self._snap()
+        n = self.n
 
-    def wait_for_state(self, states: tuple[SessionState, ...], timeout: float) -> bool:
-        """Block until the session is in one of ``states``; False on timeout or loss."""
-        deadline = time.monotonic() + timeout
-        with self._state_cv:
-            while self.session.state not in states:
-                left = deadline - time.monotonic()
-                if left <= 0 or self.lost is not None:
-                    return False
-                self._state_cv.wait(min(left, 0.05))
-        return True
+        def vec(flag: I, at: F) -> list[float] | None:
+            return f[at:at + n].tolist() if i[flag] else None
 
-    def submit(self, stream: np.ndarray) -> StreamJob:
-        """Queue a command stream (M×n rad at the command period); returns its job."""
-        if not self.running:
-            raise NotConnected(f"FRI connection lost: {self.lost}" if self.lost else "the FRI client is not running")
-        job = StreamJob(np.asarray(stream, dtype=np.float64))
-        self.streamer.submit(job)
-        return job
+        counters = SessionCounters(received=int(i[I.RECEIVED]), replies=int(i[I.REPLIES]),
+                                   decode_errors=int(i[I.DECODE_ERRORS]), bad_id=int(i[I.BAD_ID]),
+                                   stale=int(i[I.STALE]), seq_jump=int(i[I.SEQ_JUMP]), invalid=int(i[I.INVALID]),
+                                   unanswered=int(i[I.UNANSWERED]), client_errors=int(i[I.CLIENT_ERRORS]))
+        return LinkState(state=SessionState(int(i[I.STATE])), quality=ConnectionQuality(int(i[I.QUALITY])),
+                         safety_state=SafetyState(int(i[I.SAFETY])), send_period_ms=int(i[I.PERIOD_MS]),
+                         receive_multiplier=int(i[I.MULT]) or 1, monitor_seq=int(i[I.MONITOR_SEQ]),
+                         measured_q=vec(I.HAS_MEASURED, F.MEASURED), ipo_q=vec(I.HAS_IPO, F.IPO),
+                         commanded_q=vec(I.HAS_MEASURED, F.COMMANDED),
+                         hold=np.array(f[F.HOLD:F.HOLD + n]) if i[I.HAS_HOLD] else None,
+                         timestamp=float(f[F.TIMESTAMP]), counters=counters, max_step_seen=float(f[F.MAX_STEP]),
+                         max_step_ratio=float(f[F.MAX_RATIO]), own_period=float(f[F.PERIOD_OWN]))
+
+    @property
+    def foreign(self) -> int:
+        """Datagrams dropped because they came from another endpoint than the controller's."""
+        return int(self._snap()[0][I.FOREIGN])
+
+    def status(self) -> dict[str, Any]:
+        """The loop's state as a JSON-ready dict: ``loop_alive``, ``lost``, ``last_error``,
+        ``connected``, ``controller`` (the pinned [host, port] or None), ``foreign_datagrams``,
+        ``counters``, session fields and timing."""
+        i, f, t = self._snap()
+        s = self.session
+        pinned = None
+        if i[I.PINNED]:
+            pinned = [socket.inet_ntoa(int(i[I.PINNED_IP]).to_bytes(4, "big")), int(i[I.PINNED_PORT])]
+        return {"loop_alive": self.running, "lost": self.lost, "last_error": SharedLink._decode(t[T.LAST_ERROR]),
+                "connected": bool(i[I.CONNECTED]), "controller": pinned, "foreign_datagrams": int(i[I.FOREIGN]),
+                "counters": {**vars(s.counters), "refused_by_guard": int(i[I.REFUSED]),
+                             "socket_errors": int(i[I.SOCKET_ERRORS]), "send_errors": int(i[I.SEND_ERRORS])},
+                "session_state": s.state.name, "quality": s.quality.name, "safety_state": s.safety_state.name,
+                "send_period_ms": s.send_period_ms, "receive_multiplier": s.receive_multiplier,
+                "own_period_ms": s.own_period * 1e3, "measured_q": s.measured_q,
+                "max_step_rad": s.max_step_seen, "max_step_ratio": s.max_step_ratio,
+                "realtime": bool(i[I.REALTIME]), "timing": self.timing()}
 
     def timing(self) -> dict[str, float]:
-        """Client-side timing (ms): processing time receive → reply sent, and the gap between
+        """Loop timing (ms): processing time receive → reply sent, and the gap between
         accepted datagrams, as p50 / p99 / max over the recent window."""
-        n = min(self._n_timing, self._proc.shape[0])
-        out: dict[str, float] = {"cycles": float(self._n_timing)}
-        for name, arr in (("processing", self._proc[:n]), ("gap", self._gap[:n])):
+        if self._link is None:
+            return {"cycles": float(self._snap()[0][I.N_TIMING])}
+        total = int(self._link.i[I.N_TIMING])
+        n = min(total, self._link.proc.shape[0])
+        out: dict[str, float] = {"cycles": float(total)}
+        for name, arr in (("processing", self._link.proc[:n]), ("gap", self._link.gap[:n])):
             if n:
-                a = arr * 1e3
+                a = np.array(arr) * 1e3
                 out.update({f"{name}_p50_ms": float(np.percentile(a, 50)),
                             f"{name}_p99_ms": float(np.percentile(a, 99)), f"{name}_max_ms": float(a.max())})
         return out
 
-    # --- the loop -----------------------------------------------------------------------------
+    # --- waiting --------------------------------------------------------------------------------
 
-    def _run(self) -> None:
-        set_realtime(self.config.realtime_priority, "fri-client")
-        sock = self._sock
-        assert sock is not None
-        buf = bytearray(2048)
-        view = memoryview(buf)
-        session = self.session
-        host, cport = self.config.controller_host, self.config.controller_port
-        if host == "localhost":
-            host = "127.0.0.1"
-        proc, gap, win = self._proc, self._gap, self._proc.shape[0]
-        last_state = session.state
-        t_start = time.monotonic()
-        try:
-            while not self._stop.is_set():
-                if session.send_period_ms and self._first.is_set():
-                    timeout = self.config.receive_timeout or max(0.010, 5 * session.sample_time)
-                else:
-                    timeout = self.config.connect_timeout
-                r, _, _ = select.select([sock], [], [], min(timeout, 0.25))
-                if not r:
-                    now = time.monotonic()
-                    if self._first.is_set() and self._last_rx is not None and now - self._last_rx >= timeout:
-                        self._lose(f"no datagram from the controller for {timeout * 1e3:.0f} ms")
-                        return
-                    if not self._first.is_set() and now - t_start >= timeout:
-                        self._lose(f"no datagram from the controller within {timeout:.1f} s")
-                        return
-                    continue
-                try:
-                    n, addr = sock.recvfrom_into(buf)
-                except (BlockingIOError, InterruptedError):
-                    continue
-                t_rx = time.monotonic()
-                if addr[0] != host or (cport is not None and addr[1] != cport):
-                    self.foreign += 1
-                    continue
-                try:
-                    reply = session.step(view, n)
-                except DecodeError as exc:
-                    log.debug("fri datagram dropped", error=str(exc))
-                    continue
-                if reply is not None:
-                    sock.sendto(reply, addr)
-                t_done = time.monotonic()
-                i = self._n_timing % win
-                proc[i] = t_done - t_rx
-                gap[i] = t_rx - self._last_rx if self._last_rx is not None else 0.0
-                self._n_timing += 1
-                self._last_rx = t_rx
-                self.last_rx_time = time.time()
-                if not self._first.is_set():
-                    self._first.set()
-                if session.state != last_state:
-                    last_state = session.state
-                    with self._state_cv:
-                        self._state_cv.notify_all()
-        except Exception as exc:  # noqa: BLE001 - report instead of dying silently
-            log.error("fri client loop crashed", error=f"{type(exc).__name__}: {exc}")
-            self._lose(f"client loop crashed: {type(exc).__name__}: {exc}")
+    def wait_connected(self, timeout: float) -> bool:
+        """True once a first monitoring message was accepted; False on timeout or loss."""
+        deadline = time.monotonic() + timeout
+        while True:
+            if self._link is not None and int(self._link.i[I.CONNECTED]):
+                return True
+            if not self.running or time.monotonic() >= deadline:
+                return False
+            time.sleep(_POLL)
 
-    def _lose(self, why: str) -> None:
-        self.lost = why
-        log.warning("fri connection lost", why=why)
-        self.streamer.cancel(f"FRI connection lost: {why}")
-        with self._state_cv:
-            self._state_cv.notify_all()
+    def wait_for_state(self, states: tuple[SessionState, ...], timeout: float) -> bool:
+        """Block until the session is in one of ``states``; False on timeout or loss."""
+        deadline = time.monotonic() + timeout
+        want = {int(s) for s in states}
+        while True:
+            if self._link is not None and int(self._link.i[I.STATE]) in want:
+                return True
+            if not self.running or time.monotonic() >= deadline:
+                return False
+            time.sleep(_POLL)
+
+    # --- commanding -----------------------------------------------------------------------------
+
+    def _poke(self) -> None:
+        if self._ctl is not None:
+            try:
+                os.write(self._ctl, b"r")
+            except OSError:
+                pass
+
+    def submit(self, stream: np.ndarray) -> RemoteJob:
+        """Queue a command stream (M×n rad at the command period); returns its job."""
+        if not self.running:
+            lost = self.lost
+            raise NotConnected(f"FRI connection lost: {lost}" if lost else "the FRI client is not running")
+        arr = np.asarray(stream, dtype=np.float64)
+        if arr.ndim != 2 or arr.shape[1] != self.n or arr.shape[0] < 1:
+            raise DriverFault(f"a command stream is M×{self.n}, got shape {arr.shape}")
+        if arr.shape[0] > self._layout.capacity:
+            raise DriverFault(f"a command stream of {arr.shape[0]} rows exceeds the loop's capacity "
+                              f"({self._layout.capacity} rows)")
+        if self._job is not None and not self._job.done:
+            raise DriverFault("a trajectory is already streaming")
+        assert self._link is not None
+        self._link.stream[: arr.shape[0]] = arr
+        self._link.i[I.ROWS] = arr.shape[0]
+        self._next_job += 1
+        self._link.i[I.SUBMIT] = self._next_job
+        self._job = RemoteJob(self, self._next_job, arr.shape[0])
+        self._poke()
+        return self._job
+
+    def cancel(self, reason: str) -> None:
+        """Abort the pending or running stream (the arm holds)."""
+        if self._link is None or not self.running:
+            return
+        self._link.set_text(T.CANCEL_REASON, reason)
+        self._link.i[I.CANCEL] += 1
+        self._poke()
+
+    def _job_error(self, i: np.ndarray, f: np.ndarray, t: np.ndarray) -> Exception:
+        msg = SharedLink._decode(t[T.JOB_ERROR]) or "the stream failed"
+        kind = ErrKind(int(i[I.ERR_KIND]))
+        if kind == ErrKind.SAFETY:
+            j = int(i[I.ERR_JOINT])
+            value, limit = float(f[F.ERR_VALUE]), float(f[F.ERR_LIMIT])
+            return SafetyViolation(msg, joint=self.guard.names[j] if 0 <= j < len(self.guard.names) else None,
+                                   quantity=SharedLink._decode(t[T.ERR_QUANTITY]),
+                                   value=None if np.isnan(value) else value, limit=None if np.isnan(limit) else limit)
+        if kind == ErrKind.NOT_CONNECTED:
+            return NotConnected(msg)
+        return DriverFault(msg)

@@ -163,6 +163,20 @@ class IiwaConfig:
                               "(e.g. 192.170.10.1); the client never binds all interfaces by default")
         if not 0 <= self.port <= 65535:
             raise ConfigError(f"[iiwa] port {self.port} out of range")
+        import ipaddress
+        for what, addr in (("host", self.host), ("bind_host", self.bind_host)):
+            if not addr or addr == "localhost":
+                continue
+            try:
+                ip = ipaddress.ip_address(addr)
+            except ValueError:
+                raise ConfigError(f"[iiwa] {what} {addr!r} is not an IP address (FRI needs numeric IPv4 "
+                                  f"addresses)") from None
+            if ip.version != 4:
+                raise ConfigError(f"[iiwa] {what} {addr} is IPv6: FRI runs over IPv4 on the controller's KONI port")
+            if what == "bind_host" and ip.is_unspecified and not self.real:
+                raise ConfigError(f"[iiwa] bind_host {addr} listens on every interface: set real = true, or bind "
+                                  f"the interface that faces the controller")
         if not 0 <= self.sim_port <= 65535:
             raise ConfigError(f"[iiwa] sim_port {self.sim_port} out of range (0 = no sim service)")
         if self.sim_port:
@@ -325,7 +339,7 @@ class IiwaDriver(Driver):
             self.devices.close()
             self.devices = None
         if self.client is not None:
-            self.client.streamer.cancel("driver closed")
+            self.client.cancel("driver closed")
             self.client.stop()
             self.client = None
         if self.emulator is not None and self._owns_emulator:
@@ -370,9 +384,7 @@ class IiwaDriver(Driver):
         q = s.measured_q
         if q is None:
             raise DriverFault("no measured joint positions received yet")
-        ts = (s.message.get("monitorData") or {}).get("timestamp") or {}
-        t = ts.get("sec", 0) + ts.get("nanosec", 0) * 1e-9
-        return JointState(names=JOINT_NAMES, q=np.array(q), timestamp=float(t))
+        return JointState(names=JOINT_NAMES, q=np.array(q), timestamp=float(s.timestamp))
 
     def execute(self, trajectory: JointTrajectory) -> None:
         """Check ``trajectory`` as it will be streamed at the session's command period (refused
@@ -390,7 +402,7 @@ class IiwaDriver(Driver):
         job = c.submit(stream)
         self.last_job = job
         if not job.wait(stream.shape[0] * dt * 3.0 + 5.0):
-            c.streamer.cancel("trajectory did not finish in time")
+            c.cancel("trajectory did not finish in time")
             job.wait(1.0)
         if job.error is not None:
             raise job.error
@@ -407,7 +419,7 @@ class IiwaDriver(Driver):
     def stop(self) -> None:
         """Abort the stream now; the arm holds the last command."""
         if self.client is not None:
-            self.client.streamer.cancel("stop requested")
+            self.client.cancel("stop requested")
 
     def gripper(self, command: GripperCommand) -> bool:
         """Move the fingers (``emulator`` gripper: the simulated 2F-140); True when an object is
