@@ -53,6 +53,11 @@ def cell_add_commands(subparsers):  # type: ignore[no-untyped-def]
     p = esub.add_parser("sunrise", help="KUKA Sunrise FRI controller side on 127.0.0.1",
                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--port", type=int, default=30200, help="the client's UDP port to send to")
+    p.add_argument("--controller-address", default=None, metavar="A[:P]",
+                   help="the emulated controller's address: send from and listen on loopback address A, UDP "
+                        "port P (default: the same as --port, as an FRI Client SDK configured with the "
+                        "controller's address expects), e.g. 127.0.0.2; unset: 127.0.0.1 and a port the OS "
+                        "chooses")
     p.add_argument("--plant", choices=("kinematic", "pybullet"), default="kinematic")
     p.add_argument("--faults", default="", help="fault spec, e.g. drop=0.3 or delay=0.002,jitter=0.001,idle_at=5")
     p.add_argument("--period-ms", type=int, default=5, help="send period (ms)")

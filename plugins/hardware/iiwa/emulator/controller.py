@@ -10,13 +10,29 @@ window) MONITORING_READY →(:meth:`start_overlay`, what the robot application d
 ``auto_overlay``) COMMANDING_WAIT →(``wait_cycles`` consecutive replies echoing the ipo
 within ``wait_tolerance``) COMMANDING_ACTIVE →(:meth:`stop_overlay`, or an error: the overlay
 aborts and the arm holds its last good command) MONITORING_READY / MONITORING_WAIT
-→(:meth:`close_session`) IDLE.
+→(:meth:`close_session`, or :meth:`stop`) IDLE.
 
-It binds and sends on 127.0.0.0/8 only. The thresholds (quality, tolerances, velocity and
-acceleration checks) are assumptions about Sunrise, configurable in :class:`EmulatorConfig`,
-to be checked against a real controller. Emulator-side overruns (the emulator itself late,
-e.g. while a plant job renders a camera image) are not held against the client: the cycle
-clock resynchronises and those cycles count as ``overruns``.
+An overlay starts (or restarts, ``restart_overlay``) only after ``ready_messages``
+MONITORING_READY messages have been sent (automatic starts also wait ``overlay_delay`` s in
+MONITORING_READY), so a client always sees MONITORING_READY between an abort and the next
+COMMANDING_WAIT. :meth:`stop` closes the session and sends ``idle_messages`` IDLE messages
+before the emulator falls silent.
+
+The emulated robot application runs a position hold with a joint-position overlay:
+``ipoData.jointPosition`` is the interpolator's setpoint, i.e. the position held when the
+overlay started (the last accepted command, or the measured position after a simulation
+reset), constant while the overlay runs; ``monitorData.commandedJointPosition`` is the last
+accepted command (ipo + the client's overlay). A client that adds its offset to ipo each cycle,
+as the SDK's ``LBRJointSineOverlayClient`` does, oscillates about the hold position.
+
+It binds and sends on 127.0.0.0/8 only. ``bind_host`` / ``bind_port`` play the controller's
+KONI address: a client that ``connect()``s its socket to controllerAddress:port, as the FRI
+Client SDK does, needs a fixed ``bind_port`` (the same port number as the client's) and so
+another loopback address than the client's (e.g. 127.0.0.2). The thresholds (quality,
+tolerances, velocity and acceleration checks) are assumptions about Sunrise, configurable in
+:class:`EmulatorConfig`, to be checked against a real controller. Emulator-side overruns (the
+emulator itself late, e.g. while a plant job renders a camera image) are not held against the
+client: the cycle clock resynchronises and those cycles count as ``overruns``.
 """
 
 from __future__ import annotations
@@ -77,12 +93,31 @@ def require_loopback(host: str) -> str:
     return host
 
 
+def parse_controller_address(spec: str | None, client_port: int) -> tuple[str, int]:
+    """``A`` or ``A:P`` → (loopback address, UDP port) the emulator binds as the controller's
+    address; the port defaults to ``client_port`` (the same number on both sides, as the FRI
+    Client SDK expects). Empty or None → ("127.0.0.1", 0): any free port. Raises ValueError."""
+    if not spec:
+        return "127.0.0.1", 0
+    host, sep, port = spec.strip().partition(":")
+    host = "127.0.0.1" if host == "localhost" else host
+    try:
+        bind_port = int(port) if sep else int(client_port)
+    except ValueError:
+        raise ValueError(f"a controller address is A or A:P (loopback, UDP port), not {spec!r}") from None
+    if not 1 <= bind_port <= 65535:
+        raise ValueError(f"controller port {bind_port} out of range (1–65535)")
+    return require_loopback(host), bind_port
+
+
 @dataclass
 class EmulatorConfig:
     """Emulator settings (defaults: our assumptions about Sunrise; check them on hardware).
 
     ``client_host`` / ``client_port``: where the FRI client listens (loopback only).
-    ``bind_host`` / ``bind_port``: the emulator's own socket (0 = any free port).
+    ``bind_host`` / ``bind_port``: the emulator's own socket, the controller's address (0 = any
+    free port; an SDK-style client that ``connect()``s to controllerAddress:port needs the
+    client's port number here, on another loopback address such as 127.0.0.2).
     ``send_period_ms`` / ``receive_multiplier``: as in Sunrise's FRIConfiguration.
     ``quality``: quality thresholds. ``wait_cycles`` / ``wait_tolerance`` (rad) /
     ``wait_timeout`` (s): COMMANDING_WAIT → ACTIVE rule. ``velocity_scale``: fraction of the
@@ -91,9 +126,12 @@ class EmulatorConfig:
     ``position_margin``: rad inside the joint limits a command must stay.
     ``operation_mode``, ``control_mode``: reported in robotInfo. ``auto_overlay``: start the
     overlay ``overlay_delay`` s after MONITORING_READY (what an LBRServer-style app does);
-    ``restart_overlay``: start it again after an error (an app that loops).
+    ``restart_overlay``: start it again after an error (an app that loops), also after
+    ``overlay_delay`` s in MONITORING_READY. ``ready_messages``: MONITORING_READY messages sent
+    before any overlay start (≥ 1: the client must see MONITORING_READY).
     ``plant``: the arm model; ``faults``: injected faults; ``seed``: fault RNG seed;
-    ``idle_messages``: IDLE messages sent when a session closes before going silent.
+    ``idle_messages``: IDLE messages sent when a session closes (:meth:`close_session`, or
+    :meth:`SunriseEmulator.stop`) before going silent.
     ``realtime_priority``: SCHED_FIFO priority of the emulator thread where allowed.
     """
 
@@ -116,6 +154,7 @@ class EmulatorConfig:
     auto_overlay: bool = False
     overlay_delay: float = 0.1
     restart_overlay: bool = False
+    ready_messages: int = 3
     faults: FaultConfig = field(default_factory=FaultConfig)
     seed: int = 0
     idle_messages: int = 3
@@ -128,6 +167,16 @@ class EmulatorConfig:
             raise ValueError("send_period_ms must be 1–100 ms")
         if self.receive_multiplier < 1:
             raise ValueError("receive_multiplier must be ≥ 1")
+        if self.ready_messages < 1:
+            raise ValueError("ready_messages must be ≥ 1")
+        if self.overlay_delay < 0 or self.idle_messages < 0:
+            raise ValueError("overlay_delay and idle_messages must be ≥ 0")
+        if not 0 <= self.bind_port <= 65535:
+            raise ValueError(f"bind_port {self.bind_port} out of range")
+        if (self.bind_port and self.bind_port == self.client_port
+                and ipaddress.ip_address(self.bind_host) == ipaddress.ip_address(self.client_host)):
+            raise ValueError(f"the emulator cannot bind the client's own address {self.client_host}:"
+                             f"{self.client_port}; use another loopback address, e.g. 127.0.0.2")
 
 
 @dataclass
@@ -178,6 +227,10 @@ class SunriseEmulator:
         self.events: list[tuple[float, str, str]] = []
         """(time since start s, event, detail): state changes, errors, faults."""
         self.commanded = np.array(self.plant.measured_q())
+        """The last accepted command (rad): ``monitorData.commandedJointPosition``, what the arm holds."""
+        self.ipo = self.commanded.copy()
+        """The interpolator's setpoint (rad): ``ipoData.jointPosition``, the position held when the
+        overlay started; constant while the overlay runs."""
         self._prev_cmd = self.commanded.copy()
         self._prev_step = np.zeros_like(self.commanded)
         self._rng = random.Random(self.config.seed)
@@ -196,6 +249,13 @@ class SunriseEmulator:
         self._wait_ok = 0
         self._wait_since = 0.0
         self._ready_since: float | None = None
+        self._ready_sent = 0
+        self._start_requested = False
+        self._start_auto = False
+        self._delayed: deque[tuple[float, bytes]] = deque()
+        self._last_due = 0.0
+        self._shutting_down = False
+        self._shutdown_done = threading.Event()
         self._active_since: float | None = None
         self._t0 = time.monotonic()
         self._idle_left = 0
@@ -210,11 +270,23 @@ class SunriseEmulator:
         if self._thread is not None:
             return self
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._sock.bind((self.config.bind_host, self.config.bind_port))
+        try:
+            self._sock.bind((self.config.bind_host, self.config.bind_port))
+        except OSError as exc:
+            self._sock.close()
+            self._sock = None
+            hint = ""
+            if self.config.bind_port:
+                hint = (f"; a client bound to 0.0.0.0:{self.config.bind_port} (as the FRI Client SDK binds) holds "
+                        f"that port on every local address: bind the client to {self.config.client_host}")
+            raise OSError(exc.errno, f"cannot bind the emulator to {self.config.bind_host}:"
+                                     f"{self.config.bind_port}: {exc.strerror}{hint}") from exc
         self._sock.setblocking(False)
         self.address = self._sock.getsockname()
         self._t0 = time.monotonic()
         self._stop.clear()
+        self._shutting_down = False
+        self._shutdown_done.clear()
         self._thread = threading.Thread(target=self._run, name="sunrise-emulator", daemon=True)
         self._thread.start()
         registry.register(self.config.client_port, self)
@@ -224,7 +296,16 @@ class SunriseEmulator:
         return self
 
     def stop(self) -> None:
-        """End the loop (no IDLE messages: the controller simply goes silent)."""
+        """Close the session as the controller does when the robot application ends (the
+        configured ``idle_messages`` IDLE messages, delayed ones included, go out first), then
+        end the loop and fall silent. Waits at most about 1 s beyond those messages."""
+        t = self._thread
+        if t is not None and t.is_alive():
+            self._requests.append("shutdown")
+            f = self.config.faults
+            budget = (self.config.idle_messages + 3) * self.period + f.delay + f.jitter + 1.0
+            if not self._shutdown_done.wait(budget):
+                log.warning("sunrise emulator stopped before its IDLE messages went out", waited_s=round(budget, 3))
         self._stop.set()
         registry.unregister(self.config.client_port, self)
         if self._thread is not None:
@@ -249,16 +330,21 @@ class SunriseEmulator:
     # --- what the robot application does (thread-safe requests) ---------------------------------
 
     def open_session(self) -> None:
+        """Open the FRI session (IDLE → MONITORING_WAIT); :meth:`start` does this."""
         self._requests.append("open")
 
     def close_session(self) -> None:
+        """Close the session: ``idle_messages`` IDLE messages, then silence (the loop keeps running)."""
         self._requests.append("close")
 
     def start_overlay(self) -> None:
-        """Start the FRI overlay (effective once MONITORING_READY)."""
+        """Start the FRI overlay. Effective in MONITORING_READY once ``ready_messages``
+        MONITORING_READY messages have been sent; refused in other states (retried until
+        MONITORING_READY when ``auto_overlay`` or ``restart_overlay`` is set)."""
         self._requests.append("start")
 
     def stop_overlay(self) -> None:
+        """End the overlay (→ MONITORING_READY); the arm holds the last accepted command."""
         self._requests.append("stop")
 
     def safety_stop(self, active: bool = True) -> None:
@@ -303,6 +389,7 @@ class SunriseEmulator:
             self._active_since = self.now
         if new == SessionState.MONITORING_READY:
             self._ready_since = self.now
+            self._ready_sent = 0
 
     def _error(self, code: ErrorCode, text: str) -> None:
         self.stats.errors[code.name] = self.stats.errors.get(code.name, 0) + 1
@@ -317,7 +404,7 @@ class SunriseEmulator:
         self.last_error, self.last_error_text = code, text
         log.warning("emulated overlay aborted", code=code.name, why=text)
         if self.config.restart_overlay:
-            self._requests.append("start")
+            self._start_auto = True  # after overlay_delay s and ready_messages in MONITORING_READY
 
     def _handle_requests(self) -> None:
         while self._requests:
@@ -325,26 +412,25 @@ class SunriseEmulator:
             if r == "open" and self.state == SessionState.IDLE:
                 self.quality.reset()
                 self._set_state(SessionState.MONITORING_WAIT, "(session opened)")
-            elif r == "close" and self.state != SessionState.IDLE:
-                if self.state in (SessionState.COMMANDING_WAIT, SessionState.COMMANDING_ACTIVE):
+            elif r in ("close", "shutdown"):
+                if r == "shutdown":
+                    self._shutting_down = True  # the loop ends once the IDLE messages are out
+                self._start_requested = self._start_auto = False
+                if self.state == SessionState.IDLE:
+                    continue
+                if r == "close" and self.state in (SessionState.COMMANDING_WAIT, SessionState.COMMANDING_ACTIVE):
                     self._error(ErrorCode.SESSION_CLOSED, "session closed while commanding")
                     self.last_error, self.last_error_text = ErrorCode.SESSION_CLOSED, "session closed"
-                self._set_state(SessionState.IDLE, "(session closed)")
+                self._set_state(SessionState.IDLE, "(session closed)" if r == "close" else "(emulator stopped)")
                 self._idle_left = self.config.idle_messages
-            elif r == "start":
-                if self.state == SessionState.MONITORING_READY and self.safety_state == SafetyState.NORMAL_OPERATION:
-                    self._wait_ok = 0
-                    self._wait_since = self.now
-                    self.commanded = self.plant.measured_q() if self.plant.teleported else self.commanded
-                    self.plant.teleported = False
-                    self._prev_cmd = self.commanded.copy()
-                    self._prev_step[:] = 0.0
-                    self._set_state(SessionState.COMMANDING_WAIT, "(overlay started)")
+            elif r == "start" and not self._shutting_down:
+                if self.state in (SessionState.COMMANDING_WAIT, SessionState.COMMANDING_ACTIVE):
+                    self._event("start_refused", f"{self.state.name} (overlay running)")
+                elif (self.state == SessionState.MONITORING_READY or self.config.auto_overlay
+                      or self.config.restart_overlay):
+                    self._start_requested = True  # see _maybe_start_overlay
                 else:
-                    self._requests.append("start") if self.config.auto_overlay or self.config.restart_overlay \
-                        else self._event("start_refused", self.state.name)
-                    if self.config.auto_overlay or self.config.restart_overlay:
-                        return  # retry next cycle
+                    self._event("start_refused", self.state.name)
             elif r == "stop" and self.state in (SessionState.COMMANDING_WAIT, SessionState.COMMANDING_ACTIVE):
                 self._set_state(SessionState.MONITORING_READY, "(overlay stopped)")
             elif r == "safety_on":
@@ -354,6 +440,35 @@ class SunriseEmulator:
                     self._abort(ErrorCode.SAFETY_STOP, "safety stop")
             elif r == "safety_off":
                 self.safety_state = SafetyState.NORMAL_OPERATION
+
+    def _maybe_start_overlay(self) -> None:
+        """Start a requested or automatic overlay once allowed: MONITORING_READY, normal safety,
+        ``ready_messages`` MONITORING_READY messages sent and, for an automatic (re)start,
+        ``overlay_delay`` s in MONITORING_READY. The hold (ipo) is the last accepted command, or
+        the measured position after a simulation reset."""
+        if not (self._start_requested or self._start_auto):
+            return
+        retry = self._start_auto or self.config.auto_overlay or self.config.restart_overlay
+        if self.state != SessionState.MONITORING_READY or self.safety_state != SafetyState.NORMAL_OPERATION:
+            if not retry:
+                self._start_requested = False
+                self._event("start_refused", self.state.name)
+            return
+        if self._ready_sent < self.config.ready_messages:
+            return
+        automatic = not self._start_requested
+        if automatic and (self._ready_since is None or self.now - self._ready_since < self.config.overlay_delay):
+            return
+        self._start_requested = self._start_auto = False
+        self._wait_ok = 0
+        self._wait_since = self.now
+        if self.plant.teleported:
+            self.commanded = self.plant.measured_q()
+            self.plant.teleported = False
+        self.ipo = self.commanded.copy()
+        self._prev_cmd = self.commanded.copy()
+        self._prev_step[:] = 0.0
+        self._set_state(SessionState.COMMANDING_WAIT, "(overlay started)")
 
     def _time_faults(self) -> None:
         f = self.config.faults
@@ -390,7 +505,7 @@ class SunriseEmulator:
         }
         if st in (SessionState.COMMANDING_WAIT, SessionState.COMMANDING_ACTIVE):
             err = float(np.max(np.abs(np.asarray(meas) - self.commanded)))
-            msg["ipoData"] = {"jointPosition": {"value": self.commanded.tolist()},
+            msg["ipoData"] = {"jointPosition": {"value": self.ipo.tolist()},
                               "clientCommandMode": int(self.config.command_mode),
                               "overlayType": int(OverlayType.JOINT),
                               "trackingPerformance": float(max(0.0, 1.0 - err / 0.05))}
@@ -403,7 +518,26 @@ class SunriseEmulator:
         except OSError as exc:
             log.debug("emulator send failed", error=str(exc))
 
+    def _send_at(self, data: bytes, due: float) -> None:
+        """Send ``data`` at monotonic time ``due`` (s): now if due, else queued for the loop.
+        The queue is a FIFO link: a datagram never overtakes an earlier one."""
+        if not self._delayed and due <= time.monotonic():
+            self._send(data)
+            return
+        due = max(due, self._last_due)
+        self._last_due = due
+        self._delayed.append((due, data))
+
+    def _flush_delayed(self) -> None:
+        """Send the queued (delayed) datagrams that are due."""
+        now = time.monotonic()
+        while self._delayed and self._delayed[0][0] <= now:
+            self._send(self._delayed.popleft()[1])
+
     def _send_with_faults(self, data: bytes, t_nominal: float) -> None:
+        """Send one monitoring message through the injected faults. ``delay`` / ``jitter`` add
+        latency without throttling: the datagram is queued with its due time
+        (``t_nominal`` + delay) and the loop sends it then, keeping its own period."""
         f = self.config.faults
         rng = self._rng
         if f.bad_id and rng.random() < f.bad_id:
@@ -416,25 +550,20 @@ class SunriseEmulator:
             self._event("fault", "truncate")
         if f.drop and rng.random() < f.drop:
             return
+        due = t_nominal
         if f.delay or f.jitter:
-            d = max(0.0, f.delay + (rng.uniform(-f.jitter, f.jitter) if f.jitter else 0.0))
-            wake = t_nominal + d
-            while True:
-                left = wake - time.monotonic()
-                if left <= 0:
-                    break
-                time.sleep(min(left, 0.0005) if left < 0.002 else left - 0.001)
+            due += max(0.0, f.delay + (rng.uniform(-f.jitter, f.jitter) if f.jitter else 0.0))
         if self._held is not None:  # a message held back for reordering goes after this one
-            self._send(data)
-            self._send(self._held)
+            self._send_at(data, due)
+            self._send_at(self._held, due)
             self._held = None
             return
         if f.reorder and rng.random() < f.reorder:
             self._held = data
             return
-        self._send(data)
+        self._send_at(data, due)
         if f.dup and rng.random() < f.dup:
-            self._send(data)
+            self._send_at(data, due)
 
     def _check_command(self, msg: dict) -> None:
         """Checks on a reply in a commanding state; aborts the overlay on a violation."""
@@ -452,7 +581,7 @@ class SunriseEmulator:
         if not np.all(np.isfinite(q)):
             return self._abort(ErrorCode.NOT_FINITE, "non-finite joint position")
         if st == SessionState.COMMANDING_WAIT:
-            if float(np.max(np.abs(q - self.commanded))) <= self.config.wait_tolerance:
+            if float(np.max(np.abs(q - self.ipo))) <= self.config.wait_tolerance:
                 self._wait_ok += 1
                 if self._wait_ok >= self.config.wait_cycles:
                     self._set_state(SessionState.COMMANDING_ACTIVE, "(client follows the ipo)")
@@ -569,8 +698,9 @@ class SunriseEmulator:
                     if self.plant.teleported and self.state in (SessionState.COMMANDING_WAIT,
                                                                 SessionState.COMMANDING_ACTIVE):
                         # the simulation was reset under the arm: the app restarts the overlay
+                        # (after MONITORING_READY messages; the new hold is the measured position)
                         self._set_state(SessionState.MONITORING_READY, "(simulation reset)")
-                        self._requests.append("start")
+                        self._start_auto = True
                     if self.plant.teleported and self.state not in (SessionState.COMMANDING_WAIT,
                                                                     SessionState.COMMANDING_ACTIVE):
                         self.commanded = self.plant.measured_q()
@@ -579,13 +709,14 @@ class SunriseEmulator:
                     self.stats.overruns += int((now - t_next) / period)
                     t_next = now
                     pending.clear()
+                self._flush_delayed()
                 self._time_faults()
                 self._handle_requests()
                 if (self.config.auto_overlay and self.state == SessionState.MONITORING_READY
-                        and self._ready_since is not None and self.now - self._ready_since >= self.config.overlay_delay
-                        and "auto" not in self._faults_fired):
+                        and "auto" not in self._faults_fired and not self._shutting_down):
                     self._faults_fired.add("auto")
-                    self._requests.append("start")
+                    self._start_auto = True  # after overlay_delay s and ready_messages
+                self._maybe_start_overlay()
                 if self.state == SessionState.COMMANDING_WAIT and self.now - self._wait_since > self.config.wait_timeout:
                     self._abort(ErrorCode.WAIT_TIMEOUT, "client did not follow the ipo position")
                 send = self.state != SessionState.IDLE or self._idle_left > 0
@@ -599,19 +730,32 @@ class SunriseEmulator:
                     self._sent_at[seq] = t_send
                     self._send_with_faults(data, t_send)
                     self.stats.sent += 1
+                    if self.state == SessionState.MONITORING_READY:
+                        self._ready_sent += 1
                     if self.state != SessionState.IDLE:
                         since_expect += 1
                         if since_expect >= m:
                             since_expect = 0
                             pending.append(seq)
+                if (self._shutting_down and self.state == SessionState.IDLE and self._idle_left <= 0
+                        and not self._delayed):
+                    if self._held is not None:  # a message held back for reordering still goes out
+                        self._send(self._held)
+                        self._held = None
+                    self._shutdown_done.set()  # the IDLE messages are out: fall silent
+                    break
                 deadline = t_next + period
                 while True:
-                    left = deadline - time.monotonic()
+                    self._flush_delayed()
+                    now = time.monotonic()
+                    left = deadline - now
                     if left <= 0:
                         break
+                    if self._delayed:
+                        left = min(left, max(0.0, self._delayed[0][0] - now))
                     r, _, _ = select.select([sock], [], [], left)
                     if not r:
-                        break
+                        continue
                     while True:
                         try:
                             n, addr = sock.recvfrom_into(buf)
@@ -629,7 +773,9 @@ class SunriseEmulator:
                     s = pending.popleft()
                     if self.state != SessionState.IDLE:
                         self._close_slot(s)
-                for s in [s for s in self._sent_at if (self._seq - s) % (1 << 32) > 4 * m + 8]:
+                f = self.config.faults
+                keep = 4 * m + 8 + int((f.delay + f.jitter) / period) + 1  # periods a reply may take
+                for s in [s for s in self._sent_at if (self._seq - s) % (1 << 32) > keep]:
                     self._sent_at.pop(s, None)
                     self._answered.discard(s)
                     self._lat_by_seq.pop(s, None)

@@ -17,7 +17,8 @@ from cell.core.errors import UsageError
 class FaultConfig:
     """``drop``: probability a monitoring message is lost on the way to the client;
     ``drop_reply``: probability a reply is lost on the way back; ``delay`` / ``jitter``: added
-    one-way latency of monitoring messages (s; uniform ±jitter, clipped at 0); ``dup``:
+    one-way latency of monitoring messages (s; uniform ±jitter, clipped at 0; the messages are
+    queued and sent when due, in order, so the send rate stays 1/period); ``dup``:
     probability a monitoring message is sent twice; ``reorder``: probability a message is held
     back and sent after the next one; ``truncate``: probability a message is cut short;
     ``bad_id``: probability a message carries a wrong ``messageIdentifier``; ``idle_at``: close
