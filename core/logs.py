@@ -22,8 +22,18 @@ class _StderrNow:
         sys.stderr.flush()
 
 
+_CURRENT: dict[str, object] = {}
+
+
+def current_logging() -> dict[str, object]:
+    """The arguments of the last :func:`configure_logging` call in this process ({} if none),
+    so that a child process can log the same way."""
+    return dict(_CURRENT)
+
+
 def configure_logging(*, json_lines: bool = False, level: str = "warning") -> None:
     """Configure structlog for the CLI. ``level``: debug, info, warning or error."""
+    _CURRENT.update(json_lines=json_lines, level=level)
     lvl = getattr(logging, level.upper(), logging.WARNING)
     processors: list = [
         structlog.contextvars.merge_contextvars,

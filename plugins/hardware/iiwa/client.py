@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from cell.core.errors import ConfigError, DriverFault, NotConnected, SafetyViolation
+from cell.core.logs import current_logging
 from cell.core.safety.guard import SafetyGuard
 from cell.plugins.hardware.iiwa._log import get_logger
 from cell.plugins.hardware.iiwa.fri_schema import ConnectionQuality, SafetyState, SessionState
@@ -221,7 +222,8 @@ class FriClient:
                     "controller_host": _ipv4(c.controller_host, "controller_host"),
                     "controller_port": c.controller_port, "receive_timeout": c.receive_timeout,
                     "connect_timeout": c.connect_timeout, "realtime_priority": c.realtime_priority,
-                    "max_sequence_jump": c.max_sequence_jump, "guard": guard_settings(self.guard)}
+                    "max_sequence_jump": c.max_sequence_jump, "guard": guard_settings(self.guard),
+                    "logging": current_logging() or {"level": "warning"}}
         try:
             self._proc = subprocess.Popen(
                 [sys.executable, "-m", "cell.plugins.hardware.iiwa.loop_process", json.dumps(settings)],

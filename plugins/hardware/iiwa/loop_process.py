@@ -70,7 +70,9 @@ def _attach(name: str, layout: Any) -> Any:
 def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
     cfg = json.loads(args[0])
-    os.dup2(2, 1)  # logs go to stderr: the driving process's stdout may be a JSON stream
+    os.dup2(2, 1)  # nothing on stdout: the driving process's stdout may be a JSON stream
+    from cell.core.logs import configure_logging
+    configure_logging(**cfg.get("logging", {"level": "warning"}))
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the driving process, which stops us
     from cell.plugins.hardware.iiwa.link import I, Layout
     from cell.plugins.hardware.iiwa.loop import FriLoop, LoopSettings

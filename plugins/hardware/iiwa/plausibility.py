@@ -57,7 +57,8 @@ def check_monitoring(msg: dict[str, Any], n_joints: int, pinned_period_ms: int |
     (send period ms, receive multiplier).
 
     ``pinned_period_ms`` / ``pinned_multiplier``: the values this session already accepted (a
-    controller does not change them within a session; a message without them inherits them).
+    controller does not change them within a session). Both fields must be present: the SDK
+    reads a missing one as 0.
     Raises :class:`Implausible` naming the first bad field.
     """
     ci = msg.get("connectionInfo")
@@ -67,10 +68,12 @@ def check_monitoring(msg: dict[str, Any], n_joints: int, pinned_period_ms: int |
         raise Implausible(f"unknown sessionState {ci.get('sessionState')}", "connectionInfo.sessionState")
     if ci.get("quality") not in _QUALITY:
         raise Implausible(f"unknown quality {ci.get('quality')}", "connectionInfo.quality")
-    period = ci.get("sendPeriod", pinned_period_ms)
-    mult = ci.get("receiveMultiplier", pinned_multiplier if pinned_multiplier is not None else 1)
-    if period is None:
-        raise Implausible("the first monitoring message has no sendPeriod", "connectionInfo.sendPeriod")
+    period = ci.get("sendPeriod")
+    mult = ci.get("receiveMultiplier")
+    if period is None:  # the SDK would read 0 ms
+        raise Implausible("monitoring message without sendPeriod", "connectionInfo.sendPeriod")
+    if mult is None:
+        raise Implausible("monitoring message without receiveMultiplier", "connectionInfo.receiveMultiplier")
     if not MIN_SEND_PERIOD_MS <= period <= MAX_SEND_PERIOD_MS:
         raise Implausible(f"sendPeriod {period} ms outside {MIN_SEND_PERIOD_MS}–{MAX_SEND_PERIOD_MS} ms",
                           "connectionInfo.sendPeriod")
