@@ -1,7 +1,8 @@
 """Two-process episodes on the FRI arm: ``cell emulate sunrise --plant pybullet`` (strict quality
 by default) in one process, ``cell run --plugins oracle-grounding,oracle-pose,iiwa`` episodes
-one after another in fresh processes against it. Prints one JSON line per episode and a
-summary: successes; overlay aborts for connection quality *while the episode's client runs*
+one after another in fresh processes against it. Each seed also runs with the simulated
+``pybullet`` driver (``--peer``), so failures that are the planner's (no feasible grasp) are
+told apart from the arm's. Prints one JSON line per episode and a summary: successes; overlay aborts for connection quality *while the episode's client runs*
 (read from the client's own log: COMMANDING_ACTIVE left with a quality below GOOD); and the
 emulator's totals over the whole run, which also count the cycles before each episode's client
 binds its port and the abort that follows each client's exit (a controller cannot tell a
@@ -44,6 +45,9 @@ def main() -> int:
     ap.add_argument("--quality", default="strict", choices=("strict", "tolerant", "simulation"))
     ap.add_argument("--plugins", default="oracle-grounding,oracle-pose,iiwa")
     ap.add_argument("--rt-priority", type=int, default=20)
+    ap.add_argument("--peer", default="oracle-grounding,oracle-pose,pybullet",
+                    help="the same seed with these plugins, side by side ('' = none): the FRI path should "
+                         "succeed wherever the simulated driver does")
     ap.add_argument("--out", default="")
     args = ap.parse_args()
     port = _free_udp_port()
@@ -74,6 +78,13 @@ def main() -> int:
                    "overlay_ends": sum(1 for e in ends if e["old"] == "COMMANDING_ACTIVE"),
                    "failure_stage": res.get("failure_stage"), "error": res.get("error"),
                    "assembly_error_mm": res.get("assembly_error_mm"), "seconds": round(time.monotonic() - t0, 1)}
+            if args.peer:
+                q = subprocess.run([*CELL, "run", "--plugins", args.peer, "--seed", str(seed), "--json"],
+                                   capture_output=True, text=True, timeout=900)
+                pl = [x for x in q.stdout.splitlines() if x.startswith("{")]
+                pres = json.loads(pl[-1]) if pl else {}
+                row["peer_success"] = bool(pres.get("success"))
+                row["peer_failure_stage"] = pres.get("failure_stage")
             print(json.dumps(row), flush=True)
             rows.append(row)
     finally:
@@ -85,6 +96,9 @@ def main() -> int:
             out, _ = emu.communicate()
     stopped = next((json.loads(x) for x in reversed(out.splitlines()) if x.startswith("{")), {})
     summary = {"episodes": len(rows), "success": sum(r["success"] for r in rows), "plugins": args.plugins,
+               "peer": args.peer or None, "peer_success": sum(r.get("peer_success", False) for r in rows),
+               "success_where_peer_succeeded": sum(r["success"] for r in rows if r.get("peer_success")),
+               "failed_at_execute": sum(r["failure_stage"] == "execute" for r in rows),
                "quality": args.quality, "emulator_sent": stopped.get("sent"), "emulator_missed": stopped.get("missed"),
                "emulator_late": stopped.get("late"), "emulator_errors": stopped.get("errors"),
                "quality_aborts_during_episodes": sum(r["quality_aborts"] for r in rows),

@@ -42,6 +42,8 @@ import ipaddress
 import random
 import select
 import socket
+import struct
+import sys
 import threading
 import time
 from collections import deque
@@ -80,6 +82,27 @@ class ErrorCode(enum.IntEnum):
     SAFETY_STOP = 12
     SESSION_CLOSED = 13
     NOT_FINITE = 14
+
+
+SWITCH_INTERVAL = 0.0005
+"""The process's interpreter switch interval (s) while an emulator runs: other threads of the
+process (a plant's sim service, its Modbus server, the caller's work) hand over the lock to the
+cycle thread within this time."""
+_SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35 if sys.platform.startswith("linux") else None)
+_ANC_SIZE = socket.CMSG_SPACE(16)
+
+
+def _arrival(ancillary: list[tuple[int, int, bytes]]) -> float:
+    """The arrival time of a datagram on the monotonic clock (s): the kernel's receive time stamp
+    (SO_TIMESTAMPNS, wall clock) where there is one, else now. So a reply that arrived in time
+    is not judged late because the emulator's thread was busy or waited for the interpreter lock."""
+    now = time.monotonic()
+    for level, kind, data in ancillary:
+        if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and len(data) >= 16:
+            sec, nsec = struct.unpack("qq", data[:16])
+            age = time.time() - (sec + nsec * 1e-9)
+            return now - min(max(age, 0.0), 1.0)
+    return now
 
 
 def require_loopback(host: str) -> str:
@@ -245,6 +268,7 @@ class SunriseEmulator:
         self._answered: set[int] = set()
         self._held: bytes | None = None
         self._lat_by_seq: dict[int, float] = {}
+        self._judged: set[int] = set()
         self._silent = 0
         self._wait_ok = 0
         self._wait_since = 0.0
@@ -261,6 +285,7 @@ class SunriseEmulator:
         self._idle_left = 0
         self._faults_fired: set[str] = set()
         self.address: tuple[str, int] | None = None
+        self._old_switch: float | None = None
         self._state_cv = threading.Condition()
 
     # --- lifecycle ----------------------------------------------------------------------------
@@ -282,6 +307,14 @@ class SunriseEmulator:
             raise OSError(exc.errno, f"cannot bind the emulator to {self.config.bind_host}:"
                                      f"{self.config.bind_port}: {exc.strerror}{hint}") from exc
         self._sock.setblocking(False)
+        if _SO_TIMESTAMPNS is not None:  # arrival times from the kernel: our own lateness is not the client's
+            try:
+                self._sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+            except OSError:
+                pass
+        if self._old_switch is None:  # the cycle thread gets the interpreter lock soon after it asks
+            self._old_switch = sys.getswitchinterval()
+            sys.setswitchinterval(min(self._old_switch, SWITCH_INTERVAL))
         self.address = self._sock.getsockname()
         self._t0 = time.monotonic()
         self._stop.clear()
@@ -307,6 +340,9 @@ class SunriseEmulator:
             if not self._shutdown_done.wait(budget):
                 log.warning("sunrise emulator stopped before its IDLE messages went out", waited_s=round(budget, 3))
         self._stop.set()
+        if self._old_switch is not None:
+            sys.setswitchinterval(self._old_switch)
+            self._old_switch = None
         registry.unregister(self.config.client_port, self)
         if self._thread is not None:
             self._thread.join(timeout=5.0)
@@ -642,7 +678,7 @@ class SunriseEmulator:
             lat = t_arrival - sent
             self.stats.latencies.append(lat)
             self.stats.replies += 1
-            if (self._seq - 1 - refl) % (1 << 32) >= self.config.receive_multiplier:
+            if refl in self._judged:
                 self.stats.late += 1  # its slot was already judged missing
             else:
                 self._lat_by_seq[refl] = lat
@@ -674,6 +710,21 @@ class SunriseEmulator:
             self._set_state(SessionState.MONITORING_WAIT, f"(quality {q.name})")
         elif st in (SessionState.COMMANDING_WAIT, SessionState.COMMANDING_ACTIVE) and q < ConnectionQuality.GOOD:
             self._abort(ErrorCode.QUALITY, f"connection quality {q.name}")
+
+    def _drain(self, sock: socket.socket, buf: bytearray) -> None:
+        """Read and handle every datagram waiting on ``sock``, each with its arrival time."""
+        while True:
+            try:
+                n, anc, _, addr = sock.recvmsg_into([buf], _ANC_SIZE)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                return
+            t_arr = _arrival(anc)
+            if addr[0] != self.config.client_host:
+                self._error(ErrorCode.DECODE, f"datagram from foreign address {addr[0]}")
+                continue
+            self._handle_reply(bytes(buf[:n]), t_arr)
 
     def _run(self) -> None:
         from cell.plugins.hardware.iiwa.client import set_realtime
@@ -750,27 +801,20 @@ class SunriseEmulator:
                     now = time.monotonic()
                     left = deadline - now
                     if left <= 0:
+                        self._drain(sock, buf)  # what arrived while this thread was late counts too
                         break
                     if self._delayed:
                         left = min(left, max(0.0, self._delayed[0][0] - now))
                     r, _, _ = select.select([sock], [], [], left)
-                    if not r:
-                        continue
-                    while True:
-                        try:
-                            n, addr = sock.recvfrom_into(buf)
-                        except (BlockingIOError, InterruptedError):
-                            break
-                        except OSError:
-                            break
-                        t_arr = time.monotonic()
-                        if addr[0] != self.config.client_host:
-                            self._error(ErrorCode.DECODE, f"datagram from foreign address {addr[0]}")
-                            continue
-                        self._handle_reply(bytes(buf[:n]), t_arr)
-                # the slot of each expected message closes m periods after it was sent
-                while pending and (self._seq - pending[0]) % (1 << 32) >= m:
+                    if r:
+                        self._drain(sock, buf)
+                # the slot of each expected message closes m periods after it was *sent* (not
+                # after the cycle it was sent in: a cycle the emulator starts late leaves the
+                # client less time, which must not count against it)
+                now = time.monotonic()
+                while pending and now - self._sent_at.get(pending[0], -np.inf) >= m * period:
                     s = pending.popleft()
+                    self._judged.add(s)
                     if self.state != SessionState.IDLE:
                         self._close_slot(s)
                 f = self.config.faults
@@ -779,6 +823,7 @@ class SunriseEmulator:
                     self._sent_at.pop(s, None)
                     self._answered.discard(s)
                     self._lat_by_seq.pop(s, None)
+                    self._judged.discard(s)
                 self.plant.step(self.commanded, period)
                 t_next = deadline
         except Exception as exc:  # noqa: BLE001 - the emulator thread must report, not vanish
