@@ -4,6 +4,8 @@ rules (loopback unless real, explicit bind interface), devices and the oracle ru
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 
@@ -68,6 +70,63 @@ def test_security_rules():
         IiwaDriver(IiwaConfig(host="192.170.10.2", real=True)).setup()
     with pytest.raises(ConfigError, match="loopback"):
         IiwaDriver(IiwaConfig(host="192.170.10.2", real=True, bind_host="192.170.10.1", emulate="kinematic")).setup()
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["status", "--host", "::1"], "IPv6"),
+    (["move", "--host", "::1", "--to", "0,0,0,0,0,0,0"], "IPv6"),
+    (["status", "--host", "127.0.0.1", "--bind", "0.0.0.0"], "every interface"),
+    (["status", "--host", "controller.local"], "not an IP address"),
+    (["move", "--host", "127.0.0.1", "--to", "0,0,nan,0,0,0,0"], "finite"),
+    (["move", "--host", "127.0.0.1", "--to", "0,0,0,0,0,0,0", "--velocity-scale", "nan"], "velocity-scale"),
+    (["move", "--host", "127.0.0.1", "--to", "0,0,0,0,0,0,0", "--overlay-timeout", "0"], "overlay-timeout"),
+    (["status", "--host", "127.0.0.1", "--seconds", "nan"], "seconds"),
+])
+def test_cli_bad_input_is_a_usage_error_without_traceback(args, needle, capsys, restore_logging):
+    from cell.core.cli.main import main
+    rc = main(["--plugins", "iiwa", "iiwa", *args])
+    err = capsys.readouterr().err
+    assert rc == 2 and needle in err and "Traceback" not in err
+
+
+def test_config_refuses_ipv6_and_all_interfaces_without_real():
+    with pytest.raises(ConfigError, match="IPv6"):
+        IiwaDriver(IiwaConfig(host="::1")).setup()
+    with pytest.raises(ConfigError, match="every interface"):
+        IiwaDriver(IiwaConfig(bind_host="0.0.0.0")).setup()
+
+
+def test_status_exits_1_when_the_controller_falls_silent(capsys, restore_logging):
+    """The controller answers for a while and then stops: the loop ends, and status says so."""
+    import json
+    import threading
+    from cell.core.cli.main import main
+    from iiwa_fixtures import TEST_QUALITY
+    from cell.plugins.hardware.iiwa.emulator import EmulatorConfig, SunriseEmulator
+    import socket
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    emu = SunriseEmulator(EmulatorConfig(client_port=port, quality=TEST_QUALITY))
+
+    def run() -> None:
+        time.sleep(1.5)  # the status command's loop process is up by then
+        emu.start()
+        time.sleep(0.5)
+        emu.stop()       # IDLE, then silence: the loop's receive timeout (1 s) ends it
+
+    t = threading.Thread(target=run)
+    t.start()
+    try:
+        rc = main(["--plugins", "iiwa", "iiwa", "status", "--host", "127.0.0.1", "--port", str(port), "--seconds", "4",
+                   "--json"])
+    finally:
+        t.join()
+        emu.close()
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert rc == 1 and out["connected"] and not out["loop_alive"] and "no valid datagram" in out["lost"]
+    assert out["counters"]["received"] > 20 and out["ok"] is False
 
 
 def test_cli_refuses_non_loopback_without_real(capsys, restore_logging):

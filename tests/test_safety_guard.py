@@ -133,6 +133,33 @@ def test_check_command(guard: SafetyGuard) -> None:
     assert e.value.joint == "iiwa_joint_1" and e.value.quantity == "position"
 
 
+def test_a_zero_or_non_finite_period_is_a_safety_violation(guard: SafetyGuard) -> None:
+    traj = quintic(HOME_Q, HOME_Q + 0.1, 1.0)
+    for dt in (0.0, -0.005, float("nan"), float("inf")):
+        with pytest.raises(SafetyViolation) as e:
+            guard.check_trajectory(traj, dt)
+        assert e.value.quantity == "period"
+        with pytest.raises(SafetyViolation):
+            guard.check_command(HOME_Q, HOME_Q, dt)
+
+
+def test_check_command_judges_the_step_by_the_time_that_really_elapsed(guard: SafetyGuard) -> None:
+    step = np.zeros(7)
+    step[0] = 0.8 * guard.v_max[0] * DT            # fine when the commands are 5 ms apart
+    guard.check_command(HOME_Q + step, HOME_Q, DT)
+    with pytest.raises(SafetyViolation) as e:      # too fast when they come every 0.5 ms
+        guard.check_command(HOME_Q + step, HOME_Q, DT / 10)
+    assert e.value.joint == "iiwa_joint_1" and e.value.quantity == "velocity"
+
+
+def test_a_non_finite_trajectory_sample_names_its_joint() -> None:
+    from cell.core.errors import ValidationError
+    q = np.tile(HOME_Q, (3, 1))
+    q[1, 4] = np.inf
+    with pytest.raises(ValidationError, match="iiwa_joint_5 at sample 1"):
+        JointTrajectory(t=[0.0, 0.1, 0.2], q=q, qd=np.zeros((3, 7)), qdd=np.zeros((3, 7)), joint_names=JOINT_NAMES)
+
+
 def test_check_is_fast(guard: SafetyGuard) -> None:
     traj = quintic(HOME_Q, HOME_Q + np.array([1.0, 0.5, -1.0, 0.8, 1.2, -0.8, 2.0]), 10.0)
     guard.check_trajectory(traj, DT)

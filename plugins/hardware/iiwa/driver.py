@@ -110,7 +110,7 @@ class IiwaConfig:
     COMMANDING_ACTIVE. ``receive_timeout`` (s): silence after which the connection is lost
     (0 = max(10 ms, 5 × sendPeriod); an in-process PyBullet emulator pauses while it renders or
     resets, so 30 s is used there). ``realtime_priority``: SCHED_FIFO priority of the loop
-    thread (0 = normal scheduling). ``settle_tolerance`` (rad) / ``settle_timeout`` (s): wait
+    process (0 = normal scheduling). ``settle_tolerance`` (rad) / ``settle_timeout`` (s): wait
     for the measured joints to reach the goal after a stream. ``split``, ``settle_time``,
     ``success_threshold_mm``: scene split and success check of the emulated PyBullet cell.
     """

@@ -141,7 +141,7 @@ class FriLoop:
         li[I.HAS_IPO] = 0 if ipo is None else 1
         if ipo is not None:
             lf[F.IPO:F.IPO + n] = ipo
-        cmd = s._jv("monitorData", "commandedJointPosition")
+        cmd = s.commanded_q_reported
         if cmd is not None:
             lf[F.COMMANDED:F.COMMANDED + n] = cmd
         li[I.HAS_HOLD] = 0 if st.hold is None else 1

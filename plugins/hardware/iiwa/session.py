@@ -168,6 +168,11 @@ class FriSession:
         return self._jv("monitorData", "measuredJointPosition")
 
     @property
+    def commanded_q_reported(self) -> list[float] | None:
+        """``monitorData.commandedJointPosition`` (rad) as the controller reported it, or None."""
+        return self._jv("monitorData", "commandedJointPosition")
+
+    @property
     def commanded_q(self) -> list[float]:
         """``monitorData.commandedJointPosition`` (rad); the measured position if absent."""
         v = self._jv("monitorData", "commandedJointPosition") or self.measured_q
