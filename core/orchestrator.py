@@ -28,7 +28,7 @@ from cell.core.data import (
     Verification,
 )
 from cell.core.discovery import CellPlugins
-from cell.core.errors import CellError, ContractViolation, UsageError, ValidationError
+from cell.core.errors import CellError, ContractViolation, InstructionError, UsageError, ValidationError
 from cell.core.oracle import SimOracle
 from cell.core.stages import Driver, GraspPlanner, Grounder, MotionPlanner, PoseEstimator, Stage, StageContext
 
@@ -164,11 +164,11 @@ class Orchestrator:
         if self._setup_error is None and p.oracle is not None:
             try:
                 task = p.oracle.reset(0 if seed is None else int(seed))
-                text = instruction or task.instruction
+                text = task.instruction if instruction is None else instruction
                 extra["task"] = {"target_id": task.target_id, "base_id": task.base_id, "action": task.action}
             except CellError as exc:
                 self._setup_error = ("driver", exc)
-        if not text and self._setup_error is None:
+        if instruction is None and not text and self._setup_error is None:
             raise UsageError("no instruction given and the driver provides no simulated task; use --instruction")
         for ctx in p.contexts.values():
             ctx.seed = seed
@@ -214,6 +214,9 @@ class Orchestrator:
         mover: MotionPlanner = p.stages["motion"]  # type: ignore[assignment]
 
         obs: Observation = self._step("capture", driver.capture, {}, Observation, records)
+        if not text.strip():  # whatever the grounder: an empty instruction is never a command
+            records.append(StageRecord("grounding", p.plugin_names.get("grounding"), 0.0, False))
+            raise _StepFailed("grounding", InstructionError("the instruction is empty"))
         g: GroundingResult = self._step("grounding", lambda: grounder.ground(obs, text),
                                         {"observation": obs, "instruction": text}, GroundingResult, records)
         if g.image_size != (obs.width, obs.height):

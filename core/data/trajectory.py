@@ -45,7 +45,7 @@ class JointTrajectory:
             bad = ~np.isfinite(arr)
             if bad.any():
                 k, j = (int(v) for v in np.argwhere(bad)[0])
-                raise ValidationError(f"{f} is not finite for joint {names[j]} at sample {k} (t = {t[k]:.4g} s): "
+                raise ValidationError(f"{f} is NaN or inf for joint {names[j]} at sample {k} (t = {t[k]:.4g} s): "
                                       f"{arr[k, j]}", field=f, value=names[j])
             object.__setattr__(self, f, arr)
         object.__setattr__(self, "joint_names", names)

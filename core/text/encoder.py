@@ -28,7 +28,7 @@ BUNDLED = "minilm"
 @dataclass(frozen=True)
 class TextEncoderConfig:
     """``model``: ``"minilm"`` (the bundled MiniLM) or a local model folder; ``max_tokens``:
-    truncation length including special tokens; ``cache_size``: texts kept in memory."""
+    the longest text read, in tokens including the special ones (a longer one is refused); ``cache_size``: texts kept in memory."""
 
     model: str = BUNDLED
     max_tokens: int = 48
@@ -113,8 +113,11 @@ class TextEncoder:
         if hit is not None:
             return hit
         torch = self._torch
-        enc = self._tok(text, return_offsets_mapping=True, truncation=True, max_length=self.config.max_tokens,
-                        return_tensors="pt")
+        enc = self._tok(text, return_offsets_mapping=True, truncation=False, return_tensors="pt")
+        n = int(enc["input_ids"].shape[1])
+        if n > self.config.max_tokens:  # read whole or not at all: never a silently shortened command
+            raise InstructionError(f"the instruction is {n} tokens long (with the special tokens); this model reads at "
+                                   f"most {self.config.max_tokens}: say it in fewer words")
         offsets = enc.pop("offset_mapping")[0].numpy().astype(np.int64)
         with torch.inference_mode():
             out = self._model(**enc).last_hidden_state[0].numpy().astype(np.float32)
@@ -124,7 +127,7 @@ class TextEncoder:
 
     def encode(self, texts: list[str]) -> TokenFeatures:
         """Encode ``texts`` (padded to the longest). Raises :class:`InstructionError` for an
-        empty text."""
+        empty text or one longer than ``max_tokens`` tokens (it is never truncated)."""
         self.load()
         torch = self._torch
         for t in texts:
