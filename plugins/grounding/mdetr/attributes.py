@@ -166,9 +166,11 @@ def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, mi
     ``fits(candidate, type) -> bool | None``: whether a candidate's block can be of the type its
     role's phrase names (measured from depth, :func:`cell.core.blocks.identify.size_fits_type`);
     with it, a candidate satisfies its role only when it also fits the type (False; None =
-    undecidable counts as fitting). The type ranks and filters rivals; it never refuses a
-    reference (``color_fit`` stays the colour's verdict; ``type_fit`` records the type's). A
-    measured type needs no network score: the depth pixels show a block of that size.
+    undecidable counts as fitting). The type ranks and filters rivals (``color_fit`` stays the
+    colour's verdict; ``type_fit`` records the type's for the chosen candidate). A measured type
+    needs no network score: the depth pixels show a block of that size. ``type_in_view`` is
+    False when depth measured every block among the role's candidates and none fits the named
+    type: the grounder then refuses the reference (the type is not in view).
 
     ``locate(candidate) -> point | None``: the camera-frame centre (m) of a candidate's block
     (from depth). With it, a phrase with a spatial relation ("the drum behind the tab") is checked
@@ -294,6 +296,10 @@ def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, mi
             rest = [x for x in rest if cok(role, x)]
         tfit = typed[role].get(id(chosen)) if types[role] is not None else None
         rfit = related[role].get(id(chosen)) if rels[role] is not None else None
+        tin = None
+        if types[role] is not None:
+            verdicts = [typed[role][id(x)] for x in pools[role] if is_block is None or is_block(x)]
+            tin = False if verdicts and all(v is False for v in verdicts) else (True if any(verdicts) else None)
         out[role] = replace(decisions[role], best=chosen, alternatives=tuple(rest), color=color, color_fit=fit,
-                            type_name=types[role], type_fit=tfit, relation_fit=rfit)
+                            type_name=types[role], type_fit=tfit, relation_fit=rfit, type_in_view=tin)
     return out

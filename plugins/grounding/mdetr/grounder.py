@@ -153,7 +153,8 @@ class MdetrGrounder(Grounder):
 
     def refuses(self, d: Any) -> bool:
         """Whether :meth:`ground` refuses this role decision (not in view, or ambiguous)."""
-        return d.color_fit is False or d.best.score < self.score_floor(d) or bool(self.rivals(d))
+        return (d.color_fit is False or d.type_in_view is False or d.best.score < self.score_floor(d)
+                or bool(self.rivals(d)))
 
     def ground(self, observation: Observation, instruction: str) -> GroundingResult:
         t0 = time.perf_counter()
@@ -167,6 +168,9 @@ class MdetrGrounder(Grounder):
             if d.color_fit is False:
                 raise NothingGrounded(f"no block in view matches the {role} phrase {phrase!r} "
                                       f"(no candidate box shows {d.color})")
+            if d.type_in_view is False:
+                raise NothingGrounded(f"no block in view matches the {role} phrase {phrase!r} "
+                                      f"(depth measures no candidate as a {d.type_name})")
             floor = self.score_floor(d)
             if d.best.score < floor:
                 raise NothingGrounded(f"no block in view matches the {role} phrase {phrase!r} "

@@ -71,6 +71,9 @@ class RoleDecision:
     type_fit: bool | None = None
     relation_fit: bool | None = None
     measured: bool | None = None
+    type_in_view: bool | None = None
+    """False when depth measured every block among the role's candidates and none fits
+    ``type_name`` (the named type is not in view); None when not decidable or no type named."""
 
     def candidates(self) -> tuple[RoleCandidate, ...]:
         """``pool`` when it is known, else the best and the alternatives."""

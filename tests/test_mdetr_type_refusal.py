@@ -1,0 +1,61 @@
+"""The mdetr grounder refuses a block type that is not in view: on rendered scenes (RGB-D), an
+instruction whose base phrase names a type no block in the image has ("the green socket" with no
+socket) is refused (NothingGrounded, or AmbiguousReference where two blocks remain), while the scene's own instruction is grounded."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cell.core.blocks.vocabulary import BLOCK_TYPES, TYPE_NOUNS
+from cell.core.data import Camera, CameraIntrinsics, Observation
+from cell.core.errors import GroundingError, NothingGrounded
+
+
+@pytest.fixture(scope="module")
+def grounder():  # type: ignore[no-untyped-def]
+    from cell.plugins.grounding.mdetr.config import MdetrConfig
+    from cell.plugins.grounding.mdetr.grounder import MdetrGrounder
+    g = MdetrGrounder(MdetrConfig(num_threads=2))
+    g.setup()
+    yield g
+    g.close()
+
+
+def test_a_type_not_in_view_is_refused_and_the_true_instruction_is_not(grounder):  # type: ignore[no-untyped-def]
+    from cell.core.datagen.config import DatagenConfig
+    from cell.core.datagen.generator import ImageGenerator
+    gen = ImageGenerator(DatagenConfig())
+    refused_absent, grounded_true, n = 0, 0, 0
+    try:
+        for i in range(8):
+            s = gen.generate(23, i)
+            obs = Observation(rgb=s.rgb, camera=Camera(CameraIntrinsics.from_K(s.K, s.rgb.shape[1], s.rgb.shape[0]),
+                                                       s.T_world_cam), depth=s.depth)
+            t = s.task
+            base = next(x for x in s.instances if x.block_id == t.base_id)
+            present = {x.type for x in s.instances}
+            missing = [b for b in BLOCK_TYPES if b not in present]
+            if not missing or t.base_span is None:
+                continue
+            a, b = t.base_span
+            text = t.instruction[:a] + f"the {base.color} {TYPE_NOUNS[missing[i % len(missing)]][0]}" + t.instruction[b:]
+            n += 1
+            try:
+                grounder.ground(obs, text)
+            except NothingGrounded as exc:
+                refused_absent += 1
+                assert "no block in view" in str(exc)
+            except GroundingError:  # refused as ambiguous: not executed either
+                refused_absent += 1
+            try:
+                grounder.ground(obs, t.instruction)
+                grounded_true += 1
+            except GroundingError:
+                pass
+    finally:
+        gen.close()
+    assert n >= 5
+    # without the type rule about 1 in 13 such instructions was refused (data2/dev: 15 of 202)
+    assert refused_absent >= n / 2, (refused_absent, n)
+    assert grounded_true >= n - 1, (grounded_true, n)
