@@ -18,6 +18,5 @@ class TestMdetrGroundingConformance(GroundingConformance):
 
     @pytest.fixture
     def stage_factory(self):
-        # the shipped weights are weak: the ambiguity rule would refuse many true instructions
-        # (see weights/MODEL_CARD.md), so the suite runs with it disabled
-        return lambda: MdetrGrounder(MdetrConfig(ambiguity_ratio=2.0))
+        # the configuration the plugin ships with: its ambiguity rule included
+        return lambda: MdetrGrounder(MdetrConfig())

@@ -101,9 +101,9 @@ def cmd_train_grounding(args: argparse.Namespace) -> int:
 
 def evaluate_stage(stage: Any, data_dir: str, limit: int = 0, absent: bool = False, skip: int = 0,
                    use_depth: bool = True) -> dict[str, Any]:
-    """Table I of a set-up grounding ``stage`` on ``data_dir``. A stage with ``infer`` (mdetr)
-    is scored on its best box per role (``refused`` counts the images its ``ground`` would
-    refuse); other stages through ``ground`` (a refused image counts as a miss). ``absent``:
+    """Table I of a set-up grounding ``stage`` on ``data_dir``, through the stage contract as a
+    user meets it: every image is grounded with ``ground``, and a refusal (any
+    :class:`GroundingError`) is a miss for AP and P@1; ``refused`` counts them. ``absent``:
     also ground each image's absent-referent caption (one phrase names a colour no visible block
     has) and report ``absent_refused``, the fraction answered with :class:`NothingGrounded`.
     ``skip``: leave out the first N images (e.g. those a threshold was calibrated on).
@@ -143,13 +143,6 @@ def evaluate_stage(stage: Any, data_dir: str, limit: int = 0, absent: bool = Fal
                 absent_refused += 1
             except GroundingError:
                 pass
-        if hasattr(stage, "infer"):
-            dec, _ = stage.infer(rgb, ex.caption, depth, K)
-            scale = np.array([ex.width, ex.height, ex.width, ex.height], float)
-            preds.append({r: (dec[r].best.box_xyxy * scale, dec[r].confidence()) for r in ("target", "base")})
-            if any(stage.refuses(dec[r]) for r in ("target", "base")):
-                refused += 1
-            continue
         try:
             g = stage.ground(obs, ex.caption)
             preds.append({"target": (g.target.box_xyxy, g.target.score), "base": (g.base.box_xyxy, g.base.score)})

@@ -9,9 +9,7 @@ from cell.core.hookspecs import hookimpl
 
 
 CELL_CONFORMANCE = {"grounding": {
-    # the shipped weights are weak: the ambiguity rule would refuse many true instructions
-    # (weights/MODEL_CARD.md), so the suite runs with it relaxed, as tests/test_mdetr_conformance.py
-    "config": {"ambiguity_ratio": 2.0},
+    # run with the configuration the plugin ships (no "config" override)
     "min_iou": 0.5,
     "max_refusals": 0,
     "max_init_seconds": 2.0,
