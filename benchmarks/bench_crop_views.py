@@ -1,0 +1,92 @@
+"""Does the grounder find the blocks wherever they are in the image, or only where the simulated
+camera puts the answer (the image centre)? P@1 on 480×360 crops of the same images, centred and
+in the four corners, through ``ground`` (a refusal is a miss), side by side.
+
+Only images whose target and base boxes lie inside *every* crop are used, so each crop shows
+both referents and the five variants differ only in where they appear. A grounder that reads
+the scene scores the same in all five; one that learned where the answer usually is does not.
+
+    python benchmarks/bench_crop_views.py --data data2/val [--limit 1000] [--no-depth]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+CROP = (480, 360)
+
+
+def _iou(a: np.ndarray, b: np.ndarray) -> float:
+    x1, y1 = max(a[0], b[0]), max(a[1], b[1])
+    x2, y2 = min(a[2], b[2]), min(a[3], b[3])
+    inter = max(0.0, x2 - x1) * max(0.0, y2 - y1)
+    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
+    return inter / union if union > 0 else 0.0
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--limit", type=int, default=0)
+    ap.add_argument("--no-depth", action="store_true")
+    args = ap.parse_args()
+    from cell.core.data import Camera, CameraIntrinsics, Observation
+    from cell.core.errors import GroundingError
+    from cell.core.logs import configure_logging
+    from cell.plugins.grounding.mdetr.config import MdetrConfig
+    from cell.plugins.grounding.mdetr.data import load_examples, read_depth_of, read_resized
+    from cell.plugins.grounding.mdetr.grounder import MdetrGrounder
+
+    configure_logging(level="warning")
+    g = MdetrGrounder(MdetrConfig())
+    g.setup()
+    cw, ch = CROP
+    exs = load_examples(args.data, limit=args.limit)
+    hits = {v: {"target": 0, "base": 0, "refused": 0} for v in ("centre", "top_left", "top_right", "bottom_left",
+                                                                  "bottom_right")}
+    used = 0
+    t0 = time.perf_counter()
+    for ex in exs:
+        W, H = ex.width, ex.height
+        offsets = {"centre": ((W - cw) // 2, (H - ch) // 2), "top_left": (0, 0), "top_right": (W - cw, 0),
+                   "bottom_left": (0, H - ch), "bottom_right": (W - cw, H - ch)}
+        boxes = {r: np.asarray(ex.boxes[r], float) for r in ("target", "base")}
+        if not all(b[0] >= ox and b[1] >= oy and b[2] <= ox + cw and b[3] <= oy + ch
+                   for b in boxes.values() for ox, oy in offsets.values()):
+            continue
+        used += 1
+        rgb = read_resized(ex.path, (W, H))
+        dk = None if args.no_depth else read_depth_of(ex)
+        K = np.asarray(ex.extra.get("K"), float) if dk is None else dk[1]
+        for v, (ox, oy) in offsets.items():
+            Kc = K.copy()
+            Kc[0, 2] -= ox
+            Kc[1, 2] -= oy
+            depth = None if dk is None else np.ascontiguousarray(dk[0][oy:oy + ch, ox:ox + cw])
+            obs = Observation(rgb=np.ascontiguousarray(rgb[oy:oy + ch, ox:ox + cw]),
+                              camera=Camera(CameraIntrinsics.from_K(Kc, cw, ch), np.eye(4)), depth=depth)
+            try:
+                res = g.ground(obs, ex.caption)
+            except GroundingError:
+                hits[v]["refused"] += 1
+                continue
+            shift = np.array([ox, oy, ox, oy], float)
+            for r in ("target", "base"):
+                hits[v][r] += int(_iou(getattr(res, r).box_xyxy + shift, boxes[r]) >= 0.5)
+    out = {"data": args.data, "depth": not args.no_depth, "images_used": used, "images": len(exs),
+           "crop": list(CROP), "seconds": round(time.perf_counter() - t0, 1)}
+    for v, h in hits.items():
+        out[v] = {"p_at_1_target": h["target"] / max(used, 1), "p_at_1_base": h["base"] / max(used, 1),
+                  "refused": h["refused"]}
+    corners = [out[v] for v in ("top_left", "top_right", "bottom_left", "bottom_right")]
+    out["corner_mean"] = {k: float(np.mean([c[k] for c in corners])) for k in ("p_at_1_target", "p_at_1_base")}
+    print(json.dumps(out))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
