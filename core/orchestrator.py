@@ -213,10 +213,10 @@ class Orchestrator:
         grasper: GraspPlanner = p.stages["grasp"]  # type: ignore[assignment]
         mover: MotionPlanner = p.stages["motion"]  # type: ignore[assignment]
 
-        obs: Observation = self._step("capture", driver.capture, {}, Observation, records)
         if not text.strip():  # whatever the grounder: an empty instruction is never a command
             records.append(StageRecord("grounding", p.plugin_names.get("grounding"), 0.0, False))
             raise _StepFailed("grounding", InstructionError("the instruction is empty"))
+        obs: Observation = self._step("capture", driver.capture, {}, Observation, records)
         g: GroundingResult = self._step("grounding", lambda: grounder.ground(obs, text),
                                         {"observation": obs, "instruction": text}, GroundingResult, records)
         if g.image_size != (obs.width, obs.height):

@@ -24,6 +24,16 @@ TEST_QUALITY: QualityThresholds = TOLERANT
 RT_PRIORITY = 20
 
 
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that was free a moment ago (for a process that binds it itself)."""
+    import socket
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
 def make_pair(**emu_kw):  # type: ignore[no-untyped-def]
     """Start a client (ephemeral port) and an emulator sending to it; returns (client, emulator)."""
     client = FriClient(FriClientConfig(port=0, receive_timeout=1.0, realtime_priority=RT_PRIORITY),

@@ -35,7 +35,7 @@ import numpy as np
 from cell.plugins.hardware.iiwa.codec import Codec
 from cell.plugins.hardware.iiwa.fri_schema import COMMAND_MESSAGE_ID, SessionState
 
-from iiwa_fixtures import RT_PRIORITY
+from iiwa_fixtures import RT_PRIORITY, free_udp_port
 
 CONTROLLER = "127.0.0.2"
 AMPLITUDE = 0.04   # rad, the SDK example's default
@@ -145,16 +145,9 @@ class SdkStyleClient:
         return False
 
 
-def _free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
 
 def test_sdk_style_sine_overlay_holds_30_s_sees_ready_after_an_abort_and_idle_on_exit(tmp_path):
-    port = _free_port()
+    port = free_udp_port()
     client = SdkStyleClient(port, CONTROLLER)
     log_path = tmp_path / "emulator.log"
     cmd = [sys.executable, "-m", "cell.core.cli.main", "--plugins", "iiwa", "emulate", "sunrise", "--port", str(port),

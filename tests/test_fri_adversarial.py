@@ -16,7 +16,6 @@ import contextlib
 import json
 import math
 import os
-import shutil
 import subprocess
 import sys
 import threading
@@ -749,10 +748,9 @@ def test_fuzz_over_socket(make_client, peers):
 # --------------------------------------------------------------------------- 8. CLI
 
 def cell_cmd() -> list[str]:
-    exe = shutil.which("cell") or str(Path(sys.executable).with_name("cell"))
-    if not Path(exe).exists():
-        pytest.skip("no `cell` console script")
-    return [exe, "--plugins", "iiwa", "iiwa"]
+    """The real `cell` CLI in a fresh interpreter (the installed package; no console script needed)."""
+    return [sys.executable, "-c", "import sys; from cell.core.cli.main import main; sys.exit(main())",
+            "--plugins", "iiwa", "iiwa"]
 
 
 def run_cli(args: list[str], timeout: float = 60.0) -> subprocess.CompletedProcess:

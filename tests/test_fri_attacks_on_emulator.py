@@ -26,7 +26,7 @@ from cell.plugins.hardware.iiwa.fri_schema import SessionState
 from cell.plugins.hardware.iiwa.timing import joint_move
 
 from fri_peer import COMMANDING_ACTIVE, MONITORING_READY, Monitoring, Mutator
-from iiwa_fixtures import RT_PRIORITY
+from iiwa_fixtures import RT_PRIORITY, free_udp_port
 
 CONTROLLER = "127.0.0.2"
 
@@ -38,10 +38,7 @@ CELL = [sys.executable, "-c", "import sys; from cell.core.cli.main import main; 
 def session():  # type: ignore[no-untyped-def]
     """(client, emulator process, its ready line, attacker socket, port); the emulator's final
     statistics are checked by the test through :func:`_stop`."""
-    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    probe.bind(("127.0.0.1", 0))
-    port = probe.getsockname()[1]
-    probe.close()
+    port = free_udp_port()
     client = FriClient(FriClientConfig(controller_host=CONTROLLER, port=port, receive_timeout=2.0,
                                        realtime_priority=RT_PRIORITY), SafetyGuard(iiwa14_limits())).start()
     emu = subprocess.Popen([*CELL, "--plugins", "iiwa", "emulate", "sunrise", "--plant", "kinematic", "--port", str(port),

@@ -101,13 +101,9 @@ def test_status_exits_1_when_the_controller_falls_silent(capsys, restore_logging
     import json
     import threading
     from cell.core.cli.main import main
-    from iiwa_fixtures import TEST_QUALITY
+    from iiwa_fixtures import TEST_QUALITY, free_udp_port
     from cell.plugins.hardware.iiwa.emulator import EmulatorConfig, SunriseEmulator
-    import socket
-    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    probe.bind(("127.0.0.1", 0))
-    port = probe.getsockname()[1]
-    probe.close()
+    port = free_udp_port()
     emu = SunriseEmulator(EmulatorConfig(client_port=port, quality=TEST_QUALITY))
 
     def run() -> None:

@@ -22,22 +22,15 @@ from cell.plugins.hardware.iiwa.driver import IiwaConfig, IiwaDriver
 from cell.plugins.hardware.iiwa.simservice import MAGIC, SimClient, SimService, SimServiceError
 from cell.plugins.hardware.robotiq import registers as reg
 
-from iiwa_fixtures import RT_PRIORITY, restore_logging  # noqa: F401
+from iiwa_fixtures import RT_PRIORITY, free_udp_port, restore_logging  # noqa: F401
 
-
-def _free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 @pytest.fixture(scope="module")
 def emulator(tmp_path_factory):  # type: ignore[no-untyped-def]
     """The emulator process (ports chosen by the OS and parsed from its ``ready`` line);
     yields the ready announcement. Stopped with SIGINT afterwards."""
-    client_port = _free_udp_port()
+    client_port = free_udp_port()
     log_path = tmp_path_factory.mktemp("emulator") / "stderr.log"
     cmd = [sys.executable, "-m", "cell.core.cli.main", "--plugins", "iiwa", "emulate", "sunrise", "--plant", "pybullet",
            "--port", str(client_port), "--sim-port", "0", "--gripper-port", "0", "--quality", "simulation",
@@ -231,7 +224,7 @@ def test_driver_checks_it_talks_to_the_right_emulator(emulator):  # type: ignore
     drv = IiwaDriver(IiwaConfig(port=wrong, sim_port=emulator["sim_service"]["port"]))
     with pytest.raises(ConfigError, match=f"--port {wrong}"):
         drv.setup()
-    free = _free_udp_port()
+    free = free_udp_port()
     with pytest.raises(NotConnected, match="no sim service"):
         IiwaDriver(IiwaConfig(port=emulator["fri"]["client_port"], sim_port=free)).setup()
 

@@ -17,7 +17,7 @@ from cell.plugins.hardware.iiwa import codec
 from cell.plugins.hardware.iiwa.emulator import EmulatorConfig, ErrorCode, FaultConfig, parse_faults
 from cell.plugins.hardware.iiwa.fri_schema import COMMAND_MESSAGE_ID, ConnectionQuality, SessionState
 
-from iiwa_fixtures import commanding, fri_pair, make_pair, restore_logging, sunrise  # noqa: F401
+from iiwa_fixtures import commanding, free_udp_port, fri_pair, make_pair, restore_logging, sunrise  # noqa: F401
 
 
 def _states(emu):
@@ -205,13 +205,6 @@ def test_loopback_only_and_fault_spec_errors():
     assert parse_faults("drop=0.3, delay=0.002") == FaultConfig(drop=0.3, delay=0.002)
 
 
-def _free_port():
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
 
 def test_cli_status_and_move_against_the_emulator(capsys, restore_logging):
     import json
@@ -219,7 +212,7 @@ def test_cli_status_and_move_against_the_emulator(capsys, restore_logging):
     from cell.core.cli.main import main
     from cell.plugins.hardware.iiwa.emulator import SunriseEmulator
     from iiwa_fixtures import RT_PRIORITY, TEST_QUALITY
-    port = _free_port()
+    port = free_udp_port()
     from cell.plugins.hardware.iiwa.emulator.quality import SIMULATION
     # this test is about the CLI, not quality handling: scheduler stalls on a busy machine must
     # not end the overlay mid-move (the loss tests keep the tolerant thresholds)

@@ -46,18 +46,25 @@ START_TIMEOUT = 30.0
 _POLL = 0.001
 
 
-def _ipv4(host: str, what: str) -> str:
+def fri_address(host: str, what: str) -> str:
+    """``host`` as a numeric IPv4 address (``localhost`` → 127.0.0.1): FRI runs over IPv4 on the
+    controller's KONI port. :class:`ConfigError` naming ``what`` for a name or an IPv6 address."""
     if host == "localhost":
         return "127.0.0.1"
     try:
         addr = ipaddress.ip_address(host)
     except ValueError:
-        raise ConfigError(f"{what} {host!r} is not an IP address (FRI needs the controller's numeric KONI "
-                          f"address, e.g. 192.170.10.2)") from None
+        raise ConfigError(f"{what} {host!r} is not an IP address (FRI needs numeric IPv4 addresses, e.g. "
+                          f"192.170.10.2 for the controller's KONI port)") from None
     if addr.version != 4:
         raise ConfigError(f"{what} {host} is IPv6: FRI runs over IPv4 on the controller's KONI port; use an IPv4 "
                           f"address (127.0.0.1 for the emulator)")
     return host
+
+
+def binds_every_interface(host: str) -> bool:
+    """True for the unspecified address (0.0.0.0): a socket bound there listens on every interface."""
+    return bool(host) and host != "localhost" and ipaddress.ip_address(host).is_unspecified
 
 
 @dataclass(frozen=True)
@@ -87,8 +94,8 @@ class FriClientConfig:
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` for addresses, ports or times the client cannot use."""
-        _ipv4(self.controller_host, "controller_host")
-        _ipv4(self.bind_host, "bind_host")
+        fri_address(self.controller_host, "controller_host")
+        fri_address(self.bind_host, "bind_host")
         if not 0 <= self.port <= 65535:
             raise ConfigError(f"port {self.port} out of range")
         if self.controller_port is not None and not 1 <= self.controller_port <= 65535:
@@ -198,6 +205,8 @@ class FriClient:
         self._job: RemoteJob | None = None
         self._next_job = 0
         self._lost_exit: str | None = None
+        self._final: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        """The last snapshot, kept after :meth:`stop` for ``status``, ``lost`` and finished jobs."""
 
     # --- lifecycle ----------------------------------------------------------------------------
 
@@ -208,7 +217,7 @@ class FriClient:
         self.config.validate()
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
-            sock.bind((_ipv4(self.config.bind_host, "bind_host"), self.config.port))
+            sock.bind((fri_address(self.config.bind_host, "bind_host"), self.config.port))
         except OSError as exc:
             sock.close()
             raise NotConnected(f"cannot bind UDP {self.config.bind_host}:{self.config.port}: {exc}") from exc
@@ -219,7 +228,7 @@ class FriClient:
         lo = self._layout
         settings = {"shm": self._link.name, "layout": {"n": lo.n, "capacity": lo.capacity, "window": lo.window},
                     "socket_fd": sock.fileno(), "control_fd": r,
-                    "controller_host": _ipv4(c.controller_host, "controller_host"),
+                    "controller_host": fri_address(c.controller_host, "controller_host"),
                     "controller_port": c.controller_port, "receive_timeout": c.receive_timeout,
                     "connect_timeout": c.connect_timeout, "realtime_priority": c.realtime_priority,
                     "max_sequence_jump": c.max_sequence_jump, "guard": guard_settings(self.guard),
@@ -284,10 +293,9 @@ class FriClient:
     def _snap(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if self._link is not None:
             return self._link.snapshot()
-        final = getattr(self, "_final", None)
-        if final is None:
+        if self._final is None:
             raise NotConnected("the FRI client is not running")
-        return final
+        return self._final
 
     @property
     def address(self) -> tuple[str, int]:

@@ -11,7 +11,6 @@ through the safety guard.
 from __future__ import annotations
 
 import argparse
-import ipaddress
 import signal
 import sys
 import threading
@@ -23,26 +22,18 @@ from cell.core.cli.output import emit_json, err, say
 from cell.core.errors import CellError, DriverFault, UsageError
 from cell.core.robot.limits import iiwa14_limits
 from cell.core.safety.guard import SafetyGuard
-from cell.plugins.hardware.iiwa.client import FriClient, FriClientConfig, is_loopback
+from cell.plugins.hardware.iiwa.client import FriClient, FriClientConfig, binds_every_interface, fri_address, \
+    is_loopback
 
 
 def _check_host(args: argparse.Namespace) -> str:
     """The controller address of ``--host``, after the rules for a real controller: a
     non-loopback host needs ``--real`` and ``--bind``; binding all interfaces needs ``--real``;
     FRI is IPv4 only."""
-    host = "127.0.0.1" if args.host == "localhost" else args.host
-    for what, addr in (("--host", host), ("--bind", args.bind)):
-        if not addr:
-            continue
-        try:
-            ip = ipaddress.ip_address(addr)
-        except ValueError:
-            raise UsageError(f"{what} {addr!r} is not an IP address (FRI needs numeric IPv4 addresses, e.g. "
-                             f"192.170.10.2 for the controller's KONI port)") from None
-        if ip.version != 4:
-            raise UsageError(f"{what} {addr} is IPv6: FRI runs over IPv4 on the controller's KONI port; use an "
-                             f"IPv4 address (127.0.0.1 for the emulator)")
-    if args.bind and ipaddress.ip_address(args.bind).is_unspecified and not args.real:
+    host = fri_address(args.host, "--host")
+    if args.bind:
+        fri_address(args.bind, "--bind")
+    if binds_every_interface(args.bind) and not args.real:
         raise UsageError(f"--bind {args.bind} listens on every interface: add --real, or bind the one interface "
                          f"that faces the controller")
     if not is_loopback(host) and not args.real:

@@ -41,7 +41,8 @@ from cell.core.errors import ConfigError, DriverFault, NotConnected
 from cell.core.robot.limits import JOINT_NAMES, iiwa14_limits
 from cell.core.safety.guard import SafetyGuard
 from cell.core.stages import Driver, StageContext
-from cell.plugins.hardware.iiwa.client import FriClient, FriClientConfig, is_loopback
+from cell.plugins.hardware.iiwa.client import FriClient, FriClientConfig, binds_every_interface, fri_address, \
+    is_loopback
 from cell.plugins.hardware.iiwa.fri_schema import SessionState
 
 log = structlog.get_logger(__name__)
@@ -163,20 +164,12 @@ class IiwaConfig:
                               "(e.g. 192.170.10.1); the client never binds all interfaces by default")
         if not 0 <= self.port <= 65535:
             raise ConfigError(f"[iiwa] port {self.port} out of range")
-        import ipaddress
         for what, addr in (("host", self.host), ("bind_host", self.bind_host)):
-            if not addr or addr == "localhost":
-                continue
-            try:
-                ip = ipaddress.ip_address(addr)
-            except ValueError:
-                raise ConfigError(f"[iiwa] {what} {addr!r} is not an IP address (FRI needs numeric IPv4 "
-                                  f"addresses)") from None
-            if ip.version != 4:
-                raise ConfigError(f"[iiwa] {what} {addr} is IPv6: FRI runs over IPv4 on the controller's KONI port")
-            if what == "bind_host" and ip.is_unspecified and not self.real:
-                raise ConfigError(f"[iiwa] bind_host {addr} listens on every interface: set real = true, or bind "
-                                  f"the interface that faces the controller")
+            if addr:
+                fri_address(addr, f"[iiwa] {what}")
+        if binds_every_interface(self.bind_host) and not self.real:
+            raise ConfigError(f"[iiwa] bind_host {self.bind_host} listens on every interface: set real = true, or "
+                              f"bind the interface that faces the controller")
         if not 0 <= self.sim_port <= 65535:
             raise ConfigError(f"[iiwa] sim_port {self.sim_port} out of range (0 = no sim service)")
         if self.sim_port:
