@@ -99,3 +99,15 @@ def orthonormalize(R: np.ndarray) -> np.ndarray:
     U, _, Vt = np.linalg.svd(np.asarray(R, dtype=np.float64))
     D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
     return U @ D @ Vt
+
+
+def look_at(eye: np.ndarray, target: np.ndarray, down_hint: np.ndarray) -> np.ndarray:
+    """Camera pose (4×4, OpenCV axes) at ``eye`` (m) whose optical axis (z) points at
+    ``target``; image-down (y) is the component of ``down_hint`` orthogonal to the axis."""
+    z = np.asarray(target, dtype=np.float64) - np.asarray(eye, dtype=np.float64)
+    z = z / np.linalg.norm(z)
+    d = np.asarray(down_hint, dtype=np.float64)
+    y = d - (d @ z) * z
+    y = y / np.linalg.norm(y)
+    x = np.cross(y, z)
+    return make_transform(np.column_stack([x, y, z]), np.asarray(eye, dtype=np.float64))

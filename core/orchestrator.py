@@ -13,6 +13,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
+import numpy as np
 import structlog
 
 from cell.core.data import (
@@ -28,13 +29,15 @@ from cell.core.data import (
     Verification,
 )
 from cell.core.discovery import CellPlugins
-from cell.core.errors import CellError, ContractViolation, InstructionError, UsageError, ValidationError
+from cell.core.errors import CellError, ContractViolation, InstructionError, NothingGrounded, UsageError, \
+    ValidationError
 from cell.core.oracle import SimOracle
+from cell.core.robot.moves import joint_move
 from cell.core.stages import Driver, GraspPlanner, Grounder, MotionPlanner, PoseEstimator, Stage, StageContext
 
 log = structlog.get_logger("cell.orchestrator")
 
-STEP_STAGE = {"capture": "driver", "grounding": "grounding", "pose": "pose", "grasp": "grasp",
+STEP_STAGE = {"survey": "driver", "capture": "driver", "grounding": "grounding", "pose": "pose", "grasp": "grasp",
               "motion": "motion", "execute": "driver", "verify": None}
 
 
@@ -205,10 +208,65 @@ class Orchestrator:
         self._emit("cell_after_episode", episode=episode, result=result)
         return result
 
+    def _capture_and_ground(self, text: str, records: list[StageRecord]) -> tuple[Observation, GroundingResult]:
+        p = self.p
+        grounder: Grounder = p.stages["grounding"]  # type: ignore[assignment]
+        obs: Observation = self._step("capture", p.driver.capture, {}, Observation, records)
+        g: GroundingResult = self._step("grounding", lambda: grounder.ground(obs, text),
+                                        {"observation": obs, "instruction": text}, GroundingResult, records)
+        if g.image_size != (obs.width, obs.height):
+            raise _StepFailed("grounding", ContractViolation(
+                f"plugin {p.plugin_names['grounding']!r} (grounding) returned boxes for a {g.image_size} image, "
+                f"the observation is {(obs.width, obs.height)}", plugin=p.plugin_names["grounding"], stage="grounding"))
+        return obs, g
+
+    def _survey_views(self) -> list[np.ndarray]:
+        driver = self.p.driver
+        try:
+            views = [np.asarray(q, dtype=np.float64) for q in driver.survey_views()]
+        except Exception as exc:  # noqa: BLE001 - a broken survey is reported, the episode looks where it is
+            log.warning("driver survey_views raised; capturing where the arm is",
+                        error=f"{type(exc).__name__}: {exc}")
+            return []
+        n = len(driver.joint_limits.names)
+        good = [q for q in views if q.shape == (n,) and np.all(np.isfinite(q))]
+        if len(good) != len(views):
+            log.warning("survey views with the wrong size or non-finite values left out", given=len(views),
+                        kept=len(good))
+        return good
+
+    def _look(self, text: str, records: list[StageRecord], extra: dict[str, Any]) -> tuple[Observation, GroundingResult]:
+        """Capture and ground at each survey view in turn until the grounder finds both
+        referents; a view is left only for :class:`NothingGrounded` (a refusal for ambiguity
+        or a bad instruction is final). Every move between views is a trajectory through the
+        driver's ``execute`` and its safety guard."""
+        driver = self.p.driver
+        views = self._survey_views()
+        if not views:
+            return self._capture_and_ground(text, records)
+        for i, q in enumerate(views):
+            extra["survey_view"] = i
+            q_now = np.asarray(driver.joint_state().q, dtype=np.float64)
+            if float(np.max(np.abs(q_now - q))) > 1e-3:
+                traj = joint_move(q_now, q, driver.joint_limits)
+                self._step("survey", lambda: driver.execute(traj), {"view": i, "q": q, "trajectory": traj}, None,
+                           records)
+            try:
+                return self._capture_and_ground(text, records)
+            except _StepFailed as f:
+                if f.step != "grounding" or not isinstance(f.error, NothingGrounded):
+                    raise
+                if i + 1 < len(views):
+                    log.info("referent not in this view; next survey view", view=i + 1, of=len(views),
+                             reason=str(f.error))
+                    continue
+                raise _StepFailed("grounding", NothingGrounded(
+                    f"{f.error} (looked from all {len(views)} survey views)")) from None
+        raise AssertionError("unreachable")  # pragma: no cover
+
     def _pipeline(self, text: str, records: list[StageRecord], extra: dict[str, Any]) -> Verification:
         p = self.p
         driver = p.driver
-        grounder: Grounder = p.stages["grounding"]  # type: ignore[assignment]
         poser: PoseEstimator = p.stages["pose"]  # type: ignore[assignment]
         grasper: GraspPlanner = p.stages["grasp"]  # type: ignore[assignment]
         mover: MotionPlanner = p.stages["motion"]  # type: ignore[assignment]
@@ -216,13 +274,7 @@ class Orchestrator:
         if not text.strip():  # whatever the grounder: an empty instruction is never a command
             records.append(StageRecord("grounding", p.plugin_names.get("grounding"), 0.0, False))
             raise _StepFailed("grounding", InstructionError("the instruction is empty"))
-        obs: Observation = self._step("capture", driver.capture, {}, Observation, records)
-        g: GroundingResult = self._step("grounding", lambda: grounder.ground(obs, text),
-                                        {"observation": obs, "instruction": text}, GroundingResult, records)
-        if g.image_size != (obs.width, obs.height):
-            raise _StepFailed("grounding", ContractViolation(
-                f"plugin {p.plugin_names['grounding']!r} (grounding) returned boxes for a {g.image_size} image, "
-                f"the observation is {(obs.width, obs.height)}", plugin=p.plugin_names["grounding"], stage="grounding"))
+        obs, g = self._look(text, records, extra)
         extra["action"] = g.action
         if p.oracle is not None:
             try:

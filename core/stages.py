@@ -194,6 +194,14 @@ class Driver(Stage):
     def stop(self) -> None:
         """Stop all motion now, holding position."""
 
+    def survey_views(self) -> list[np.ndarray]:
+        """Joint positions (rad, one array per view) the arm surveys the workspace from, in
+        the order an episode visits them: camera poses chosen without the task that together
+        cover the table. An episode captures at the first; when the grounder finds no block
+        for a phrase there, the arm moves (through :meth:`execute` and its guard) to the next.
+        Empty (the default): no survey; the episode captures from wherever the arm is."""
+        return []
+
     def run_plan(self, plan: MotionPlan) -> None:
         """Execute each step of ``plan`` in order (trajectories and gripper commands)."""
         for step in plan.steps:

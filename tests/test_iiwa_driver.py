@@ -155,3 +155,15 @@ def test_end_to_end_episode_against_the_emulated_pybullet_cell(capsys, restore_l
     assert res["plugins"]["driver"] == "iiwa"
     assert rc == 0 and res["success"], res
     assert res["assembly_error_mm"] < 5.0
+
+
+def test_survey_views_are_checked_and_reshaped():
+    good = (0.0, 0.3, 0.0, -1.6, 0.0, 1.0, 0.0) * 2
+    assert [q.tolist() for q in IiwaDriver(IiwaConfig(survey_views=good)).survey_views()] == [list(good[:7])] * 2
+    assert IiwaDriver(IiwaConfig()).survey_views() == []
+    with pytest.raises(ConfigError, match="7 finite"):
+        IiwaDriver(IiwaConfig(survey_views=good[:9])).setup()
+    with pytest.raises(ConfigError, match="7 finite"):
+        IiwaDriver(IiwaConfig(survey_views=(float("nan"),) + good[1:7])).setup()
+    with pytest.raises(ConfigError, match="view 1 puts iiwa_joint_4"):
+        IiwaDriver(IiwaConfig(survey_views=good[:7] + (0.0, 0.3, 0.0, -2.09, 0.0, 1.0, 0.0))).setup()

@@ -21,7 +21,8 @@ import structlog
 
 from cell.core.calibration.charuco import BoardDetection, CharucoBoardSpec, CharucoDetector
 from cell.core.calibration.handeye import CalibrationError, HandEyeSolution, solve_hand_eye, transform_error
-from cell.core.calibration.views import FlangeKinematics, ViewOptions, camera_views, joint_move
+from cell.core.calibration.views import FlangeKinematics, ViewOptions, camera_views
+from cell.core.robot.moves import joint_move
 from cell.core.data import CameraIntrinsics
 from cell.core.errors import SafetyViolation
 from cell.core.geometry import invert

@@ -14,6 +14,7 @@ import numpy as np
 import pinocchio as pin
 
 from cell.core.data import JointLimits, JointTrajectory
+from cell.core.geometry import look_at
 from cell.core.robot.description import FLANGE
 from cell.core.robot.kinematics import load_pinocchio_model
 
@@ -30,20 +31,6 @@ class ViewOptions:
     tilt_deg: tuple[float, ...] = (18.0, 32.0)
     roll_deg: float = 25.0
     seed: int = 0
-
-
-def look_at(eye: np.ndarray, target: np.ndarray, down_hint: np.ndarray) -> np.ndarray:
-    """Camera pose (OpenCV axes) at ``eye`` looking at ``target`` with image-down (y) as close
-    to ``down_hint`` as possible."""
-    z = target - eye
-    z = z / np.linalg.norm(z)
-    y = down_hint - (down_hint @ z) * z
-    y = y / np.linalg.norm(y)
-    x = np.cross(y, z)
-    T = np.eye(4)
-    T[:3, :3] = np.column_stack([x, y, z])
-    T[:3, 3] = eye
-    return T
 
 
 def camera_views(T_base_board: np.ndarray, board_centre: np.ndarray, T_base_cam_ref: np.ndarray,
@@ -106,24 +93,3 @@ class FlangeKinematics:
             dq = -J.T @ np.linalg.solve(J @ J.T + 1e-4 * np.eye(6), err)
             q = np.clip(pin.integrate(self.model, q, 0.5 * dq), lo, hi)
         return None
-
-
-def joint_move(q_from: np.ndarray, q_to: np.ndarray, limits: JointLimits, *, velocity_scale: float = 0.2,
-               acceleration_scale: float = 0.2, dt: float = 0.005, min_duration: float = 0.5) -> JointTrajectory:
-    """A quintic (rest-to-rest) joint move sampled every ``dt`` s whose peak velocity and
-    acceleration stay within the scaled limits (rad/s, rad/s²)."""
-    q0 = np.asarray(q_from, dtype=np.float64)
-    q1 = np.asarray(q_to, dtype=np.float64)
-    dq = np.abs(q1 - q0)
-    v = limits.velocity * velocity_scale
-    a = limits.acceleration * acceleration_scale
-    T = max(min_duration, float(np.max(1.875 * dq / v)), float(np.max(np.sqrt(5.7735 * dq / a))))
-    n = int(np.ceil(T / dt)) + 1
-    t = np.linspace(0.0, T, n)
-    s = t / T
-    p = 10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5
-    pd = (30 * s ** 2 - 60 * s ** 3 + 30 * s ** 4) / T
-    pdd = (60 * s - 180 * s ** 2 + 120 * s ** 3) / T ** 2
-    d = q1 - q0
-    return JointTrajectory(t=t, q=q0 + p[:, None] * d, qd=pd[:, None] * d, qdd=pdd[:, None] * d,
-                           joint_names=limits.names)

@@ -10,8 +10,9 @@ from cell.core.errors import ValidationError
 STAGES: tuple[str, ...] = ("grounding", "pose", "grasp", "motion", "driver")
 """The five pluggable stages, in pipeline order."""
 
-STEPS: tuple[str, ...] = ("capture", "grounding", "pose", "grasp", "motion", "execute", "verify")
-"""The orchestrator's steps; ``capture`` and ``execute`` are done by the driver stage."""
+STEPS: tuple[str, ...] = ("survey", "capture", "grounding", "pose", "grasp", "motion", "execute", "verify")
+"""The orchestrator's steps; ``survey`` (a move to the next survey view), ``capture`` and ``execute``
+are done by the driver stage."""
 
 
 @dataclass(frozen=True)
@@ -64,9 +65,15 @@ class EpisodeResult:
 
     def to_json(self) -> dict[str, Any]:
         """The JSON object ``cell run --json`` prints."""
+        # one entry per step: total seconds, the last run's outcome and, where a step ran more
+        # than once (capture and grounding at several survey views), how often
         stages: dict[str, dict[str, Any]] = {}
         for rec in self.stages:
-            stages[rec.step] = {"plugin": rec.plugin, "seconds": round(rec.seconds, 6), "ok": rec.ok}
+            prev = stages.get(rec.step)
+            if prev is None:
+                stages[rec.step] = {"plugin": rec.plugin, "seconds": round(rec.seconds, 6), "ok": rec.ok}
+            else:
+                prev.update(seconds=round(prev["seconds"] + rec.seconds, 6), ok=rec.ok, runs=prev.get("runs", 1) + 1)
         out: dict[str, Any] = {
             "success": bool(self.success),
             "failure_stage": self.failure_stage,

@@ -1,9 +1,10 @@
 """Every range of the synthetic-data generator in one frozen dataclass.
 
-Geometry ranges of the scene itself (plane gradient and height, camera distance / tilt /
-azimuth / roll, number of blocks = target + base + distractors, plane colour and texture)
-live in :class:`~cell.plugins.hardware.pybullet.scene.SceneConfig`, embedded here as
-``scene``. The remaining fields are the image-side domain randomisation: light, background,
+Geometry ranges of the scene itself (plane gradient and height, number of blocks = target +
+base + distractors, plane colour and texture) live in
+:class:`~cell.plugins.hardware.pybullet.scene.SceneConfig`, embedded here as ``scene``; the
+camera poses are drawn, independently of the task, from ``views``
+(:class:`~cell.core.survey.ViewDistribution`). The remaining fields are the image-side domain randomisation: light, background,
 partial occluders, colour jitter (moderate: colours are referents), sensor noise and blur.
 No geometric image augmentation is done at all (no flips: "left" / "right" are referents).
 Units: metres, degrees, pixel intensities in [0, 255] unless said otherwise.
@@ -21,9 +22,15 @@ from cell.core.errors import ValidationError
 def _scene_config_default():  # type: ignore[no-untyped-def]
     from cell.plugins.hardware.pybullet.scene import SceneConfig
     # low drops settle in fewer physics steps (≈ 25 % faster generation); blocks still settle by physics
-    return SceneConfig(max_blocks=8, gradient_deg=(0.0, 20.0), plane_height=(0.0, 0.15), drop_height=(0.001, 0.008),
-                       camera_distance=(0.34, 0.50), camera_tilt_deg=(0.0, 30.0),
-                       camera_azimuth_deg=(-45.0, 45.0), camera_roll_deg=(-12.0, 12.0))
+    return SceneConfig(max_blocks=8, gradient_deg=(0.0, 20.0), plane_height=(0.0, 0.15), drop_height=(0.001, 0.008))
+
+
+def _views_default():  # type: ignore[no-untyped-def]
+    from cell.core.survey import ViewDistribution
+    # wider than the survey itself (distance 0.46 / 0.62 m, tilt 12°, no azimuth or roll), so a
+    # survey view is well inside what the networks saw
+    return ViewDistribution(distance=(0.34, 0.68), tilt_deg=(0.0, 30.0), azimuth_deg=(-45.0, 45.0),
+                            roll_deg=(-12.0, 12.0), height=(0.0, 0.15))
 
 
 @dataclass(frozen=True)
@@ -100,7 +107,8 @@ class DatagenConfig:
     ``shard_size``: images per shard (= one BOP scene folder, written atomically);
     ``jpg_quality``: RGB JPEG quality (0 → store PNG); ``depth_scale_mm``: depth PNG unit in mm
     (0.1 → 0.1 mm steps, up to 6.5 m); ``language_split``: the instruction-template split
-    (``train``, ``held_out`` or ``novel``; both dataset splits train / val use ``train`` by default).
+    (``train``, ``held_out`` or ``novel``; both dataset splits train / val use ``train`` by default);
+    ``views``: where the camera looks from (drawn without the task, see :mod:`cell.core.survey`).
     """
 
     width: int = 640
@@ -110,6 +118,7 @@ class DatagenConfig:
     depth_scale_mm: float = 0.1
     language_split: str = "train"
     scene: Any = field(default_factory=_scene_config_default)
+    views: Any = field(default_factory=_views_default)
     light: LightConfig = LightConfig()
     background: BackgroundConfig = BackgroundConfig()
     occlusion: OcclusionConfig = OcclusionConfig()
@@ -136,6 +145,7 @@ class DatagenConfig:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "DatagenConfig":
         """Inverse of :meth:`to_dict` (unknown keys are an error)."""
+        from cell.core.survey import ViewDistribution
         from cell.plugins.hardware.pybullet.scene import SceneConfig
 
         def build(klass, values):  # type: ignore[no-untyped-def]
@@ -149,7 +159,7 @@ class DatagenConfig:
             return klass(**kw)
 
         d = dict(d)
-        sub = {"scene": SceneConfig, "light": LightConfig, "background": BackgroundConfig,
+        sub = {"scene": SceneConfig, "views": ViewDistribution, "light": LightConfig, "background": BackgroundConfig,
                "occlusion": OcclusionConfig, "photometric": PhotometricConfig}
         for k, klass in sub.items():
             if k in d:

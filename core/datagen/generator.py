@@ -82,7 +82,7 @@ class ImageGenerator:
         self.cfg = cfg
         self.intrinsics = intrinsics_for(cfg)
         self.K = self.intrinsics.K
-        self.world = PyBulletWorld(intrinsics=self.intrinsics, scene_config=cfg.scene)
+        self.world = PyBulletWorld(intrinsics=self.intrinsics, scene_config=cfg.scene, views=cfg.views)
         # The floor is composited analytically (randomised, half the render time saved);
         # invisible bodies are skipped by the TinyRenderer. Physics is unchanged.
         p.changeVisualShape(self.world.floor, -1, rgbaColor=[1, 1, 1, 0], physicsClientId=self.world.client)
@@ -102,7 +102,7 @@ class ImageGenerator:
         for k in range(MAX_SCENE_TRIES):
             seed = base_seed + k * 7919
             try:
-                st = w.reset(seed, split=cfg.language_split)
+                st = w.reset(seed, split=cfg.language_split, view_rng=rng)
                 break
             except CellError as exc:  # DriverFault: no valid layout for this seed
                 log.debug("scene seed rejected", seed=seed, error=str(exc))

@@ -105,7 +105,10 @@ class IiwaConfig:
     ``robotiq_id``) or, with ``robotiq_tcp = "host:port"``, over Modbus TCP (a gateway; off
     loopback only with ``real``), ``realsense`` (``realsense_serial``, "" = the only one) or ``replay``
     (``replay_path``), ``frame_timeout`` (s); ``hand_eye``: T_flange_cam, 16 row-major numbers
-    (m), written by ``cell calibrate hand-eye``. ``velocity_scale`` /
+    (m), written by ``cell calibrate hand-eye``. ``survey_views``: joint positions (rad, 7 numbers
+    per view, views in visiting order) the camera surveys the table from, taught on the cell
+    so that together they cover it; an episode starts looking from the first and moves to the
+    next when a referent is not found (empty: look from wherever the arm is). ``velocity_scale`` /
     ``acceleration_scale`` / ``position_margin``: guard settings (use ≤ 0.2 for first runs in
     T1). ``connect_timeout`` / ``overlay_timeout`` (s): waits for the first datagram and for
     COMMANDING_ACTIVE. ``receive_timeout`` (s): silence after which the connection is lost
@@ -134,6 +137,7 @@ class IiwaConfig:
     replay_path: str = ""
     frame_timeout: float = 1.0
     hand_eye: tuple[float, ...] | None = None
+    survey_views: tuple[float, ...] = ()
     velocity_scale: float = 1.0
     acceleration_scale: float = 1.0
     position_margin: float = 0.035
@@ -187,6 +191,18 @@ class IiwaConfig:
                                   "client port it was started with (--port)")
             if self.sim_timeout <= 0:
                 raise ConfigError("[iiwa] sim_timeout must be > 0 s")
+        if self.survey_views:
+            v = np.asarray(self.survey_views, dtype=np.float64)
+            if v.size % 7 or not np.all(np.isfinite(v)):
+                raise ConfigError(f"[iiwa] survey_views takes 7 finite joint positions (rad) per view, got "
+                                  f"{v.size} numbers")
+            lim = iiwa14_limits()
+            outside = np.argwhere((v.reshape(-1, 7) < lim.lower + self.position_margin)
+                                  | (v.reshape(-1, 7) > lim.upper - self.position_margin))
+            if outside.size:
+                k, j = (int(i) for i in outside[0])
+                raise ConfigError(f"[iiwa] survey_views: view {k} puts {lim.names[j]} at {v.reshape(-1, 7)[k, j]:.3f} "
+                                  f"rad, outside the limits less position_margin")
         if self.gripper == "robotiq" and self.robotiq_tcp:
             from cell.plugins.hardware.devices import parse_tcp_address
             host, _ = parse_tcp_address(self.robotiq_tcp, "[iiwa] robotiq_tcp")
@@ -368,6 +384,11 @@ class IiwaDriver(Driver):
     def joint_limits(self) -> JointLimits:
         """The project's iiwa 14 R820 limit table (what the guard enforces)."""
         return self._limits
+
+    def survey_views(self) -> list[np.ndarray]:
+        """The configured survey views (``survey_views``, rad), in visiting order."""
+        return [np.array(q, dtype=np.float64) for q in np.reshape(np.asarray(self.config.survey_views, dtype=np.float64),
+                                                                  (-1, 7))] if self.config.survey_views else []
 
     def joint_state(self) -> JointState:
         """Measured joints (rad) from the last monitoring message; ``timestamp``: its FRI

@@ -126,6 +126,13 @@ class PyBulletDriver(Driver):
         cam = Camera(self.config.intrinsics(), self.world.last_render_pose)
         return Observation(rgb=rgbd.rgb, camera=cam, timestamp=self.world.robot.sim_time, depth=rgbd.depth)
 
+    def survey_views(self) -> list[np.ndarray]:
+        """The joint positions (rad) of the workspace survey: a wide view over the table's
+        centre, then four closer tiles (:mod:`cell.core.survey`; views out of reach are left
+        out). An episode's scene starts with the arm at the first."""
+        self.require_ready()
+        return [q.copy() for q in self.world.survey_q]
+
     def joint_state(self) -> JointState:
         """Measured arm joints (rad, rad/s)."""
         self.require_ready()

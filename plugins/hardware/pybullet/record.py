@@ -96,7 +96,7 @@ class EpisodeRecorder:
 
     def _aim_third_person(self) -> None:
         """A fixed camera beside the robot, looking at the target and base of the task."""
-        from cell.plugins.hardware.pybullet.world import look_at
+        from cell.core.geometry import look_at
 
         w = self._world
         self._T_third = None

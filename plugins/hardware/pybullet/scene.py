@@ -19,6 +19,7 @@ from cell.core.blocks.vocabulary import BLOCK_TYPES, COLORS, check_type
 from cell.core.data.actions import ACTIONS
 from cell.core.errors import ValidationError
 from cell.core.geometry import make_transform, rot_axis_angle, rot_z
+from cell.core.survey import Workspace
 from cell.plugins.hardware.pybullet.bodies import create_block_body, get_block_pose
 from cell.plugins.hardware.pybullet.textures import texture_paths
 
@@ -29,9 +30,8 @@ class SceneConfig:
 
     ``gradient_deg``: tilt of the support plane; ``plane_height``: height of its centre (m);
     ``plane_x`` / ``plane_y``: its centre in the world (m); ``spread``: half-width of the
-    square (plane frame, m) blocks are dropped in; ``camera_distance``: camera to look-at
-    point (m); ``camera_tilt_deg``: angle between the optical axis and straight down;
-    ``camera_azimuth_deg``: where the tilt leans; ``camera_roll_deg``: roll about the axis.
+    square (plane frame, m) blocks are dropped in, the base included (it is not kept near the
+    middle). Where the camera looks from is not part of a scene: see :mod:`cell.core.survey`.
     """
 
     min_blocks: int = 2
@@ -43,10 +43,6 @@ class SceneConfig:
     plane_size: float = 0.5
     spread: float = 0.14
     drop_height: tuple[float, float] = (0.002, 0.02)
-    camera_distance: tuple[float, float] = (0.36, 0.46)
-    camera_tilt_deg: tuple[float, float] = (0.0, 25.0)
-    camera_azimuth_deg: tuple[float, float] = (-40.0, 40.0)
-    camera_roll_deg: tuple[float, float] = (-10.0, 10.0)
     textured_plane: bool = True
     settle_time: float = 1.5
     settle_dt: float = 1.0 / 240.0
@@ -56,6 +52,17 @@ class SceneConfig:
             raise ValidationError("need 1 ≤ min_blocks ≤ max_blocks", field="min_blocks")
         if self.min_blocks < 2:
             raise ValidationError("a scene needs at least the target and the base (min_blocks ≥ 2)", field="min_blocks")
+
+
+def workspace_of(config: SceneConfig) -> Workspace:
+    """The world rectangle every block of a scene sampled with ``config`` lies in: the
+    plane-centre ranges grown by the drop square at any yaw (``spread`` · √2); ``z`` at
+    the middle of the plane heights."""
+    r = config.spread * float(np.sqrt(2.0))
+    return Workspace(centre_xy=(0.5 * sum(config.plane_x), 0.5 * sum(config.plane_y)),
+                     half_xy=(0.5 * (config.plane_x[1] - config.plane_x[0]) + r,
+                              0.5 * (config.plane_y[1] - config.plane_y[0]) + r),
+                     z=0.5 * sum(config.plane_height))
 
 
 @dataclass(frozen=True)
@@ -74,7 +81,7 @@ class BlockPlacement:
 @dataclass(frozen=True)
 class SceneSpec:
     """A sampled scene: plane pose and look, the blocks, and the task's target / base ids and
-    action. ``camera`` holds (distance m, tilt rad, azimuth rad, roll rad)."""
+    action."""
 
     seed: int
     T_world_plane: np.ndarray
@@ -84,7 +91,6 @@ class SceneSpec:
     target_id: int
     base_id: int
     action: str
-    camera: tuple[float, float, float, float]
     attempt: int = 0
 
     def block(self, block_id: int) -> BlockPlacement:
@@ -128,10 +134,10 @@ def sample_scene(seed: int, config: SceneConfig = SceneConfig(), *, target_type:
     types = [tgt_type, base_type] + [BLOCK_TYPES[int(i)] for i in rng.integers(len(BLOCK_TYPES), size=n - 2)]
     color_names = list(COLORS)
     colors = [color_names[int(i)] for i in rng.integers(len(color_names), size=n)]
-    # base near the middle, leave room for the assembled target around it
+    # the base anywhere but the rim (the assembled target must fit on the plane); room around it
     specs = [get_block(t) for t in types]
     radii = [_footprint_radius(s) for s in specs]
-    base_xy = rng.uniform(-0.03, 0.03, size=2)
+    base_xy = rng.uniform(-0.6 * config.spread, 0.6 * config.spread, size=2)
     placed: list[tuple[np.ndarray, float]] = [(base_xy, radii[1])]
     if action in ("front", "right", "left", "back"):  # the side the target goes to must stay free
         keep_out = radii[1] + 2 * float(np.max(specs[0].half_extents[:2])) + 0.008
@@ -156,12 +162,10 @@ def sample_scene(seed: int, config: SceneConfig = SceneConfig(), *, target_type:
         BlockPlacement(id=k + 1, type=types[i], color=colors[i], xy=(float(placed_xy[i][0]), float(placed_xy[i][1])),
                        yaw=float(rng.uniform(-np.pi, np.pi)), drop=float(rng.uniform(*config.drop_height)))
         for k, i in enumerate(keep))
-    cam = (float(rng.uniform(*config.camera_distance)), float(np.deg2rad(rng.uniform(*config.camera_tilt_deg))),
-           float(np.deg2rad(rng.uniform(*config.camera_azimuth_deg))), float(np.deg2rad(rng.uniform(*config.camera_roll_deg))))
     plane_rgb = tuple(float(v) for v in rng.uniform(0.25, 0.85, size=3))
     texture = int(rng.integers(len(texture_paths()))) if config.textured_plane and rng.uniform() < 0.7 else None
     return SceneSpec(seed=int(seed), T_world_plane=T_world_plane, plane_rgb=plane_rgb, plane_texture=texture,
-                     blocks=blocks, target_id=1, base_id=2, action=action, camera=cam, attempt=attempt)
+                     blocks=blocks, target_id=1, base_id=2, action=action, attempt=attempt)
 
 
 @dataclass

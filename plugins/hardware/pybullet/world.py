@@ -15,20 +15,22 @@ import structlog
 from cell.core.assembly.transforms import plan_assembly
 from cell.core.data import CameraIntrinsics
 from cell.core.errors import DriverFault
-from cell.core.geometry import invert, make_transform, rot_axis_angle, rot_z
+from cell.core.geometry import invert
 from cell.core.language import NoUniqueReferenceError, SceneBlock, generate_instruction
 from cell.core.oracle import Task
 from cell.core.robot import description as desc
 from cell.core.robot.limits import iiwa14_limits
 from cell.plugins.hardware.pybullet.camera import RGBD, Lighting, render_rgbd
 from cell.plugins.hardware.pybullet.robot_sim import PhysicsSettings, RobotSim, pose_to_pybullet
+from cell.core.survey import SurveyOptions, ViewDistribution, Workspace, sample_camera_pose, survey_camera_poses
 from cell.plugins.hardware.pybullet.scene import BuiltScene, SceneConfig, SceneSpec, build_scene, sample_scene, \
-    upright_and_on_plane
+    upright_and_on_plane, workspace_of
 
 log = structlog.get_logger(__name__)
 
 MAX_ATTEMPTS = 25
 MIN_VISIBLE_PX = 250
+VIEW_TRIES = 40
 
 
 @dataclass(frozen=True)
@@ -43,22 +45,12 @@ class SimTask:
     face: str | None
 
 
-def look_at(eye: np.ndarray, target: np.ndarray, down_hint: np.ndarray) -> np.ndarray:
-    """Camera pose (OpenCV axes) at ``eye`` looking at ``target``; image-down (y) is the
-    component of ``down_hint`` orthogonal to the viewing direction."""
-    z = target - eye
-    z = z / np.linalg.norm(z)
-    y = down_hint - (down_hint @ z) * z
-    y = y / np.linalg.norm(y)
-    x = np.cross(y, z)
-    return make_transform(np.column_stack([x, y, z]), eye)
-
-
 class PyBulletWorld:
     """The physics client, robot, scene and task of a simulated cell."""
 
     def __init__(self, *, gui: bool = False, intrinsics: CameraIntrinsics, T_flange_cam: np.ndarray | None = None,
-                 scene_config: SceneConfig = SceneConfig(), physics_dt: float = 1.0 / 1000.0) -> None:
+                 scene_config: SceneConfig = SceneConfig(), physics_dt: float = 1.0 / 1000.0,
+                 survey: SurveyOptions = SurveyOptions(), views: ViewDistribution = ViewDistribution()) -> None:
         self.physics = PhysicsSettings(time_step=physics_dt)
         self.robot = RobotSim(gui=gui, T_flange_cam=T_flange_cam, physics=self.physics)
         self.client = self.robot.client
@@ -76,6 +68,14 @@ class PyBulletWorld:
         self._limits = iiwa14_limits()
         self.lighting: Lighting | None = None
         """Light used by :meth:`render` (None: PyBullet's default); data generation sets it."""
+        self.workspace: Workspace = workspace_of(scene_config)
+        """The table rectangle blocks are dropped in; the survey covers it."""
+        self.survey_options = survey
+        self.views = views
+        self.survey_q: list[np.ndarray] = self._solve_survey()
+        """Joint positions (rad) of the reachable survey views, in visiting order."""
+        if not self.survey_q:
+            raise DriverFault("no survey view of the workspace is reachable")
 
     def close(self) -> None:
         """Disconnect the physics client."""
@@ -90,18 +90,6 @@ class PyBulletWorld:
         return self.last_render
 
     # -- scenes ------------------------------------------------------------------------------
-    def _camera_goal(self, spec: SceneSpec, scene: BuiltScene) -> np.ndarray:
-        T_t = scene.T_world_block(self.client, spec.target_id)
-        T_b = scene.T_world_block(self.client, spec.base_id)
-        look = 0.5 * (T_t[:3, 3] + T_b[:3, 3])
-        dist, tilt, az, roll = spec.camera
-        lean = rot_z(np.pi + az) @ np.array([1.0, 0.0, 0.0])  # lean towards the robot (−x), ± azimuth
-        up = np.array([0.0, 0.0, 1.0])
-        u = np.cos(tilt) * up + np.sin(tilt) * lean
-        eye = look + dist * u
-        T = look_at(eye, look, np.array([1.0, 0.0, 0.0]))
-        return T @ make_transform(rot_z(roll))
-
     def move_camera_to(self, T_world_cam_goal: np.ndarray, *, tol_m: float = 0.01) -> bool:
         """Put the arm (reset, no motion) where the camera reaches ``T_world_cam_goal``; False
         when no joint configuration within limits gets within ``tol_m`` / ~3°."""
@@ -125,15 +113,33 @@ class PyBulletWorld:
         dr = np.arccos(np.clip((np.trace(T[:3, :3].T @ T_world_cam_goal[:3, :3]) - 1) / 2, -1, 1))
         return bool(dp < tol_m and dr < np.deg2rad(3.0))
 
+    def _solve_survey(self) -> list[np.ndarray]:
+        qs = []
+        for k, T in enumerate(survey_camera_poses(self.workspace, self.survey_options)):
+            if self.move_camera_to(T):
+                qs.append(self.robot.joint_state().q.copy())
+            else:
+                log.warning("survey view out of reach; skipped", view=k, eye=np.round(T[:3, 3], 3).tolist())
+        self.robot.reset_joints(desc.HOME_Q)
+        return qs
+
     def _visible(self, rgbd: RGBD, body: int) -> int:
         return int(np.count_nonzero(rgbd.segmentation == body))
 
-    def reset(self, seed: int, *, target_type: str | None = None, split: str = "train") -> SimTask:
-        """Build the scene of ``seed`` and its task; the arm ends at the look pose.
+    def reset(self, seed: int, *, target_type: str | None = None, split: str = "train",
+              view_rng: np.random.Generator | None = None) -> SimTask:
+        """Build the scene of ``seed`` and its task, and put the camera where it looks from.
 
-        Rejects and resamples (deterministically) layouts where a block did not settle upright,
-        the arm cannot reach the look pose, target or base are barely visible, or no unique
-        referring expression exists. Raises :class:`DriverFault` after too many attempts.
+        Episodes (``view_rng`` None): the arm goes to the first survey view, chosen without
+        the task; the instruction is phrased in that view's camera frame whether or not the
+        blocks are in it (all survey views share its orientation). Training images
+        (``view_rng`` given): the camera pose is drawn from :attr:`views` over the workspace
+        (independent of the task) until target and base each show ≥ ``MIN_VISIBLE_PX``
+        pixels, and the instruction is phrased in that view.
+
+        Rejects and resamples (deterministically) layouts where a block did not settle
+        upright or no unique referring expression exists. Raises :class:`DriverFault` after
+        too many attempts.
         """
         if self.scene is not None:
             self.scene.remove(self.client)
@@ -144,13 +150,11 @@ class PyBulletWorld:
             scene = build_scene(self.client, spec, self.scene_config, texture_cache=self._textures,
                                 restore_dt=self.physics.time_step)
             ok = upright_and_on_plane(self.client, scene, plane_size=self.scene_config.plane_size)
-            goal = self._camera_goal(spec, scene) if ok else None
-            if ok and not self.move_camera_to(goal):
-                ok = False
-            rgbd = self.render() if ok else None
-            if ok and min(self._visible(rgbd, scene.bodies[spec.target_id]),
-                          self._visible(rgbd, scene.bodies[spec.base_id])) < MIN_VISIBLE_PX:
-                ok = False
+            if ok and view_rng is None:
+                self.robot.reset_joints(self.survey_q[0])
+                self.render()
+            elif ok:
+                ok = self._sampled_view(scene, spec, view_rng)
             if ok:
                 T_world_cam = self.robot.camera_pose()
                 T_cam_world = invert(T_world_cam)
@@ -176,6 +180,18 @@ class PyBulletWorld:
             log.debug("scene ready", seed=seed, attempt=attempt, blocks=len(spec.blocks), action=spec.action)
             return self.sim_task
         raise DriverFault(f"could not build a valid scene for seed {seed} in {MAX_ATTEMPTS} attempts")
+
+    def _sampled_view(self, scene: BuiltScene, spec: SceneSpec, rng: np.random.Generator) -> bool:
+        """Draw camera poses until one is reachable and shows target and base; False after
+        ``VIEW_TRIES`` draws."""
+        for _ in range(VIEW_TRIES):
+            if not self.move_camera_to(sample_camera_pose(rng, self.workspace, self.views)):
+                continue
+            rgbd = self.render()
+            if min(self._visible(rgbd, scene.bodies[spec.target_id]),
+                   self._visible(rgbd, scene.bodies[spec.base_id])) >= MIN_VISIBLE_PX:
+                return True
+        return False
 
     def T_world_assembly_now(self) -> np.ndarray:
         """Where the target belongs given the base's *current* pose (the camera view the task
