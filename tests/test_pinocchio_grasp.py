@@ -125,3 +125,22 @@ def test_a_tongue_for_the_slot_is_closed_across_its_thickness(planner: Pinocchio
         assert grasp.width < 0.03
     scene = estimate_scene(request(Tt, Tb, Tb @ make_transform(t=[0, 0, 0.05]), target="tongue", base="slot_block"))
     assert not any(fits_across_tight_axis(scene, c) for c in candidates(scene, PinocchioConfig())[0])  # a stack
+
+
+def test_a_thin_block_placed_flat_against_the_base_is_held_off_centre(planner: PinocchioGraspPlanner) -> None:
+    """A tongue put against the broad face of another: pads across its 10 mm would sit between
+    the two, and 27 mm pads across its 40 mm overhang its 10 mm thickness by 8.5 mm on both
+    sides. Held flush with the face towards the base, the overhang goes the other way."""
+    from cell.core.assembly.catalog import T_base_assembly
+
+    Tt, Tb = on_table(0.5, -0.12, "tongue", 0.3), on_table(0.6, 0.1, "tongue", 0.0)
+    Ta = Tb @ T_base_assembly("tongue", "tongue", "front", "+x")
+    req = request(Tt, Tb, Ta, target="tongue", base="tongue", action="front")
+    scene = estimate_scene(req)
+    cands = candidates(scene, PinocchioConfig())[0]
+    over = g.PAD_SIZE[0] / 2 - get_block("tongue").half_extents[0]
+    assert sorted({round(c.shift, 4) for c in cands}) == [round(-over, 4), 0.0, round(over, 4)]
+    grasp = planner.plan_grasp(req)
+    T_a_tcp = invert(Ta) @ grasp.T_world_tcp_place
+    assert abs(T_a_tcp[1, 1]) > 0.9  # closing across the 40 mm
+    assert T_a_tcp[0, 3] == pytest.approx(over, abs=1e-6)  # away from the base, which is on the −x side

@@ -45,6 +45,10 @@ class Candidate:
     extent: float
     tilt: float = 0.0
     """Rotation (rad) of a top grasp about its closing axis away from straight down."""
+    shift: float = 0.0
+    """Offset (m) of the pads' centre from the block's centre along the pads' width (the TCP
+    x axis) in a top grasp; non-zero where the pads are wider than the face they hold, so that
+    one pad edge is flush with a side face and nothing overhangs there."""
 
 
 @dataclass(frozen=True)
@@ -132,11 +136,18 @@ def candidates(scene: SceneEstimate, cfg: PinocchioConfig) -> tuple[list[Candida
             if axis is not None and not _contact_ok(scene, axis, z_tcp - PAD_HALF_LEN, z_tcp + PAD_HALF_LEN, mc):
                 why.append(f"top-down across axis {'xy'[axis]}: pads would not touch a full face")
                 continue
+            # pads wider than the face they hold overhang on both sides; flush with one face,
+            # the overhang goes to the other (a thin block placed against the base's side)
+            over = PAD_HALF_WIDTH - (h[1 - axis] if axis is not None else 0.0)
+            shifts = (over, -over) if axis is not None and over > 1e-3 else ()
             for s in (1.0, -1.0):
                 y = s * a
                 z = -ez
                 x = np.cross(y, z)
                 out.append(Candidate("top", _frame(x, y, z, np.array([0.0, 0.0, z_tcp])), e))
+                for d in shifts:
+                    out.append(Candidate("top", _frame(x, y, z, np.array([0.0, 0.0, z_tcp]) + d * x), e,
+                                         shift=float(d)))
                 # tilted about the closing axis (the pads stay flat on the same faces): moves
                 # the wrist in or out for poses at the edge of the reach (elbow at its limit)
                 for tilt in TILTS:
@@ -279,7 +290,8 @@ class GraspEvaluator:
                 if c.kind == "side" and (abs(T_wp[:3, 2] @ scene.up) > 0.2 or T_wp[:3, 0] @ scene.up < 0.8):
                     continue
                 prior = float(-T_wg[:3, 0] @ radial_g) + float(-T_wp[:3, 0] @ radial_p) - (1.5 if c.kind == "side" else 0.0) \
-                    - (4.5 if c.tilt else 0.0) - 2.0 * max(0.0, 1.0 - pad_contact(scene, c) / SHORT_CONTACT)
+                    - (4.5 if c.tilt else 0.0) - (1.0 if c.shift else 0.0) \
+                    - 2.0 * max(0.0, 1.0 - pad_contact(scene, c) / SHORT_CONTACT)
                 pairs.append((prior, ci, S, T_wg, T_wp, T_t_tcp))
         pairs.sort(key=lambda x: -x[0])
         q_grasp_cache: dict = {}
@@ -335,6 +347,7 @@ class GraspEvaluator:
             man = min(self.robot.manipulability(qg), self.robot.manipulability(qp)) / 0.12
             score = float(np.clip(0.45 * min(lim, 1.0) + 0.45 * min(man, 1.0) + 0.05 * (prior + 2) / 4
                                   + (0.05 if c.kind == "top" else 0.0) - (0.05 if c.tilt else 0.0)
+                                  - (0.03 if c.shift else 0.0)
                                   - 0.1 * standoff / max(STANDOFFS), 0.0, 1.0))
             # a short pad contact (the high grasp above a tall base) resists the block turning
             # in the hand only by friction over a small patch (measured: a peg held by its top
