@@ -263,3 +263,41 @@ def test_with_a_receive_multiplier_the_stream_advances_once_per_reply():
     got = [_sent(b) for b in sent if b is not None]
     assert len(got) == 6 and job.done.is_set() and job.error is None
     assert np.allclose(got[-1], stream[-1])
+
+
+def test_the_cycle_leaves_nothing_behind_with_the_collector_off():
+    """The loop process runs with the garbage collector disabled: a cycle (decode, checks, the
+    guard, the reply) may create temporaries only if reference counting frees them at once.
+    Over thousands of streaming and holding cycles, memory does not grow and no reference
+    cycle is left for a collector that never runs."""
+    import gc
+    import tracemalloc
+
+    guard, st, s = _streaming_session()
+    n = 3000
+    ramp = np.linspace(0, 1, n)[:, None]
+    stream = np.asarray(IPO_Q) + 0.3 * (3 * ramp ** 2 - 2 * ramp ** 3) * np.array([1, 0, 0, 0, 0, 0, 0])
+    msgs = [mon(k, SessionState.COMMANDING_ACTIVE) for k in range(2, 2 + 2 * n)]
+    for k in range(50):  # warm caches (struct formats, the first reply)
+        s.step(msgs[k], rx_time=(k + 2) * 0.005)
+    job = StreamJob(stream)
+    st.submit(job)
+    gc.collect()
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        tracemalloc.start()
+        for k in range(50, 1000):  # what a cycle keeps (the last message, the hold) is kept by now
+            assert s.step(msgs[k], rx_time=(k + 2) * 0.005) is not None
+        before = tracemalloc.get_traced_memory()[0]
+        for k in range(1000, len(msgs)):  # the rest of the stream, then holding at its goal
+            assert s.step(msgs[k], rx_time=(k + 2) * 0.005) is not None
+        grown = tracemalloc.get_traced_memory()[0] - before
+        tracemalloc.stop()
+        garbage = gc.collect()
+    finally:
+        if was:
+            gc.enable()
+    assert job.done.is_set() and job.error is None
+    assert grown < 1024, grown   # 5,000 cycles: not one object per cycle
+    assert garbage == 0

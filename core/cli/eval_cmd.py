@@ -63,13 +63,21 @@ def episode_row(res: EpisodeResult, target_type: str | None, base_type: str | No
         "seed": res.seed, "instruction": res.instruction, "target_type": target_type, "base_type": base_type,
         "action": task.get("action", res.extra.get("action")), "success": bool(res.success),
         "assembly_error_mm": res.assembly_error_mm, "failure_stage": res.failure_stage, "error": res.error,
-        "grounded": grounded, "stages": {r.step: round(r.seconds, 6) for r in res.stages},
+        "grounded": grounded, "stages": _step_seconds(res), "survey_view": res.extra.get("survey_view"),
     }
+
+
+def _step_seconds(res: EpisodeResult) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for r in res.stages:  # a step run at several survey views counts once, with its total time
+        out[r.step] = round(out.get(r.step, 0.0) + r.seconds, 6)
+    return out
 
 
 def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """``episodes``, ``success_rate``, ``grounding_rate``, ``per_block``, ``failures_by_stage``
-    (rates as fractions in 0..1)."""
+    (rates as fractions in 0..1) and ``survey``: how many episodes had survey views, the
+    fraction that grounded only at a later view, and how often each view was the last used."""
     n = len(rows)
     per: dict[str, dict[str, Any]] = {}
     fails: dict[str, int] = {}
@@ -82,9 +90,13 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
             fails[str(r["failure_stage"])] = fails.get(str(r["failure_stage"]), 0) + 1
     per_block = {k: {"trials": v["trials"], "success_rate": v["succ"] / v["trials"], "grounding_rate": v["grd"] / v["trials"]}
                  for k, v in per.items()}
+    views = [r.get("survey_view") for r in rows if r.get("survey_view") is not None]
+    survey = {"episodes_with_a_survey": len(views),
+              "needed_a_later_view": sum(int(v > 0) for v in views) / len(views) if views else 0.0,
+              "view_used": {str(k): views.count(k) for k in sorted(set(views))}}
     return {"episodes": n, "success_rate": sum(int(r["success"]) for r in rows) / n if n else 0.0,
             "grounding_rate": sum(int(bool(r["grounded"])) for r in rows) / n if n else 0.0,
-            "per_block": per_block, "failures_by_stage": fails}
+            "per_block": per_block, "failures_by_stage": fails, "survey": survey}
 
 
 def table_lines(summary: dict[str, Any]) -> list[str]:
@@ -100,7 +112,12 @@ def table_lines(summary: dict[str, Any]) -> list[str]:
     suc = "success (%)".ljust(16) + "".join(f"{100 * pb[t]['success_rate']:.1f}".rjust(w) for t in types) + \
         f"{100 * summary['success_rate']:.1f}".rjust(w)
     fails = ", ".join(f"{k}: {v}" for k, v in sorted(summary["failures_by_stage"].items())) or "none"
-    return [head, trials, grd, suc, f"failures by stage: {fails}"]
+    lines = [head, trials, grd, suc, f"failures by stage: {fails}"]
+    sv = summary.get("survey") or {}
+    if sv.get("episodes_with_a_survey"):
+        lines.append(f"survey: a later view was needed in {100 * sv['needed_a_later_view']:.1f} % of "
+                     f"{sv['episodes_with_a_survey']} episodes (last view used: {sv['view_used']})")
+    return lines
 
 
 def _recorder(orch: Orchestrator, record_dir: Path | str | None):  # type: ignore[no-untyped-def]
