@@ -21,9 +21,9 @@ from cell.plugins.motion.pinocchio.plugin import PinocchioGraspPlanner, Pinocchi
 from cell.plugins.pose.oracle import OraclePose
 
 PLUGINS = "oracle-grounding,oracle-pose,pybullet"
-SUMMARY_KEYS = {"episodes", "success_rate", "grounding_rate", "per_block", "failures_by_stage"}
+SUMMARY_KEYS = {"episodes", "success_rate", "grounding_rate", "per_block", "failures_by_stage", "survey"}
 ROW_KEYS = {"seed", "instruction", "target_type", "base_type", "action", "success", "assembly_error_mm",
-            "failure_stage", "stages"}
+            "failure_stage", "stages", "survey_view"}
 
 
 def test_oracle_episodes_succeed(tmp_path: Path) -> None:
@@ -36,6 +36,7 @@ def test_oracle_episodes_succeed(tmp_path: Path) -> None:
     s = summarize(rows)
     assert set(s) == SUMMARY_KEYS and s["success_rate"] == 1.0
     assert set(s["per_block"]["cube"]) == {"trials", "success_rate", "grounding_rate"}
+    assert s["survey"]["episodes_with_a_survey"] == 2 and all(r["survey_view"] == 0 for r in rows)
     assert "success (%)" in "\n".join(table_lines(s))
 
 
