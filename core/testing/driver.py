@@ -85,6 +85,23 @@ class DriverConformance(StageConformance):
         assert ei.value.joint == lim.names[1]
         assert np.abs(stage_obj.joint_state().q - js.q).max() < 1e-4, "the arm moved on a refused trajectory"
 
+    def test_check_survey_views_are_reachable_joint_positions(self, stage_obj) -> None:
+        """``survey_views()`` is a list (possibly empty) of finite joint-position arrays inside
+        the limits, and the arm reaches the first with a move through ``execute``."""
+        views = stage_obj.survey_views()
+        assert isinstance(views, list)
+        lim = stage_obj.joint_limits
+        for q in views:
+            q = np.asarray(q, dtype=np.float64)
+            assert q.shape == (len(lim.names),) and np.all(np.isfinite(q))
+            assert np.all(q > lim.lower) and np.all(q < lim.upper), "a survey view outside the joint limits"
+        if views:
+            js = stage_obj.joint_state()
+            goal = np.asarray(views[0], dtype=np.float64)
+            T = max(1.0, 2.0 * float(np.max(np.abs(goal - js.q) / (0.3 * lim.velocity))))
+            stage_obj.execute(smooth_move(js.q, goal, js.names, T, n=max(201, int(T / 0.005) + 1)))
+            assert np.abs(stage_obj.joint_state().q - goal).max() < self.tracking_tolerance
+
     def test_check_gripper_and_stop(self, stage_obj, record_property) -> None:
         held = stage_obj.gripper(GripperCommand(0.14, 0.2, 20.0))
         assert isinstance(held, bool)
