@@ -100,3 +100,25 @@ def test_formerly_failing_seeds_succeed(seed: int) -> None:
     finally:
         orch.close()
     assert res.success, (res.failure_stage, res.error, res.assembly_error_mm)
+
+
+def test_episodes_can_say_instructions_from_a_file(tmp_path: Path) -> None:
+    from cell.core.cli.eval_cmd import read_instructions
+    from cell.core.errors import UsageError
+
+    f = tmp_path / "said.jsonl"
+    f.write_text(json.dumps({"scene": 3, "instruction": "put the cube on top of the bar"}) + "\n"
+                 + json.dumps({"scene": 4, "instruction": ""}) + "\n")
+    assert read_instructions(f, 3, 2) == ["put the cube on top of the bar", ""]
+    with pytest.raises(UsageError, match="scene 5"):
+        read_instructions(f, 4, 2)
+    (tmp_path / "bad.jsonl").write_text("{not json\n")
+    with pytest.raises(UsageError, match="not JSON lines"):
+        read_instructions(tmp_path / "bad.jsonl", 3, 1)
+    # an empty instruction is never replaced by the scene's own: the episode fails at grounding
+    rows = run_episodes(PLUGINS, 1, 4, progress=False, instructions=read_instructions(f, 4, 1))
+    assert rows[0]["instruction"] == "" and rows[0]["failure_stage"] == "grounding"
+    out = subprocess.run([sys.executable, "-m", "cell.core.cli.main", "eval", "episodes", "--plugins", PLUGINS,
+                          "--episodes", "1", "--seed", "9", "--instructions", str(f), "--out", str(tmp_path / "o"),
+                          "--no-progress"], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and "scene 9" in out.stderr

@@ -33,6 +33,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
     e.add_argument("--record-dir", type=Path, default=None, metavar="DIR",
                    help="write one video per episode, DIR/episode_SEED.mp4 (see cell run --record)")
+    e.add_argument("--instructions", type=Path, default=None, metavar="FILE",
+                   help="JSON lines {\"scene\": seed, \"instruction\": text}: what is said in each episode instead "
+                        "of the scene's own instruction (e.g. benchmarks/blind_set/instructions.jsonl with --seed 1000)")
     e.add_argument("--executor", choices=["local", "ray"], default="local",
                    help="local: one process, episodes in order (default); ray: one Ray task per episode")
     e.add_argument("--address", default=None, help="Ray cluster address (with --executor ray; default: a local Ray)")
@@ -129,9 +132,10 @@ def _recorder(orch: Orchestrator, record_dir: Path | str | None):  # type: ignor
 
 def run_episodes(plugins: str | None, n: int, seed: int, *, stages: list[str] | None = None, sets: list[str] | None = None,
                  config: str | None = None, progress: bool = True, jsonl: Path | None = None,
-                 record_dir: Path | None = None) -> list[dict[str, Any]]:
+                 record_dir: Path | None = None, instructions: list[str] | None = None) -> list[dict[str, Any]]:
     """Run ``n`` balanced episodes (seeds ``seed`` …) and return their rows; each row is also
-    appended to ``jsonl`` as it finishes. ``record_dir``: one video per episode."""
+    appended to ``jsonl`` as it finishes. ``record_dir``: one video per episode;
+    ``instructions``: what is said in episode i instead of the scene's own instruction."""
     session = open_session(plugins=plugins, stages=stages or [], sets=sets or [], config_path=config)
     orch = Orchestrator(session.pipeline())
     rec = _recorder(orch, record_dir)
@@ -145,7 +149,8 @@ def run_episodes(plugins: str | None, n: int, seed: int, *, stages: list[str] | 
             from tqdm import tqdm
             bar = tqdm(total=n, desc="episodes", unit="ep")
         for i in it:
-            row = run_one_episode(plugins, i, seed, orch=orch, recorder=rec)
+            row = run_one_episode(plugins, i, seed, orch=orch, recorder=rec,
+                                  instruction=instructions[i] if instructions else None)
             rows.append(row)
             if fh:
                 fh.write(json.dumps(row) + "\n")
@@ -168,11 +173,13 @@ _WORKER_CACHE: dict[tuple, tuple[Orchestrator, Any]] = {}
 
 def run_one_episode(plugins: str | None, index: int, seed: int, *, stages: list[str] | None = None,
                     sets: list[str] | None = None, config: str | None = None,
-                    orch: Orchestrator | None = None, recorder: Any = None) -> dict[str, Any]:
+                    orch: Orchestrator | None = None, recorder: Any = None,
+                    instruction: str | None = None) -> dict[str, Any]:
     """Episode ``index`` of an evaluation starting at ``seed``: seed ``seed + index``, target
-    type ``BLOCK_TYPES[index mod 7]``; its JSONL row. A pure function of its arguments (the
-    scene, instruction and everything after follow from the seed), so a retried or remote
-    run gives the same row as the local one, wall times aside."""
+    type ``BLOCK_TYPES[index mod 7]``; its JSONL row. ``instruction``: said instead of the
+    scene's own. A pure function of its arguments (the scene, instruction and everything after
+    follow from the seed), so a retried or remote run gives the same row as the local one,
+    wall times aside."""
     own = orch is None
     if orch is None:
         session = open_session(plugins=plugins, stages=stages or [], sets=sets or [], config_path=config)
@@ -185,7 +192,7 @@ def run_one_episode(plugins: str | None, index: int, seed: int, *, stages: list[
         if recorder is not None:
             recorder.path = recorder.path.with_name(f"episode_{seed + index:05d}.mp4")
         t0 = time.perf_counter()
-        res = orch.run_episode(seed=seed + index)
+        res = orch.run_episode(seed=seed + index, instruction=instruction)
         tt, bt = _task_types(orch)
         row = episode_row(res, tt or ttype, bt)
         row["wall_s"] = round(time.perf_counter() - t0, 3)
@@ -199,6 +206,7 @@ def _ray_episode_job(job: tuple) -> dict[str, Any]:
     """One Ray task: an episode, on an orchestrator kept for the life of the worker process."""
     plugins, stages, sets, config, seed, index = job[:6]
     record_dir = job[6] if len(job) > 6 else None
+    instruction = job[7] if len(job) > 7 else None
     key = (plugins, tuple(stages or ()), tuple(sets or ()), config, seed, record_dir)
     cached = _WORKER_CACHE.get(key)
     if cached is None:
@@ -206,13 +214,14 @@ def _ray_episode_job(job: tuple) -> dict[str, Any]:
         orch = Orchestrator(session.pipeline())
         orch.setup(seed=seed)
         cached = _WORKER_CACHE[key] = (orch, _recorder(orch, record_dir))
-    return run_one_episode(plugins, index, seed, orch=cached[0], recorder=cached[1])
+    return run_one_episode(plugins, index, seed, orch=cached[0], recorder=cached[1], instruction=instruction)
 
 
 def run_episodes_ray(plugins: str | None, n: int, seed: int, *, stages: list[str] | None = None,
                      sets: list[str] | None = None, config: str | None = None, progress: bool = True,
                      jsonl: Path | None = None, address: str | None = None, workers: int | None = None,
-                     max_retries: int = 3, record_dir: Path | None = None) -> list[dict[str, Any]]:
+                     max_retries: int = 3, record_dir: Path | None = None,
+                     instructions: list[str] | None = None) -> list[dict[str, Any]]:
     """:func:`run_episodes` with one Ray task per episode (``address``: a cluster, else a local
     Ray with ``workers`` CPUs). A task whose worker dies is retried (episodes are pure
     functions of their seed: nothing is lost or duplicated). Rows come back in episode order;
@@ -222,7 +231,8 @@ def run_episodes_ray(plugins: str | None, n: int, seed: int, *, stages: list[str
     # fail fast on a bad plugin list / config here, not in every task
     open_session(plugins=plugins, stages=stages or [], sets=sets or [], config_path=config)
     rd = str(Path(record_dir).resolve()) if record_dir is not None else None   # shared storage on a cluster
-    jobs = [(plugins, list(stages or []), list(sets or []), config, int(seed), i, rd) for i in range(n)]
+    jobs = [(plugins, list(stages or []), list(sets or []), config, int(seed), i, rd,
+             instructions[i] if instructions else None) for i in range(n)]
     bar = None
     if progress:
         from tqdm import tqdm
@@ -252,22 +262,47 @@ def run_episodes_ray(plugins: str | None, n: int, seed: int, *, stages: list[str
     return rows
 
 
+def read_instructions(path: Path, seed: int, n: int) -> list[str]:
+    """The instruction of each episode ``seed`` … ``seed + n − 1`` from a JSONL file of
+    ``{"scene": seed, "instruction": text}`` lines (other keys ignored). Raises
+    :class:`UsageError` for an unreadable file or a scene without an instruction."""
+    by_scene: dict[int, str] = {}
+    try:
+        for k, line in enumerate(Path(path).read_text(encoding="utf-8").splitlines(), 1):
+            if not line.strip():
+                continue
+            d = json.loads(line)
+            if not isinstance(d, dict) or not isinstance(d.get("instruction"), str) or not isinstance(d.get("scene"), int):
+                raise UsageError(f"{path}:{k}: each line needs an integer 'scene' and a string 'instruction'")
+            by_scene[d["scene"]] = d["instruction"]
+    except OSError as exc:
+        raise UsageError(f"cannot read --instructions {path}: {exc}") from None
+    except json.JSONDecodeError as exc:
+        raise UsageError(f"--instructions {path} is not JSON lines: {exc}") from None
+    missing = [s for s in range(seed, seed + n) if s not in by_scene]
+    if missing:
+        raise UsageError(f"--instructions {path} has no instruction for scene {missing[0]} "
+                         f"({len(missing)} of the {n} episodes' scenes are missing)")
+    return [by_scene[s] for s in range(seed, seed + n)]
+
+
 def cmd_eval_episodes(args: argparse.Namespace) -> int:
     """Run the evaluation and write its files."""
     if args.episodes < 1:
         raise UsageError("--episodes must be ≥ 1")
     args.out.mkdir(parents=True, exist_ok=True)
     plugins = args.plugins or getattr(args, "global_plugins", None)
+    said = read_instructions(args.instructions, args.seed, args.episodes) if args.instructions else None
     try:
         if args.executor == "ray":
             rows = run_episodes_ray(plugins, args.episodes, args.seed, stages=args.stage, sets=args.sets,
                                     config=args.config, progress=not args.no_progress,
                                     jsonl=args.out / "episodes.jsonl", address=args.address, workers=args.workers,
-                                    record_dir=args.record_dir)
+                                    record_dir=args.record_dir, instructions=said)
         else:
             rows = run_episodes(plugins, args.episodes, args.seed, stages=args.stage, sets=args.sets,
                                 config=args.config, progress=not args.no_progress, jsonl=args.out / "episodes.jsonl",
-                                record_dir=args.record_dir)
+                                record_dir=args.record_dir, instructions=said)
     except CellError as exc:
         err(str(exc))
         return 2
