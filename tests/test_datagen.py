@@ -203,3 +203,19 @@ def test_summary_counts(ds: Path, capsys) -> None:
     assert actions == N == len(g["images"])
     assert sum(sum(s["counts"]["block_type"].values()) for s in summ) == sum(
         len(v) for s in bop.split_scenes(ds, "train") for v in bop.read_json(s / "scene_gt.json").values())
+
+
+def test_d435i_sensor_data_has_realistic_depth_and_exact_annotations(ds: Path, tmp_path: Path) -> None:
+    out = tmp_path / "d435i"
+    assert main(["datagen", "--out", str(out), "--images", "4", "--split", "train", "--seed", "7", "--workers", "1",
+                 "--shard-size", str(SHARD), "--no-progress", "--sensor", "d435i"]) == 0
+    assert json.loads((out / "dataset.json").read_text())["splits"]["train"]["config"]["sensor"] == "d435i"
+    for name in ("scene_gt.json", "scene_camera.json"):   # the same scenes and poses as the ideal data
+        assert (out / "train" / "000000" / name).read_text() == (ds / "train" / "000000" / name).read_text()
+    scale = DatagenConfig().depth_scale_mm
+    for k in range(4):
+        real = bop.read_depth(out / "train" / "000000" / "depth" / f"{k:06d}.png", scale)
+        ideal = bop.read_depth(ds / "train" / "000000" / "depth" / f"{k:06d}.png", scale)
+        assert (real == 0).mean() > 0.003 and (ideal == 0).mean() < 0.001
+        v = (real > 0) & (ideal > 0)
+        assert 2e-4 < np.median(np.abs(real[v] - ideal[v])) < 5e-3

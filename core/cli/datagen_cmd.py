@@ -32,6 +32,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--language-split", choices=list(LANGUAGE_SPLITS), default=None,
                    help="instructions: the training phrasings and templates (train, default), the held-out "
                         "phrasings and templates (held_out), or the held-out phrasings with novel templates (novel)")
+    p.add_argument("--sensor", choices=["ideal", "d435i"], default=None,
+                   help="camera model: exact depth and render colours (ideal, default) or what a RealSense D435i "
+                        "delivers (d435i: depth noise, holes, registration error, colour noise; docs/simulation.md)")
     p.add_argument("--force", action="store_true", help="write into an existing non-dataset folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
@@ -74,6 +77,8 @@ def cmd_datagen(args: argparse.Namespace) -> int:
         cfg = dataclasses.replace(cfg, width=args.width, height=args.width * 3 // 4)
     if args.language_split is not None:
         cfg = dataclasses.replace(cfg, language_split=args.language_split)
+    if args.sensor is not None:
+        cfg = dataclasses.replace(cfg, sensor=args.sensor)
     if args.images < 1 or args.workers < 1:
         raise UsageError("--images and --workers must be ≥ 1")
     rep = generate_dataset(args.out, images=args.images, split=args.split, seed=args.seed, workers=args.workers,

@@ -108,7 +108,9 @@ class DatagenConfig:
     ``jpg_quality``: RGB JPEG quality (0 → store PNG); ``depth_scale_mm``: depth PNG unit in mm
     (0.1 → 0.1 mm steps, up to 6.5 m); ``language_split``: the instruction-template split
     (``train``, ``held_out`` or ``novel``; both dataset splits train / val use ``train`` by default);
-    ``views``: where the camera looks from (drawn without the task, see :mod:`cell.core.survey`).
+    ``views``: where the camera looks from (drawn without the task, see :mod:`cell.core.survey`);
+    ``sensor``: ``ideal`` (exact depth, the render's colours) or ``d435i`` (the depth and colour a
+    RealSense D435i delivers, :mod:`cell.plugins.hardware.pybullet.sensor`; annotations stay exact).
     """
 
     width: int = 640
@@ -117,6 +119,7 @@ class DatagenConfig:
     jpg_quality: int = 92
     depth_scale_mm: float = 0.1
     language_split: str = "train"
+    sensor: str = "ideal"
     scene: Any = field(default_factory=_scene_config_default)
     views: Any = field(default_factory=_views_default)
     light: LightConfig = LightConfig()
@@ -133,6 +136,10 @@ class DatagenConfig:
             raise ValidationError("jpg_quality must be in [0, 100]", field="jpg_quality")
         if self.depth_scale_mm <= 0:
             raise ValidationError("depth_scale_mm must be > 0", field="depth_scale_mm")
+        from cell.plugins.hardware.pybullet.sensor import SENSORS
+        if self.sensor not in SENSORS:
+            raise ValidationError(f"sensor must be one of {', '.join(SENSORS)}, got {self.sensor!r}", field="sensor",
+                                  value=self.sensor)
         from cell.core.language.templates import SPLITS
         if self.language_split not in SPLITS:
             raise ValidationError(f"language_split must be one of {', '.join(repr(s) for s in SPLITS)}, "

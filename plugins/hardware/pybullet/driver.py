@@ -36,7 +36,10 @@ class PyBulletConfig:
     ``acceleration_scale`` (fractions): safety guard settings. ``success_threshold_mm``: the
     assembly success criterion; ``settle_time``: s of simulation after release before it is
     measured. ``min_blocks``, ``max_blocks``, ``max_gradient_deg``: scene ranges; ``split``:
-    instruction split (``train``, ``held_out`` or ``novel``).
+    instruction split (``train``, ``held_out`` or ``novel``). ``sensor``: the camera model,
+    ``ideal`` (exact depth, render colours) or ``d435i`` (the depth and colour a RealSense D435i
+    delivers: noise growing with z², holes, 1 mm units, registration error, colour noise; see
+    :mod:`.sensor`).
     """
 
     gui: bool = False
@@ -58,6 +61,7 @@ class PyBulletConfig:
     max_blocks: int = 8
     max_gradient_deg: float = 15.0
     split: str = "train"
+    sensor: str = "ideal"
 
     def intrinsics(self) -> CameraIntrinsics:
         """The configured camera intrinsics."""
@@ -92,6 +96,8 @@ class PyBulletDriver(Driver):
                                  acceleration_scale=self.config.acceleration_scale)
         self._stopped = False
         self.holding = False
+        self._captures = 0
+        self._capture_scene: object = None
         self.step_listeners: list = []
         """Callables ``fn(driver)`` run after every control cycle of :meth:`execute` and after
         each gripper motion (observers such as the episode recorder; they must not move the
@@ -103,6 +109,9 @@ class PyBulletDriver(Driver):
         from cell.plugins.hardware.pybullet.world import PyBulletWorld
         if self.config.control_period < self.config.physics_dt:
             raise ConfigError("[pybullet] control_period must be ≥ physics_dt")
+        from cell.plugins.hardware.pybullet.sensor import SENSORS
+        if self.config.sensor not in SENSORS:
+            raise ConfigError(f"[pybullet] sensor must be one of {', '.join(SENSORS)}, got {self.config.sensor!r}")
         if self.config.gui and not os.environ.get("DISPLAY"):
             raise DriverFault("the pybullet GUI needs a display (DISPLAY is not set); run headless without --gui")
         self.world = PyBulletWorld(gui=self.config.gui, intrinsics=self.config.intrinsics(),
@@ -120,11 +129,25 @@ class PyBulletDriver(Driver):
         return self._limits
 
     def capture(self) -> Observation:
-        """Render RGB and metric depth from the camera at its FK pose."""
+        """Render RGB and metric depth from the camera at its FK pose, through the configured
+        sensor model (the ``d435i`` noise is drawn from the scene's seed and the capture's
+        count, so an episode repeats exactly)."""
         self.require_ready()
         rgbd = self.world.render()
         cam = Camera(self.config.intrinsics(), self.world.last_render_pose)
-        return Observation(rgb=rgbd.rgb, camera=cam, timestamp=self.world.robot.sim_time, depth=rgbd.depth)
+        rgb, depth = rgbd.rgb, rgbd.depth
+        if self.config.sensor == "d435i":
+            from cell.plugins.hardware.pybullet.sensor import d435i_color, d435i_depth
+            k = self.config.intrinsics()
+            scene = self.world.scene
+            if scene is not self._capture_scene:  # a new scene: its captures count from 0
+                self._capture_scene, self._captures = scene, 0
+            spec = scene.spec if scene is not None else None
+            rng = np.random.default_rng([spec.seed if spec else 0, spec.attempt if spec else 0, self._captures, 0x435])
+            depth = d435i_depth(depth, rng, (k.fx, k.fy, k.cx, k.cy), rgb=rgb)
+            rgb = d435i_color(rgb, rng)
+        self._captures += 1
+        return Observation(rgb=rgb, camera=cam, timestamp=self.world.robot.sim_time, depth=depth)
 
     def survey_views(self) -> list[np.ndarray]:
         """The joint positions (rad) of the workspace survey: a wide view over the table's
