@@ -25,14 +25,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     esub = p.add_subparsers(dest="eval_verb", metavar="VERB")
     e = esub.add_parser("episodes", parents=[plugin_options()], help="run N seeded episodes balanced over target types",
                         description="Run N episodes with seeds S, S+1, …; episode i has target type "
-                                    "BLOCK_TYPES[i mod 7]. Writes DIR/episodes.jsonl and DIR/summary.json and "
-                                    "prints a Table-III-like table. Exit 0 when all episodes ran.")
+                                    "BLOCK_TYPES[i mod 7]. Writes DIR/run.json (the settings), DIR/episodes.jsonl "
+                                    "(a row per episode, as it ends) and DIR/summary.json (always matching the rows) "
+                                    "and prints a Table-III-like table. A DIR holding a run is refused unless "
+                                    "--resume or --force. Exit 0 when all episodes ran, 130 when interrupted.")
     e.add_argument("--episodes", type=int, default=140, help="number of episodes (default 140 = 20 per block type)")
     e.add_argument("--seed", type=int, default=0, help="first seed")
     e.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
     e.add_argument("--record-dir", type=Path, default=None, metavar="DIR",
                    help="write one video per episode, DIR/episode_SEED.mp4 (see cell run --record)")
+    e.add_argument("--resume", action="store_true",
+                   help="continue the run in --out: finished episodes are kept and skipped (same settings only)")
+    e.add_argument("--force", action="store_true",
+                   help="start again in a --out that holds a run; the old folder is moved to DIR.replaced-<time>")
     e.add_argument("--instructions", type=Path, default=None, metavar="FILE",
                    help="JSON lines {\"scene\": seed, \"instruction\": text}: what is said in each episode instead "
                         "of the scene's own instruction (e.g. benchmarks/blind_set/instructions.jsonl with --seed 1000)")
@@ -40,7 +46,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="local: one process, episodes in order (default); ray: one Ray task per episode")
     e.add_argument("--address", default=None, help="Ray cluster address (with --executor ray; default: a local Ray)")
     e.add_argument("--workers", type=int, default=None,
-                   help="CPUs of the local Ray started with --executor ray and no --address (default: all)")
+                   help="local processes running episodes side by side (default 1); with --executor ray: the CPUs "
+                        "of the local Ray started without --address (default: all)")
     e.set_defaults(func=cmd_eval_episodes)
     p.set_defaults(func=lambda args: (err("use: cell eval episodes …"), 2)[1])
 
@@ -132,29 +139,34 @@ def _recorder(orch: Orchestrator, record_dir: Path | str | None):  # type: ignor
 
 def run_episodes(plugins: str | None, n: int, seed: int, *, stages: list[str] | None = None, sets: list[str] | None = None,
                  config: str | None = None, progress: bool = True, jsonl: Path | None = None,
-                 record_dir: Path | None = None, instructions: list[str] | None = None) -> list[dict[str, Any]]:
+                 record_dir: Path | None = None, instructions: list[str] | None = None,
+                 indices: list[int] | None = None, on_row: Any = None, session: Any = None) -> list[dict[str, Any]]:
     """Run ``n`` balanced episodes (seeds ``seed`` …) and return their rows; each row is also
-    appended to ``jsonl`` as it finishes. ``record_dir``: one video per episode;
-    ``instructions``: what is said in episode i instead of the scene's own instruction."""
-    session = open_session(plugins=plugins, stages=stages or [], sets=sets or [], config_path=config)
+    appended to ``jsonl`` and handed to ``on_row`` as it finishes. ``record_dir``: one video per
+    episode; ``instructions``: what is said in episode i instead of the scene's own instruction;
+    ``indices``: only these episodes (default all); ``session``: an open session to use."""
+    if session is None:
+        session = open_session(plugins=plugins, stages=stages or [], sets=sets or [], config_path=config)
     orch = Orchestrator(session.pipeline())
     rec = _recorder(orch, record_dir)
+    todo = list(range(n)) if indices is None else list(indices)
     rows: list[dict[str, Any]] = []
     fh = jsonl.open("w") if jsonl else None
     try:
         orch.setup(seed=seed)
-        it = range(n)
         bar = None
         if progress:
             from tqdm import tqdm
-            bar = tqdm(total=n, desc="episodes", unit="ep")
-        for i in it:
+            bar = tqdm(total=len(todo), desc="episodes", unit="ep")
+        for i in todo:
             row = run_one_episode(plugins, i, seed, orch=orch, recorder=rec,
                                   instruction=instructions[i] if instructions else None)
             rows.append(row)
             if fh:
                 fh.write(json.dumps(row) + "\n")
                 fh.flush()
+            if on_row is not None:
+                on_row(row)
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(success=f"{sum(r['success'] for r in rows) / len(rows):.3f}")
@@ -165,6 +177,64 @@ def run_episodes(plugins: str | None, n: int, seed: int, *, stages: list[str] | 
         if fh:
             fh.close()
     return rows
+
+
+_LOCAL_ORCH: list[Orchestrator] = []
+"""The orchestrator of a local worker process (``--workers N`` without Ray)."""
+
+
+def _local_init(plugins: str | None, stages: list[str], sets: list[str], config: str | None, seed: int) -> None:
+    from cell.core.logs import configure_logging
+    configure_logging(level="error")
+    session = open_session(plugins=plugins, stages=stages, sets=sets, config_path=config)
+    orch = Orchestrator(session.pipeline())
+    orch.setup(seed=seed)
+    _LOCAL_ORCH.append(orch)
+
+
+def _local_job(job: tuple) -> dict[str, Any]:
+    plugins, seed, index, instruction = job
+    return run_one_episode(plugins, index, seed, orch=_LOCAL_ORCH[0], instruction=instruction)
+
+
+def run_episodes_parallel(plugins: str | None, n: int, seed: int, workers: int, *, stages: list[str] | None = None,
+                          sets: list[str] | None = None, config: str | None = None, progress: bool = True,
+                          instructions: list[str] | None = None, indices: list[int] | None = None,
+                          on_row: Any = None) -> list[dict[str, Any]]:
+    """:func:`run_episodes` on ``workers`` local processes (no Ray): each builds its own cell
+    once and runs episodes as they are handed out; rows come back as they finish (``on_row``)
+    and are returned in episode order. Episodes are pure functions of their seed, so the rows
+    equal a one-process run's, wall times aside."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    todo = list(range(n)) if indices is None else list(indices)
+    ctx = mp.get_context("spawn")
+    rows: dict[int, dict[str, Any]] = {}
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=len(todo), desc=f"episodes ({workers} processes)", unit="ep")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_local_init,
+                             initargs=(plugins, list(stages or []), list(sets or []), config, int(seed))) as pool:
+        futs = {pool.submit(_local_job, (plugins, int(seed), i, instructions[i] if instructions else None)): i
+                for i in todo}
+        try:
+            for f in as_completed(futs):
+                row = f.result()
+                rows[futs[f]] = row
+                if on_row is not None:
+                    on_row(row)
+                if bar is not None:
+                    bar.update(1)
+        except BaseException:
+            for f in futs:
+                f.cancel()
+            raise
+        finally:
+            if bar is not None:
+                bar.close()
+    return [rows[i] for i in sorted(rows)]
 
 
 _WORKER_CACHE: dict[tuple, tuple[Orchestrator, Any]] = {}
@@ -221,7 +291,8 @@ def run_episodes_ray(plugins: str | None, n: int, seed: int, *, stages: list[str
                      sets: list[str] | None = None, config: str | None = None, progress: bool = True,
                      jsonl: Path | None = None, address: str | None = None, workers: int | None = None,
                      max_retries: int = 3, record_dir: Path | None = None,
-                     instructions: list[str] | None = None) -> list[dict[str, Any]]:
+                     instructions: list[str] | None = None, indices: list[int] | None = None,
+                     on_row: Any = None) -> list[dict[str, Any]]:
     """:func:`run_episodes` with one Ray task per episode (``address``: a cluster, else a local
     Ray with ``workers`` CPUs). A task whose worker dies is retried (episodes are pure
     functions of their seed: nothing is lost or duplicated). Rows come back in episode order;
@@ -231,17 +302,20 @@ def run_episodes_ray(plugins: str | None, n: int, seed: int, *, stages: list[str
     # fail fast on a bad plugin list / config here, not in every task
     open_session(plugins=plugins, stages=stages or [], sets=sets or [], config_path=config)
     rd = str(Path(record_dir).resolve()) if record_dir is not None else None   # shared storage on a cluster
+    todo = list(range(n)) if indices is None else list(indices)
     jobs = [(plugins, list(stages or []), list(sets or []), config, int(seed), i, rd,
-             instructions[i] if instructions else None) for i in range(n)]
+             instructions[i] if instructions else None) for i in todo]
     bar = None
     if progress:
         from tqdm import tqdm
-        bar = tqdm(total=n, desc="episodes (ray)", unit="ep")
+        bar = tqdm(total=len(todo), desc="episodes (ray)", unit="ep")
     fh = jsonl.open("w") if jsonl else None
     done: list[dict[str, Any]] = []
 
     def on_result(_i: int, row: dict[str, Any]) -> None:
         done.append(row)
+        if on_row is not None:
+            on_row(row)
         if fh:
             fh.write(json.dumps(row) + "\n")
             fh.flush()
@@ -287,27 +361,58 @@ def read_instructions(path: Path, seed: int, n: int) -> list[str]:
 
 
 def cmd_eval_episodes(args: argparse.Namespace) -> int:
-    """Run the evaluation and write its files."""
+    """Run the evaluation into its folder (append-only, resumable; see :mod:`.run_folder`)."""
+    import hashlib
+
+    from cell.core.cli.run_folder import RunFolder
+
     if args.episodes < 1:
         raise UsageError("--episodes must be ≥ 1")
-    args.out.mkdir(parents=True, exist_ok=True)
+    if args.workers is not None and args.workers < 1:
+        raise UsageError("--workers must be ≥ 1")
     plugins = args.plugins or getattr(args, "global_plugins", None)
     said = read_instructions(args.instructions, args.seed, args.episodes) if args.instructions else None
     try:
-        if args.executor == "ray":
-            rows = run_episodes_ray(plugins, args.episodes, args.seed, stages=args.stage, sets=args.sets,
-                                    config=args.config, progress=not args.no_progress,
-                                    jsonl=args.out / "episodes.jsonl", address=args.address, workers=args.workers,
-                                    record_dir=args.record_dir, instructions=said)
-        else:
-            rows = run_episodes(plugins, args.episodes, args.seed, stages=args.stage, sets=args.sets,
-                                config=args.config, progress=not args.no_progress, jsonl=args.out / "episodes.jsonl",
-                                record_dir=args.record_dir, instructions=said)
+        session = open_session(plugins=plugins, stages=args.stage or [], sets=args.sets or [],
+                               config_path=args.config)  # a bad plugin list fails before the folder is touched
     except CellError as exc:
         err(str(exc))
         return 2
+    spec = {"command": "eval episodes", "plugins": plugins, "episodes": args.episodes, "seed": args.seed,
+            "stages": list(args.stage or []), "sets": list(args.sets or []), "config": args.config,
+            "instructions": hashlib.sha256("\n".join(said).encode()).hexdigest() if said else None}
+    folder = RunFolder(args.out, spec, resume=args.resume, force=args.force, summarize=summarize)
+    if folder.moved_to is not None:
+        say(f"the previous run was moved to {folder.moved_to}")
+    done = folder.done_seeds()
+    todo = [i for i in range(args.episodes) if args.seed + i not in done]
+    if done:
+        say(f"resuming: {args.episodes - len(todo)} of {args.episodes} episodes already in {args.out}")
+    common = dict(stages=args.stage, sets=args.sets, config=args.config, progress=not args.no_progress,
+                  instructions=said, indices=todo, on_row=folder.add)
+    try:
+        if not todo:
+            pass
+        elif args.executor == "ray":
+            run_episodes_ray(plugins, args.episodes, args.seed, address=args.address, workers=args.workers,
+                             record_dir=args.record_dir, **common)
+        elif args.workers and args.workers > 1:
+            if args.record_dir is not None:
+                raise UsageError("--record-dir records from one process: leave out --workers or use --executor ray")
+            run_episodes_parallel(plugins, args.episodes, args.seed, args.workers, **common)
+        else:
+            run_episodes(plugins, args.episodes, args.seed, record_dir=args.record_dir, session=session, **common)
+    except KeyboardInterrupt:
+        folder.close()
+        err(f"interrupted: {len(folder.rows)} of {args.episodes} episodes are in {args.out} "
+            f"(summary.json matches them); --resume continues")
+        return 130
+    except CellError as exc:
+        folder.close()
+        err(str(exc))
+        return 2
+    rows = folder.finish(order=lambda r: int(r["seed"]))
     summary = summarize(rows)
-    (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
     for line in table_lines(summary):
         say(line)
     return 0
