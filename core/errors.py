@@ -109,6 +109,11 @@ class PoseEstimationFailed(StageError):
     """The pose stage could not estimate a pose."""
 
 
+class ImpossibleAssembly(PoseEstimationFailed):
+    """The instruction asks for an assembly the two blocks, as estimated, do not allow (a cube
+    into a cylinder, a peg into a slot): refused before anything moves."""
+
+
 class NoGraspFound(StageError):
     """No grasp candidate survived the filters (stroke, clearance, reachability)."""
 

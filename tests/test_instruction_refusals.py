@@ -42,3 +42,14 @@ def test_text_beyond_the_encoders_limit_is_refused_not_truncated():
     # the same text with a limit that fits it is read whole
     whole = TextEncoder(TextEncoderConfig(max_tokens=512)).load().encode([long])
     assert whole.features.shape[1] > 48
+
+
+def test_an_assembly_the_blocks_do_not_allow_is_refused_before_any_motion(capsys, restore_logging):
+    """Seed 3 shows an orange cube and a red bar: a bar has no hole, so "insert" is impossible."""
+    from cell.core.cli.main import main
+    rc = main(["run", "--plugins", "mdetr,lanpose,pybullet", "--seed", "3", "--instruction",
+               "insert the orange cube into the red bar", "--json"])
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert rc == 1 and res["failure_stage"] == "pose" and res["error_type"] == "ImpossibleAssembly"
+    assert "no hole" in res["error"]
+    assert "execute" not in res["stages"] and "motion" not in res["stages"]

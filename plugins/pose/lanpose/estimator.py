@@ -11,7 +11,7 @@ import numpy as np
 import structlog
 
 from cell.core.data import GroundingResult, Observation, PoseResult
-from cell.core.errors import InstructionError, PoseEstimationFailed, ValidationError
+from cell.core.errors import ImpossibleAssembly, InstructionError, PoseEstimationFailed, ValidationError
 from cell.core.stages import PoseEstimator, StageContext
 from cell.plugins.pose.lanpose.config import DEFAULT_WEIGHTS, LanPoseConfig
 
@@ -252,6 +252,12 @@ class LanPoseEstimator(PoseEstimator):
             R_asm, t_asm = Ra[0], ta[0]
         T_base = pose(Rs[1], ts[1], "base")
         T_asm = pose(R_asm, t_asm, "assembly")
+        if grounding.action is not None and types[0] is not None and types[1] is not None:
+            from cell.core.assembly.catalog import why_invalid
+            why = why_invalid(types[1], types[0], grounding.action)
+            if why is not None:  # a wish the blocks cannot fulfil is refused, never approximated
+                raise ImpossibleAssembly(f"the instruction asks for {grounding.action!r} with the {types[0]} as "
+                                         f"target and the {types[1]} as base, which these blocks do not allow: {why}")
         if self.config.snap == "catalog" and types[0] is not None and types[1] is not None:
             from cell.core.assembly.snap import snap_assembly
             up_cam = np.linalg.inv(observation.camera.T_world_cam)[:3, :3] @ np.array([0.0, 0.0, 1.0])
