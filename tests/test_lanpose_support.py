@@ -83,3 +83,20 @@ def test_the_centre_rests_on_the_plane() -> None:
     # an implausible move (scale 3) is refused
     t = resting * 3
     np.testing.assert_array_equal(lift_to_plane(t, h, pl), t)
+
+
+def test_a_block_cut_by_the_image_border_is_also_fitted_from_starts_towards_the_cut():
+    from types import SimpleNamespace
+
+    from cell.plugins.pose.lanpose.estimator import TRUNCATED_STARTS_M, _fit_starts
+
+    obs = SimpleNamespace(width=640, height=480)
+    plane = SimpleNamespace(n=np.array([0.0, 0.0, -1.0]))  # the table faces the camera
+    t = np.array([0.1, 0.0, 0.5])
+    assert len(_fit_starts(obs, np.array([100.0, 100, 150, 150]), plane, t)) == 1   # inside: the network's only
+    starts = _fit_starts(obs, np.array([0.0, 100, 40, 150]), plane, t)               # cut on the left
+    assert len(starts) == 1 + len(TRUNCATED_STARTS_M)
+    assert all(s[0] < t[0] and abs(s[2] - t[2]) < 1e-12 for s in starts[1:])       # towards −x, along the table
+    corner = _fit_starts(obs, np.array([600.0, 440, 640, 480]), plane, t)           # cut right and bottom
+    assert len(corner) == 1 + 3 * len(TRUNCATED_STARTS_M)
+    assert all(s[0] >= t[0] and s[1] >= t[1] for s in corner[1:])

@@ -133,6 +133,35 @@ def resolve_block_types(observation: Observation, grounding: GroundingResult, T_
     return types, src
 
 
+BORDER_PX = 2.0
+"""A box this close to the image border (px) holds a block the border may cut."""
+
+TRUNCATED_STARTS_M: tuple[float, ...] = (0.015, 0.03, 0.045)
+"""Extra starts of the model fit (m along the table, towards the cut) for a block the image
+border cuts: the network's translation is biased away from the border there (it sees only
+part of the block), by more than the fit's pairing distance."""
+
+
+def _fit_starts(observation: Observation, box: np.ndarray, plane: Any, t: np.ndarray) -> list[np.ndarray]:
+    """The network's translation, and for a box at the image border also translations moved
+    towards the border(s) it touches, along the table (camera frame, m)."""
+    W, H = observation.width, observation.height
+    x0, y0, x1, y1 = (float(v) for v in box)
+    dirs = []
+    for touches, axis, sign in ((x0 < BORDER_PX, 0, -1.0), (x1 > W - BORDER_PX, 0, 1.0),
+                                (y0 < BORDER_PX, 1, -1.0), (y1 > H - BORDER_PX, 1, 1.0)):
+        if touches:
+            v = np.zeros(3)
+            v[axis] = sign
+            n = np.asarray(plane.n, float)
+            v = v - (v @ n) * n  # along the table
+            if np.linalg.norm(v) > 1e-6:
+                dirs.append(v / np.linalg.norm(v))
+    if len(dirs) == 2:
+        dirs.append((dirs[0] + dirs[1]) / np.linalg.norm(dirs[0] + dirs[1]))
+    return [np.asarray(t, float)] + [np.asarray(t, float) + d * u for u in dirs for d in TRUNCATED_STARTS_M]
+
+
 def fit_model(observation: Observation, box: np.ndarray, plane: Any, block_type: str, R: np.ndarray,
               t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(R, t) of a block resting on ``plane`` moved on the table and turned about its normal so
@@ -145,9 +174,14 @@ def fit_model(observation: Observation, box: np.ndarray, plane: Any, block_type:
     found = segment_block(observation.depth, observation.camera.intrinsics.K, box, plane=plane)
     if found is None:
         return R, t
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = R, t
-    f = fit_on_plane(found[1].points, T, block_type, plane)
+    best = None
+    for t0 in _fit_starts(observation, box, plane, t):
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R, t0
+        f = fit_on_plane(found[1].points, T, block_type, plane)
+        if f is not None and (best is None or (f.residual, -f.inliers) < (best.residual, -best.inliers)):
+            best = f
+    f = best
     if f is None:
         log.debug("model fit rejected", type=block_type)
         return R, t
