@@ -142,6 +142,16 @@ border cuts: the network's translation is biased away from the border there (it 
 part of the block), by more than the fit's pairing distance."""
 
 
+TRUNCATED_TURNS: tuple[float, ...] = (0.0, np.deg2rad(35.0), -np.deg2rad(35.0), np.deg2rad(70.0), -np.deg2rad(70.0))
+"""Yaw offsets (rad, about the table's normal) of the extra starts: the network's yaw is less
+sure on a cut block too."""
+
+
+def _turn_about(n: np.ndarray, a: float) -> np.ndarray:
+    K = np.array([[0, -n[2], n[1]], [n[2], 0, -n[0]], [-n[1], n[0], 0]])
+    return np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K
+
+
 def _fit_starts(observation: Observation, box: np.ndarray, plane: Any, t: np.ndarray) -> list[np.ndarray]:
     """The network's translation, and for a box at the image border also translations moved
     towards the border(s) it touches, along the table (camera frame, m)."""
@@ -175,12 +185,16 @@ def fit_model(observation: Observation, box: np.ndarray, plane: Any, block_type:
     if found is None:
         return R, t
     best = None
-    for t0 in _fit_starts(observation, box, plane, t):
-        T = np.eye(4)
-        T[:3, :3], T[:3, 3] = R, t0
-        f = fit_on_plane(found[1].points, T, block_type, plane)
-        if f is not None and (best is None or (f.residual, -f.inliers) < (best.residual, -best.inliers)):
-            best = f
+    starts = _fit_starts(observation, box, plane, t)
+    turns = (0.0,) if len(starts) == 1 else TRUNCATED_TURNS
+    n = np.asarray(plane.n, float)
+    for t0 in starts:
+        for a in turns:
+            T = np.eye(4)
+            T[:3, :3], T[:3, 3] = _turn_about(n, a) @ R, t0
+            f = fit_on_plane(found[1].points, T, block_type, plane)
+            if f is not None and (best is None or (f.residual, -f.inliers) < (best.residual, -best.inliers)):
+                best = f
     f = best
     if f is None:
         log.debug("model fit rejected", type=block_type)
