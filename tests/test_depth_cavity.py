@@ -60,7 +60,8 @@ def test_the_opening_decides_between_hole_block_slot_block_and_cube() -> None:
 
 
 def test_rendered_hole_and_slot_blocks_show_their_own_opening() -> None:
-    """On renders, hole blocks read "hole" and slot blocks "slot" nearly always, never the other."""
+    """On renders, hole blocks wholly in the picture read "hole" and slot blocks "slot" nearly
+    always, never the other (a block the image border cuts may have its opening outside it)."""
     from cell.core.datagen.config import DatagenConfig
     from cell.core.datagen.generator import ImageGenerator
     from cell.core.depth.measure import measure_region
@@ -75,6 +76,8 @@ def test_rendered_hole_and_slot_blocks_show_their_own_opening() -> None:
                 if inst.type not in seen or inst.visib_fract < 0.9:
                     continue
                 x, y, w, h = inst.bbox_visib
+                if x < 2 or y < 2 or x + w > s.rgb.shape[1] - 2 or y + h > s.rgb.shape[0] - 2:
+                    continue
                 found = segment_block(s.depth, s.K, np.array([x, y, x + w, y + h], float))
                 if found is not None:
                     seen[inst.type].append(measure_region(found[1]).cavity)
