@@ -13,7 +13,10 @@ and ran away (VELOCITY_LIMIT within a second); against a controller whose ipo is
 position-hold setpoint it oscillates ±A about the hold. The test holds the sine for 30 s,
 then forces an abort and checks that MONITORING_READY comes before the next COMMANDING_WAIT,
 and finally stops the emulator with SIGTERM and checks that the blocking ``recv`` gets IDLE.
-The socket timeout is a guard against a hanging test only.
+The socket timeout is a guard against a hanging test only. The emulator judges timing with its
+``simulation`` profile: the subject here is what the messages mean, and a Python client thread
+sharing the test process's GIL on a loaded 2-core machine can miss cycles (strict timing is
+measured by ``benchmarks/bench_fri_loop.py`` and ``bench_fri_episodes.py``).
 """
 
 from __future__ import annotations
@@ -151,7 +154,7 @@ def test_sdk_style_sine_overlay_holds_30_s_sees_ready_after_an_abort_and_idle_on
     client = SdkStyleClient(port, CONTROLLER)
     log_path = tmp_path / "emulator.log"
     cmd = [sys.executable, "-m", "cell.core.cli.main", "--plugins", "iiwa", "emulate", "sunrise", "--port", str(port),
-           "--controller-address", CONTROLLER, "--quality", "tolerant", "--rt-priority", str(RT_PRIORITY), "--json"]
+           "--controller-address", CONTROLLER, "--quality", "simulation", "--rt-priority", str(RT_PRIORITY), "--json"]
     old_switch, gc_was_enabled = sys.getswitchinterval(), gc.isenabled()
     proc = None
     try:
