@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from cell.core.errors import ValidationError
-from cell.plugins.hardware.pybullet.sensor import D435iColor, D435iModel, check_sensor, d435i_color, d435i_depth, \
+from cell.core.sensor import D435iColor, D435iModel, check_sensor, d435i_color, d435i_depth, \
     occlusion_shadow
 
 K = (610.0, 610.0, 320.0, 240.0)

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from cell.core.data import JointLimits, JointTrajectory
+from cell.core.data import JointLimits
 from cell.core.geometry import look_at
 from cell.core.robot.description import FLANGE
 from cell.core.robot.kinematics import load_pinocchio_model

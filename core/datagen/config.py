@@ -110,7 +110,7 @@ class DatagenConfig:
     (``train``, ``held_out`` or ``novel``; both dataset splits train / val use ``train`` by default);
     ``views``: where the camera looks from (drawn without the task, see :mod:`cell.core.survey`);
     ``sensor``: ``ideal`` (exact depth, the render's colours) or ``d435i`` (the depth and colour a
-    RealSense D435i delivers, :mod:`cell.plugins.hardware.pybullet.sensor`; annotations stay exact).
+    RealSense D435i delivers, :mod:`cell.core.sensor`; annotations stay exact).
     """
 
     width: int = 640
@@ -136,7 +136,7 @@ class DatagenConfig:
             raise ValidationError("jpg_quality must be in [0, 100]", field="jpg_quality")
         if self.depth_scale_mm <= 0:
             raise ValidationError("depth_scale_mm must be > 0", field="depth_scale_mm")
-        from cell.plugins.hardware.pybullet.sensor import SENSORS
+        from cell.core.sensor import SENSORS
         if self.sensor not in SENSORS:
             raise ValidationError(f"sensor must be one of {', '.join(SENSORS)}, got {self.sensor!r}", field="sensor",
                                   value=self.sensor)

@@ -123,7 +123,7 @@ class ImageGenerator:
         instances = [instance_gt(b.id, b.type, b.color, T_cam_world @ scene.T_world_block(w.client, b.id), seg, depth,
                                  scene.bodies[b.id], self.K) for b in scene.spec.blocks]
         if cfg.sensor == "d435i":  # what the camera delivers; the annotations stay exact
-            from cell.plugins.hardware.pybullet.sensor import d435i_color, d435i_depth
+            from cell.core.sensor import d435i_color, d435i_depth
             srng = np.random.default_rng([int(dataset_seed), int(index), 0x435])
             depth = d435i_depth(depth, srng, (self.K[0, 0], self.K[1, 1], self.K[0, 2], self.K[1, 2]), rgb=rgb)
             rgb = d435i_color(rgb, srng)

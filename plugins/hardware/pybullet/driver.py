@@ -39,7 +39,7 @@ class PyBulletConfig:
     instruction split (``train``, ``held_out`` or ``novel``). ``sensor``: the camera model,
     ``ideal`` (exact depth, render colours) or ``d435i`` (the depth and colour a RealSense D435i
     delivers: noise growing with z², holes, 1 mm units, registration error, colour noise; see
-    :mod:`.sensor`).
+    :mod:`cell.core.sensor`).
     """
 
     gui: bool = False
@@ -109,7 +109,7 @@ class PyBulletDriver(Driver):
         from cell.plugins.hardware.pybullet.world import PyBulletWorld
         if self.config.control_period < self.config.physics_dt:
             raise ConfigError("[pybullet] control_period must be ≥ physics_dt")
-        from cell.plugins.hardware.pybullet.sensor import SENSORS
+        from cell.core.sensor import SENSORS
         if self.config.sensor not in SENSORS:
             raise ConfigError(f"[pybullet] sensor must be one of {', '.join(SENSORS)}, got {self.config.sensor!r}")
         if self.config.gui and not os.environ.get("DISPLAY"):
@@ -137,7 +137,7 @@ class PyBulletDriver(Driver):
         cam = Camera(self.config.intrinsics(), self.world.last_render_pose)
         rgb, depth = rgbd.rgb, rgbd.depth
         if self.config.sensor == "d435i":
-            from cell.plugins.hardware.pybullet.sensor import d435i_color, d435i_depth
+            from cell.core.sensor import d435i_color, d435i_depth
             k = self.config.intrinsics()
             scene = self.world.scene
             if scene is not self._capture_scene:  # a new scene: its captures count from 0

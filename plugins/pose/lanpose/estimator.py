@@ -12,6 +12,7 @@ import structlog
 
 from cell.core.data import GroundingResult, Observation, PoseResult
 from cell.core.errors import ImpossibleAssembly, InstructionError, PoseEstimationFailed, ValidationError
+from cell.core.geometry import rot_axis_angle
 from cell.core.stages import PoseEstimator, StageContext
 from cell.plugins.pose.lanpose.config import DEFAULT_WEIGHTS, LanPoseConfig
 
@@ -147,11 +148,6 @@ TRUNCATED_TURNS: tuple[float, ...] = (0.0, np.deg2rad(35.0), -np.deg2rad(35.0), 
 sure on a cut block too."""
 
 
-def _turn_about(n: np.ndarray, a: float) -> np.ndarray:
-    K = np.array([[0, -n[2], n[1]], [n[2], 0, -n[0]], [-n[1], n[0], 0]])
-    return np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K
-
-
 def _fit_starts(observation: Observation, box: np.ndarray, plane: Any, t: np.ndarray) -> list[np.ndarray]:
     """The network's translation, and for a box at the image border also translations moved
     towards the border(s) it touches, along the table (camera frame, m)."""
@@ -191,7 +187,7 @@ def fit_model(observation: Observation, box: np.ndarray, plane: Any, block_type:
     for t0 in starts:
         for a in turns:
             T = np.eye(4)
-            T[:3, :3], T[:3, 3] = _turn_about(n, a) @ R, t0
+            T[:3, :3], T[:3, 3] = rot_axis_angle(n, a) @ R, t0
             f = fit_on_plane(found[1].points, T, block_type, plane)
             if f is not None and (best is None or (f.residual, -f.inliers) < (best.residual, -best.inliers)):
                 best = f

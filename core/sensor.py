@@ -1,4 +1,5 @@
-"""A RealSense D435i as a sensor: what its depth and colour streams do to an ideal render.
+"""A RealSense D435i as a sensor: what its depth and colour streams do to an ideal render
+(numpy and OpenCV only: the simulator and the data generator both apply it).
 
 :func:`d435i_depth` turns exact rendered depth (metres along the optical axis, colour-aligned)
 into what the D4xx active-stereo pipeline delivers, in the order the physics acts:
@@ -150,8 +151,6 @@ def d435i_depth(depth: np.ndarray, rng: np.random.Generator, intrinsics: tuple[f
     h, w = z.shape
     valid = np.isfinite(z) & (z > 0)
     z = np.where(valid, z, 0.0)
-    # colour-grid disparity, so that the noise figures hold in the IR imager's pixels
-    f_ratio = model.ir_focal_px / fx
     disp = np.where(valid, model.ir_focal_px * model.baseline / np.where(valid, z, 1.0), 0.0)
     sig = model.sigma_subpixel * s
     if sig > 0:
@@ -200,7 +199,6 @@ def d435i_depth(depth: np.ndarray, rng: np.random.Generator, intrinsics: tuple[f
             M = np.float32([[1, 0, dx], [0, 1, dy]])
             zn = cv2.warpAffine(zn.astype(np.float32), M, (w, h), flags=cv2.INTER_NEAREST,
                                 borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-    del f_ratio
     return zn.astype(np.float32)
 
 
