@@ -67,6 +67,10 @@ class Stage(ABC):
 
     stage: ClassVar[str] = ""
     config_cls: ClassVar[type] = EmptyConfig
+    privileged: ClassVar[bool] = False
+    """True for a stage that answers from the simulator's truth (``context.oracle``) rather
+    than from its inputs; it runs only in simulation, and the conformance checks that vary an
+    input the truth already answers (the words, the boxes) do not apply to it."""
 
     def __init__(self, config: Any | None = None) -> None:
         if config is None:

@@ -40,7 +40,7 @@ class TestPyBulletDriverConformance(DriverConformance):
         return PyBulletDriver
 
 
-def _run_suite(tmp_path, body: str) -> dict[str, str]:
+def _run_suite(tmp_path, body: str, *args: str) -> dict[str, str]:
     test = tmp_path / "test_defective.py"
     test.write_text(textwrap.dedent(body))
     report = tmp_path / "report.json"
@@ -48,7 +48,7 @@ def _run_suite(tmp_path, body: str) -> dict[str, str]:
     import os
     env = {**os.environ, **env}
     subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "--rootdir", str(tmp_path),
-                    "-c", os.devnull, str(test)], capture_output=True, text=True, env=env, timeout=300)
+                    "-c", os.devnull, str(test), *args], capture_output=True, text=True, env=env, timeout=600)
     return {r["check"]: r["status"] for r in json.loads(report.read_text())}
 
 
@@ -114,7 +114,7 @@ def test_suites_catch_defective_stages(tmp_path):
     assert by[("TestBare", "check_valid_result_on_scenes")] == "pass"
     assert by[("TestRefuses", "check_valid_result_on_scenes")] == "fail"
     assert by[("TestRefuses", "check_accuracy")] == "fail"
-    assert by[("TestRefusesDeclared", "check_valid_result_on_scenes")] == "pass"
+    assert by[("TestRefusesDeclared", "check_valid_result_on_scenes")] == "fail"  # declaring leniency does not help
     assert by[("TestNan", "check_valid_result_on_scenes")] == "fail"
     assert by[("TestSkew", "check_valid_result_on_scenes")] == "fail"
     assert by[("TestLimits", "check_plans_respect_limits")] == "fail"
@@ -128,3 +128,85 @@ def test_cli_conformance_table():
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "check_accuracy" in r.stdout and "PASS" in r.stdout and "0 failed" in r.stdout
+
+
+def test_metamorphic_checks_catch_stages_that_ignore_their_inputs(tmp_path):
+    """A grounder blind to the words, one that exchanges the roles, and a pose estimator blind
+    to the boxes pass the contract checks; the metamorphic checks reject each of them, while the
+    shipped grounder and estimator pass the same checks."""
+    _run_suite(tmp_path, '''
+        import pytest
+        from cell.core.testing import GroundingConformance, PoseConformance
+        from cell.plugins.grounding.mdetr.grounder import MdetrGrounder
+        from cell.plugins.pose.lanpose.estimator import LanPoseEstimator
+        from toy_cell import defective as d
+
+        class TestBlind(GroundingConformance):
+            min_iou = 0.0  # declared: ignored, the suite's bar stays
+            @pytest.fixture
+            def stage_factory(self):
+                return d.LanguageBlind
+
+        class TestSwapper(GroundingConformance):
+            @pytest.fixture
+            def stage_factory(self):
+                return d.RoleSwapper
+
+        class TestMdetr(GroundingConformance):
+            @pytest.fixture
+            def stage_factory(self):
+                return MdetrGrounder
+
+        class TestBoxBlind(PoseConformance):
+            @pytest.fixture
+            def stage_factory(self):
+                return d.BoxIgnoringPose
+
+        class TestLanpose(PoseConformance):
+            @pytest.fixture
+            def stage_factory(self):
+                return LanPoseEstimator
+        ''', "-k", "follow or roles or empty or accuracy or jitter")
+    by = {(r["suite"], r["check"]): r["status"] for r in json.loads((tmp_path / "report.json").read_text())}
+    assert by[("TestBlind", "check_roles_follow_the_words")] == "fail"
+    assert by[("TestBlind", "check_target_follows_a_new_referent")] == "fail"
+    assert by[("TestBlind", "check_empty_instruction_typed_error")] == "fail"
+    assert by[("TestBlind", "check_accuracy")] == "fail"
+    assert by[("TestSwapper", "check_target_follows_a_new_referent")] == "fail"
+    assert by[("TestSwapper", "check_accuracy")] == "fail"
+    assert by[("TestBoxBlind", "check_roles_follow_the_boxes")] == "fail"
+    assert by[("TestBoxBlind", "check_accuracy")] == "fail"
+    for suite in ("TestMdetr", "TestLanpose"):
+        mine = {c: st for (su, c), st in by.items() if su == suite}
+        assert mine and all(st in ("pass", "skip") for st in mine.values()), mine
+
+
+def test_grasp_and_driver_suites_catch_their_defects(tmp_path):
+    """A grasp wider than the stroke and a driver streaming without its guard are each caught;
+    the shipped pinocchio grasp passes the new grasp checks."""
+    _run_suite(tmp_path, '''
+        import pytest
+        from cell.core.testing import DriverConformance, GraspConformance
+        from cell.plugins.motion.pinocchio.plugin import PinocchioGraspPlanner
+        from toy_cell import defective as d
+
+        class TestWide(GraspConformance):
+            @pytest.fixture
+            def stage_factory(self):
+                return d.WideGrasp
+
+        class TestPinocchio(GraspConformance):
+            @pytest.fixture
+            def stage_factory(self):
+                return PinocchioGraspPlanner
+
+        class TestUnguarded(DriverConformance):
+            @pytest.fixture
+            def stage_factory(self):
+                return d.UnguardedDriver
+        ''', "-k", "valid or support or turns or limit_violation")
+    by = {(r["suite"], r["check"]): r["status"] for r in json.loads((tmp_path / "report.json").read_text())}
+    assert by[("TestWide", "check_valid_grasps_on_scenes")] == "fail"
+    assert by[("TestUnguarded", "check_refuses_limit_violation_without_moving")] == "fail"
+    for check in ("check_valid_grasps_on_scenes", "check_grasp_clear_of_the_support", "check_grasp_turns_with_the_scene"):
+        assert by[("TestPinocchio", check)] == "pass", (check, by)

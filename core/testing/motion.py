@@ -15,11 +15,26 @@ from cell.core.testing._util import median_seconds
 from cell.core.testing.base import StageConformance, call_typed
 
 
+BASELINE_WAYPOINTS = 12
+"""Points along a trajectory's path at which the stop-and-go baseline comes to rest."""
+
+
+def trapezoid_duration(q0: np.ndarray, q1: np.ndarray, limits: JointLimits) -> float:
+    """Duration (s) of the synchronised trapezoidal (or triangular) profile from rest at ``q0``
+    to rest at ``q1`` within the velocity and acceleration ``limits``: the slowest joint sets it."""
+    d = np.abs(np.asarray(q1, float) - np.asarray(q0, float))
+    v, a = np.asarray(limits.velocity, float), np.asarray(limits.acceleration, float)
+    tri = d <= v ** 2 / a  # never reaches full speed
+    t = np.where(tri, 2.0 * np.sqrt(d / a), d / v + v / a)
+    return float(t.max()) if len(t) else 0.0
+
+
 class MotionConformance(StageConformance):
     """Checks for :class:`cell.core.stages.MotionPlanner` implementations on rendered scenes
     with ground-truth poses and a grasp from ``grasp_factory`` (default: the installed
     ``pinocchio`` grasp planner). Every trajectory must pass the shared
-    :class:`SafetyGuard` for ``limits`` (default: iiwa 14 R820) at ``control_period``."""
+    :class:`SafetyGuard` for ``limits`` (default: iiwa 14 R820) at ``control_period``, and take
+    no longer than a stop-and-go trapezoidal baseline along the same path."""
 
     stage = "motion"
     control_period: ClassVar[float] = 0.005
@@ -74,6 +89,28 @@ class MotionConformance(StageConformance):
         bad = Grasp(g.T_world_tcp_grasp, g.T_target_tcp, far, g.width, g.force, g.score)
         res, err = call_typed(lambda: stage_obj.plan_motion(MotionRequest(req.joint_state, bad, req.context)))
         assert err is not None, "a place pose 5 m away must be refused with a typed error"
+
+    def test_check_no_slower_than_stop_and_go(self, stage_obj, requests, limits, record_property) -> None:
+        """Each trajectory takes no longer than a synchronised trapezoidal profile that stops at
+        :data:`BASELINE_WAYPOINTS` points along the same path, with the velocity and
+        acceleration the trajectory itself reaches (its peak fractions of the limits): a planner
+        may keep below the limits, but must use what it allows itself."""
+        ratios = []
+        for req in requests:
+            plan = stage_obj.plan_motion(req)
+            for tr in plan.trajectories:
+                sv = max(float(np.max(np.abs(tr.qd) / limits.velocity)), 1e-3)
+                sa = max(float(np.max(np.abs(tr.qdd) / limits.acceleration)), 1e-3)
+                used = JointLimits(limits.names, limits.lower, limits.upper, limits.velocity * sv,
+                                   limits.acceleration * sa)
+                idx = np.unique(np.linspace(0, len(tr.t) - 1, BASELINE_WAYPOINTS).round().astype(int))
+                base = sum(trapezoid_duration(tr.q[a], tr.q[b], used) for a, b in zip(idx[:-1], idx[1:]))
+                if base > 1e-3:
+                    ratios.append((tr.t[-1] - tr.t[0]) / base)
+        record_property("duration_vs_stop_and_go", round(float(np.max(ratios)), 3) if ratios else None)
+        assert ratios, "no trajectory with motion to compare"
+        assert max(ratios) <= 1.0, (f"a trajectory takes {max(ratios):.2f}× the time of a stop-and-go trapezoidal "
+                                    f"profile along the same path")
 
     def test_check_latency(self, stage_obj, requests, record_property) -> None:
         s = median_seconds(lambda: stage_obj.plan_motion(requests[0]))

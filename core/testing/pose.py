@@ -11,6 +11,32 @@ from cell.core.blocks.catalog import get_block
 from cell.core.data import GroundedPhrase, GroundingResult, PoseResult
 from cell.core.testing._util import add_s, fingerprint, median_seconds
 from cell.core.testing.base import StageConformance, call_typed
+from cell.core.testing.grounding import METAMORPHIC_FLOOR
+from cell.core.testing.scenes import SceneCase
+
+
+def _clip(b: np.ndarray, W: int, H: int) -> np.ndarray:
+    x1, y1, x2, y2 = (float(v) for v in b)
+    x1, y1 = min(max(x1, 0.0), W - 2.0), min(max(y1, 0.0), H - 2.0)
+    return np.array([x1, y1, min(max(x2, x1 + 1.0), float(W)), min(max(y2, y1 + 1.0), float(H))])
+
+
+def empty_table_box(case: SceneCase, size_px: float = 60.0) -> np.ndarray | None:
+    """A ``size_px`` square box (xyxy px) that overlaps no block's visible box, by at least
+    half its size, nearest the image centre; None if the image has none."""
+    W, H = case.observation.width, case.observation.height
+    boxes = [np.asarray(b, float) for b in case.boxes.values()]
+    pad = size_px / 2
+    best, best_d = None, np.inf
+    for cy in np.arange(size_px, H - size_px, size_px / 3):
+        for cx in np.arange(size_px, W - size_px, size_px / 3):
+            b = np.array([cx - pad, cy - pad, cx + pad, cy + pad])
+            if any(b[0] - pad < o[2] and o[0] < b[2] + pad and b[1] - pad < o[3] and o[1] < b[3] + pad for o in boxes):
+                continue
+            d = (cx - W / 2) ** 2 + (cy - H / 2) ** 2
+            if d < best_d:
+                best, best_d = b, d
+    return best
 
 
 class PoseConformance(StageConformance):
@@ -19,7 +45,12 @@ class PoseConformance(StageConformance):
 
     ``max_add_s`` (fraction of the block diameter) and ``min_pass_rate``: the declared
     accuracy — at least ``min_pass_rate`` of the target and base poses must have ADD-S below
-    ``max_add_s`` · diameter."""
+    ``max_add_s`` · diameter. An implementation may declare a higher bar, never a lower one.
+
+    Metamorphic checks (the output must depend on the boxes): boxes moved by 3 px → poses move
+    by less than 0.1 · diameter; target and base exchanged → the poses exchange; a target box on
+    empty table → refused or scored ≤ 0.5. Each holds in at least
+    :data:`~cell.core.testing.grounding.METAMORPHIC_FLOOR` of the cases compared."""
 
     stage = "pose"
     max_add_s: ClassVar[float] = 0.1
@@ -42,10 +73,14 @@ class PoseConformance(StageConformance):
                                         ("base", res.T_cam_base, case.poses.T_cam_base)):
                 spec = get_block(case.target_type if role == "target" else case.base_type)
                 err = add_s(T_est, T_true, spec.mesh.vertices, spec.symmetry_transforms(36))
-                ok.append(err < self.max_add_s * spec.diameter)
+                ok.append(err < min(self.max_add_s, PoseConformance.max_add_s) * spec.diameter)
         rate = float(np.mean(ok))
-        record_property("pass_rate", rate)
-        assert rate >= self.min_pass_rate, f"{rate:.2f} of poses within {self.max_add_s}·d < declared {self.min_pass_rate}"
+        # a declaration only raises the bar: the suite's values are the floor
+        max_add_s = min(self.max_add_s, PoseConformance.max_add_s)
+        min_rate = max(self.min_pass_rate, PoseConformance.min_pass_rate)
+        record_property("pass_rate", round(rate, 4))
+        record_property("bar", f"{min_rate} within {max_add_s}·d (declared {self.min_pass_rate} within {self.max_add_s}·d)")
+        assert rate >= min_rate, f"{rate:.2f} of poses within {max_add_s}·d < {min_rate}"
 
     def test_check_deterministic(self, stage_obj, scenes) -> None:
         if not self.deterministic:
@@ -71,6 +106,90 @@ class PoseConformance(StageConformance):
     def test_check_empty_instruction_typed(self, stage_obj, scenes) -> None:
         case = scenes.first()
         call_typed(lambda: stage_obj.estimate(case.observation, case.grounding, ""))
+
+    # -- metamorphic checks: the output follows the boxes -------------------------------------
+    def _estimate(self, stage_obj, case, grounding, text):  # type: ignore[no-untyped-def]
+        res, err = call_typed(lambda: stage_obj.estimate(case.observation, grounding, text))
+        return res
+
+    def _close(self, case, T_a, T_b, role: str, tol: float = 0.1) -> bool:  # type: ignore[no-untyped-def]
+        spec = get_block(case.target_type if role == "target" else case.base_type)
+        return add_s(T_a, T_b, spec.mesh.vertices, spec.symmetry_transforms(36)) < tol * spec.diameter
+
+    def _box_checks_apply(self, stage_obj) -> None:  # type: ignore[no-untyped-def]
+        if getattr(stage_obj, "privileged", False):
+            pytest.skip("privileged stage: it answers from the simulator's truth, not the boxes")
+
+    def test_check_box_jitter_bounded(self, stage_obj, scenes, record_property) -> None:
+        """Both boxes moved by a few pixels → each pose moves by less than 0.1 · diameter (ADD-S)."""
+        compared, stable = 0, 0
+        for case in scenes.cases():
+            g = case.grounding
+            a = self._estimate(stage_obj, case, g, case.task.instruction)
+            if a is None:
+                continue
+            W, H = g.image_size
+            for k, d in enumerate(((3, -2, 2, 3), (-3, 2, -2, -3))):
+                jit = GroundingResult(*(GroundedPhrase(_clip(getattr(g, r).box_xyxy + np.array(d) * (1 if r == "target" else -1), W, H),
+                                                       getattr(g, r).score, getattr(g, r).phrase, getattr(g, r).span)
+                                        for r in ("target", "base")), g.image_size, g.instruction, g.action)
+                b = self._estimate(stage_obj, case, jit, case.task.instruction)
+                if b is None:
+                    continue
+                compared += 1
+                stable += int(self._close(case, a.T_cam_target, b.T_cam_target, "target")
+                              and self._close(case, a.T_cam_base, b.T_cam_base, "base"))
+        record_property("jitter_stable", f"{stable}/{compared}")
+        assert compared, "no pose was estimated for the jittered boxes"
+        assert stable / compared >= METAMORPHIC_FLOOR, (
+            f"boxes moved by 3 px changed a pose by ≥ 0.1 d in {compared - stable} of {compared} cases")
+
+    def test_check_roles_follow_the_boxes(self, stage_obj, scenes, record_property) -> None:
+        """Target and base exchanged (boxes and phrases) → the target and base poses exchange."""
+        self._box_checks_apply(stage_obj)
+        from cell.core.testing.grounding import exchange_phrases
+
+        estimated, compared, swapped = 0, 0, 0
+        for case in scenes.cases():
+            g, t = case.grounding, case.task
+            a = self._estimate(stage_obj, case, g, t.instruction)
+            if a is None or t.target_span is None or t.base_span is None:
+                continue
+            estimated += 1
+            text = exchange_phrases(t.instruction, t.target_span, t.base_span)
+            sw = GroundingResult(GroundedPhrase(g.base.box_xyxy, g.base.score),
+                                 GroundedPhrase(g.target.box_xyxy, g.target.score), g.image_size, text, g.action)
+            b = self._estimate(stage_obj, case, sw, text)
+            if b is None:  # e.g. the action is impossible the other way round
+                continue
+            compared += 1
+            swapped += int(self._close(case, b.T_cam_target, a.T_cam_base, "base")
+                           and self._close(case, b.T_cam_base, a.T_cam_target, "target"))
+        record_property("roles_exchanged", f"{swapped}/{compared}")
+        assert estimated, "no pose was estimated for the scenes' own boxes: the check cannot tell"
+        if not compared:
+            pytest.skip("the exchanged task was refused in every scene")
+        assert swapped / compared >= METAMORPHIC_FLOOR, (
+            f"with the boxes exchanged the poses exchanged in {swapped} of {compared} scenes")
+
+    def test_check_empty_table_box_refused_or_flagged(self, stage_obj, scenes, record_property) -> None:
+        """A target box on empty table → a typed refusal, or a target score ≤ 0.5."""
+        self._box_checks_apply(stage_obj)
+        n, caught = 0, 0
+        for case in scenes.cases():
+            box = empty_table_box(case)
+            if box is None:
+                continue
+            g = case.grounding
+            empty = GroundingResult(GroundedPhrase(box, 0.9), g.base, g.image_size, g.instruction, g.action)
+            n += 1
+            res, err = call_typed(lambda: stage_obj.estimate(case.observation, empty, case.task.instruction))
+            caught += int(err is not None or res.target_score <= 0.5)
+        record_property("empty_box_caught", f"{caught}/{n}")
+        if not n:
+            pytest.skip("no empty table region in the scenes")
+        assert caught / n >= METAMORPHIC_FLOOR, (
+            f"a box on empty table gave a confident pose in {n - caught} of {n} scenes")
 
     def test_check_latency(self, stage_obj, scenes, record_property) -> None:
         case = scenes.first()

@@ -8,9 +8,13 @@ grounding and poses. Stages that need the oracle (privileged plugins) get it in 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+
+import numpy as np
 
 from cell.core.data import GroundingResult, Observation, PoseResult
+from cell.core.geometry import invert
+from cell.core.language import SceneBlock
 from cell.core.oracle import SimOracle, Task
 
 
@@ -26,6 +30,21 @@ class SceneCase:
     poses: PoseResult
     target_type: str
     base_type: str
+    blocks: tuple[SceneBlock, ...] = ()
+    """Every block of the scene: id, type, colour and centre in the camera frame (m)."""
+    boxes: dict[int, np.ndarray] = field(default_factory=dict)
+    """Block id → its visible-pixel box (xyxy px) in ``observation``, for the blocks in view."""
+
+    def well_visible(self, min_area_px: float = 900.0, margin_px: float = 4.0) -> list[int]:
+        """Ids of the blocks whose visible box has at least ``min_area_px`` and keeps
+        ``margin_px`` from every image edge (not cut by the border)."""
+        W, H = self.observation.width, self.observation.height
+        out = []
+        for bid, (x1, y1, x2, y2) in self.boxes.items():
+            if (x2 - x1) * (y2 - y1) >= min_area_px and x1 >= margin_px and y1 >= margin_px \
+                    and x2 <= W - margin_px and y2 <= H - margin_px:
+                out.append(bid)
+        return out
 
 
 class ConformanceScenes:
@@ -66,10 +85,16 @@ class ConformanceScenes:
             task = self._oracle.reset(seed)
             obs = self._driver.capture()
             if seed not in self._cases:
-                spec = self._driver.world.scene.spec
+                world = self._driver.world
+                spec = world.scene.spec
+                T_cam_world = invert(obs.camera.T_world_cam)
+                blocks = tuple(SceneBlock(b.id, b.type, b.color,
+                                          (T_cam_world @ world.scene.T_world_block(world.client, b.id))[:3, 3])
+                               for b in spec.blocks)
                 self._cases[seed] = SceneCase(seed, obs, task, self._oracle.true_grounding((obs.width, obs.height)),
                                               self._oracle.true_poses(), spec.block(task.target_id).type,
-                                              spec.block(task.base_id).type)
+                                              spec.block(task.base_id).type, blocks,
+                                              {k: np.asarray(v, float) for k, v in self._oracle.visible_boxes().items()})
             self._active = seed
         return self._cases[seed]
 

@@ -4,8 +4,13 @@ from cell.core.hookspecs import hookimpl
 
 from cell_myplugin.grounder import CentreConfig, CentreGrounder
 
-CELL_CONFORMANCE = {"grounding": {"min_iou": 0.0, "expected_failures": {
-    "check_accuracy": "a centre box is not grounding; remove this line once your method works"}}}
+_PLACEHOLDER = "a centre box ignores the words; remove this line once your method works"
+CELL_CONFORMANCE = {"grounding": {"expected_failures": {
+    "check_accuracy": _PLACEHOLDER,
+    "check_roles_follow_the_words": _PLACEHOLDER,
+    "check_target_follows_a_new_referent": _PLACEHOLDER,
+    "check_absent_referent_refused": _PLACEHOLDER,
+}}}
 
 
 @hookimpl

@@ -9,7 +9,6 @@ from cell_myplugin.plugin import CELL_CONFORMANCE
 
 
 class TestCentreGrounder(GroundingConformance):
-    min_iou = 0.3
     expected_failures = CELL_CONFORMANCE["grounding"]["expected_failures"]
 
     @pytest.fixture

@@ -87,6 +87,19 @@ def phrase_color(phrase: str) -> str | None:
         return None
 
 
+def phrase_is_read(phrase: str) -> bool:
+    """Whether the rule reader reads the whole phrase (its colour, type and relation are all it
+    says)."""
+    from cell.core.language.parsing import parse_expression
+    if not phrase:
+        return False
+    try:
+        parse_expression(phrase)
+    except Exception:  # noqa: BLE001 - free text the rule parser does not know
+        return False
+    return True
+
+
 def phrase_type(phrase: str) -> str | None:
     """The block type the head of a referring expression names, or None (generic noun, free text)."""
     from cell.core.blocks.identify import type_from_phrase
@@ -268,6 +281,11 @@ def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, mi
             return False
         return shows[role][id(x)] and (colors[role] is None or enough(x))
 
+    def as_sure(role: str, x, chosen) -> bool:  # type: ignore[no-untyped-def]
+        if typed[role][id(chosen)] is True and typed[role][id(x)] is not True:
+            return False
+        return not (related[role].get(id(chosen)) is True and related[role].get(id(x)) is not True)
+
     def apart(a, b) -> bool:  # type: ignore[no-untyped-def]
         return a.query != b.query and iou_fn(a.box_xyxy, b.box_xyxy) <= 0.5
 
@@ -291,7 +309,9 @@ def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, mi
             elif not any(shows[role][id(x)] for x in [chosen, *rest]):
                 fit = False
         if ok(role, chosen) and (color is not None or types[role] is not None or rels[role] is not None):
-            rest = [x for x in rest if ok(role, x)]  # other colours and types are no referents, nor rivals
+            # other colours and types are no referents, nor rivals; nor is a block of which depth
+            # cannot say what the chosen block's depth says (a measured type fit, a relation that holds)
+            rest = [x for x in rest if ok(role, x) and as_sure(role, x, chosen)]
         elif fit:
             rest = [x for x in rest if cok(role, x)]
         tfit = typed[role].get(id(chosen)) if types[role] is not None else None

@@ -35,6 +35,8 @@ from cell.plugins.grounding.mdetr.config import DEFAULT_WEIGHTS, MdetrConfig
 log = structlog.get_logger(__name__)
 
 ROLES = ("target", "base")
+BORDER_PX = 2.0
+"""px: a block whose depth-refined box comes this close to an image edge may be cut by it."""
 
 
 class ImageRefused(GroundingError):
@@ -133,7 +135,12 @@ class MdetrGrounder(Grounder):
                                       unique_anchors=self.config.unique_anchors)
         if meas is not None:
             from dataclasses import replace
-            decisions = {r: replace(d, measured=meas.single_block(d.best)) for r, d in decisions.items()}
+            decisions = {r: replace(d, measured=meas.single_block(d.best),
+                                    alternatives=tuple(a for a in d.alternatives if not meas.same_block(a, d.best)))
+                         for r, d in decisions.items()}
+            decisions = {r: replace(d, peers=decided_peers(d, instruction[d.span[0]:d.span[1]] if d.span else "",
+                                                           meas, rgb))
+                         for r, d in decisions.items()}
         if self.config.refine_boxes and meas is not None:
             decisions = refine_decisions(decisions, meas)
         return decisions, tf.offsets[0]
@@ -149,7 +156,8 @@ class MdetrGrounder(Grounder):
     def rivals(self, d: Any) -> list:
         """Alternatives that make the reference ambiguous (see the module docstring)."""
         floor = self.score_floor(d)
-        return [a for a in d.alternatives if a.score >= floor and a.score >= self.config.ambiguity_ratio * d.best.score]
+        close = [a for a in d.alternatives if a.score >= floor and a.score >= self.config.ambiguity_ratio * d.best.score]
+        return close + [p for p in d.peers if all(p.query != a.query for a in close)]
 
     def refuses(self, d: Any) -> bool:
         """Whether :meth:`ground` refuses this role decision (not in view, or ambiguous)."""
@@ -252,7 +260,20 @@ class DepthMeasure:
 
         if self._region(c) is None:
             return False  # no block stands out of the table in this box: it is no block of any type
-        return size_fits_type(self._measured(c), type_name, openings=self.openings)
+        fit = size_fits_type(self._measured(c), type_name, openings=self.openings)
+        if fit is False and self.cut_by_border(c):
+            return None  # the image shows only part of the block: its measured size says too little
+        return fit
+
+    def cut_by_border(self, c: Any) -> bool:
+        """Whether the candidate's block reaches the image border (its refined box lies within
+        :data:`BORDER_PX` of an edge): part of it may be outside the image."""
+        found = self.segment(c)
+        if found is None:
+            return False
+        x1, y1, x2, y2 = (float(v) for v in found[0])
+        W, H = self.scale[0], self.scale[1]
+        return x1 <= BORDER_PX or y1 <= BORDER_PX or x2 >= W - BORDER_PX or y2 >= H - BORDER_PX
 
     def single_block(self, c: Any) -> bool:
         """Whether the candidate's block pixels measure as one block of some type (a type fits
@@ -266,6 +287,29 @@ class DepthMeasure:
         size = self._measured(c)
         return any(size_fits_type(size, t, openings=self.openings) is True for t in BLOCK_TYPES)
 
+    def same_block(self, a: Any, b: Any) -> bool:
+        """Whether depth shows the same block in both candidates' boxes: the smaller of their
+        refined boxes lies more than half inside the other (two boxes of one block, or of a part
+        of it, are one referent, not an ambiguity); False where either box shows no block."""
+        fa, fb = self.segment(a), self.segment(b)
+        if fa is None or fb is None:
+            return False
+        (ax1, ay1, ax2, ay2), (bx1, by1, bx2, by2) = (tuple(float(v) for v in f[0]) for f in (fa, fb))
+        iw, ih = max(0.0, min(ax2, bx2) - max(ax1, bx1)), max(0.0, min(ay2, by2) - max(ay1, by1))
+        smaller = min((ax2 - ax1) * (ay2 - ay1), (bx2 - bx1) * (by2 - by1))
+        return smaller > 0 and iw * ih / smaller > 0.5
+
+    def only_type(self, c: Any, type_name: str) -> bool:
+        """Whether depth measures the candidate's block as ``type_name`` and as no other type."""
+        from cell.core.blocks.identify import size_fits_type
+        from cell.core.blocks.vocabulary import BLOCK_TYPES
+
+        if self._region(c) is None or self.cut_by_border(c):
+            return False
+        size = self._measured(c)
+        return (size_fits_type(size, type_name, openings=self.openings) is True
+                and not any(size_fits_type(size, t, openings=self.openings) is True for t in BLOCK_TYPES if t != type_name))
+
     def is_block(self, c: Any) -> bool:
         """Whether the candidate's box holds a block standing out of the table."""
         return self._region(c) is not None
@@ -274,6 +318,40 @@ class DepthMeasure:
         """The centre (camera frame, m) of the candidate's block pixels, or None."""
         region = self._region(c)
         return None if region is None else region.points.mean(axis=0)
+
+
+PEER_COLOR_FRACTION = 0.4
+"""Fraction of a block's depth pixels that must show a colour for the block to be *decidedly*
+of that colour (:func:`decided_peers`)."""
+
+
+def decided_peers(d: Any, phrase: str, meas: DepthMeasure, rgb: np.ndarray) -> tuple:
+    """The role's alternatives that depth and colour show to be what ``phrase`` says as surely
+    as its chosen block: for a phrase the rule reader reads whole, naming a colour and/or a type
+    and no relation, the other blocks (:meth:`DepthMeasure.same_block` excluded) whose depth
+    pixels show that colour (:data:`PEER_COLOR_FRACTION`) and measure as that type and no other.
+    Such a phrase fits them all, whatever the network's scores: the reference is ambiguous.
+    Empty when the chosen block itself is not decidedly so."""
+    from cell.plugins.grounding.mdetr.attributes import (phrase_color, phrase_is_read, phrase_relation,
+                                                         phrase_type, pixel_color_fraction)
+
+    if not phrase_is_read(phrase) or phrase_relation(phrase) is not None:
+        return ()
+    color, type_name = phrase_color(phrase), phrase_type(phrase)
+    if color is None and type_name is None:
+        return ()
+
+    def decided(x: Any) -> bool:
+        px = meas.pixels(x)
+        if px is None:
+            return False
+        if color is not None and pixel_color_fraction(rgb, px[0], px[1], color) < PEER_COLOR_FRACTION:
+            return False
+        return type_name is None or meas.only_type(x, type_name)
+
+    if not decided(d.best):
+        return ()
+    return tuple(a for a in d.alternatives if not meas.same_block(a, d.best) and decided(a))
 
 
 def refine_decisions(decisions: dict[str, Any], meas: DepthMeasure) -> dict[str, Any]:

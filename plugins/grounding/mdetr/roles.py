@@ -74,6 +74,10 @@ class RoleDecision:
     type_in_view: bool | None = None
     """False when depth measured every block among the role's candidates and none fits
     ``type_name`` (the named type is not in view); None when not decidable or no type named."""
+    peers: tuple[RoleCandidate, ...] = ()
+    """Other blocks that satisfy everything the role's phrase says as surely as the chosen one
+    (the colour its box shows, the type depth measures, the relation depth shows; a phrase the
+    rule reader reads whole): the phrase fits them equally, whatever the network's scores."""
 
     def candidates(self) -> tuple[RoleCandidate, ...]:
         """``pool`` when it is known, else the best and the alternatives."""

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from cell.core.data import GroundingResult, Observation
-from cell.core.errors import PluginError
+from cell.core.errors import InstructionError, PluginError
 from cell.core.hookspecs import hookimpl
 from cell.core.stages import Grounder, StageContext
 
@@ -13,6 +13,8 @@ class OracleGrounder(Grounder):
     for evaluating the other stages. **Privileged**: refuses to run without a simulator oracle
     (a real robot). It grounds the scene's task, whatever text it is given."""
 
+    privileged = True
+
     def _setup(self, context: StageContext) -> None:
         if context.oracle is None:
             raise PluginError("oracle-grounding is privileged: it needs a simulated driver with a ground-truth "
@@ -21,6 +23,8 @@ class OracleGrounder(Grounder):
 
     def ground(self, observation: Observation, instruction: str) -> GroundingResult:
         assert self.context is not None and self.context.oracle is not None
+        if not isinstance(instruction, str) or not instruction.strip():
+            raise InstructionError("the instruction is empty")
         return self.context.oracle.true_grounding((observation.width, observation.height))
 
 

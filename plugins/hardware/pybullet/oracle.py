@@ -50,7 +50,8 @@ class PyBulletOracle(SimOracle):
             raise VerificationError("no scene has been built yet")
         return self.world.sim_task.task
 
-    def _visible_boxes(self) -> dict[int, np.ndarray]:
+    def visible_boxes(self) -> dict[int, np.ndarray]:
+        """Block id → visible-pixel box (xyxy px) in the last capture, for the blocks in view."""
         w = self.world
         if w.last_render is None:
             w.render()
@@ -65,7 +66,7 @@ class PyBulletOracle(SimOracle):
     def true_grounding(self, observation_size: tuple[int, int]) -> GroundingResult:
         """Visible-pixel boxes of target and base in the last capture, with the task's spans."""
         t = self.task
-        boxes = self._visible_boxes()
+        boxes = self.visible_boxes()
         if t.target_id not in boxes or t.base_id not in boxes:
             from cell.core.errors import NothingGrounded
             raise NothingGrounded("target or base is not visible in the last capture")
@@ -108,7 +109,7 @@ class PyBulletOracle(SimOracle):
 
     def identify(self, grounding: GroundingResult) -> dict[str, int | None]:
         """Scene ids of the visible blocks best matching the grounded boxes (IoU ≥ 0.5)."""
-        boxes = self._visible_boxes()
+        boxes = self.visible_boxes()
         out: dict[str, int | None] = {}
         for role in ("target", "base"):
             b = getattr(grounding, role).box_xyxy

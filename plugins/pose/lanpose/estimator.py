@@ -36,6 +36,20 @@ def check_box(box: np.ndarray, role: str, width: int, height: int) -> np.ndarray
     return b
 
 
+def check_blocks_in_boxes(observation: Observation, boxes: Sequence[np.ndarray]) -> None:
+    """Refuse (:class:`PoseEstimationFailed`) a target or base box in which the depth image
+    shows no block standing out of the table around it (:func:`cell.core.depth.segment.find_block`
+    status ``no_block``): there is nothing there to estimate. Undecidable boxes (no table plane
+    around them, a region merged with a neighbour) pass."""
+    from cell.core.depth.segment import find_block
+
+    for role, box in zip(("target", "base"), boxes):
+        found = find_block(observation.depth, observation.camera.intrinsics.K, box)
+        if found.status == "no_block":
+            raise PoseEstimationFailed(f"the depth image shows no block standing out of the table in the {role} "
+                                       f"box {np.round(box, 1).tolist()}: nothing to estimate a pose of")
+
+
 def phrase_block_type(phrase: str) -> str | None:
     """The block type a grounded phrase names ("the yellow peg" → ``"peg"``), or None when the
     phrase is empty, generic or not parseable."""
@@ -236,6 +250,8 @@ class LanPoseEstimator(PoseEstimator):
             raise InstructionError("the instruction is empty")
         W, H = observation.width, observation.height
         boxes = [check_box(grounding.target.box_xyxy, "target", W, H), check_box(grounding.base.box_xyxy, "base", W, H)]
+        if observation.depth is not None:
+            check_blocks_in_boxes(observation, boxes)
         model = self.model
         x, rois = prepare_rois(observation.rgb, boxes, model.cfg.input_res, self.config.pad_scale)
         K = torch.from_numpy(observation.camera.intrinsics.K).float()[None].expand(2, 3, 3)

@@ -12,6 +12,8 @@ class OraclePose(PoseEstimator):
     """Returns the true target, base and assembly poses in the capture's camera frame.
     **Privileged**: refuses to run without a simulator oracle (a real robot)."""
 
+    privileged = True
+
     def _setup(self, context: StageContext) -> None:
         if context.oracle is None:
             raise PluginError("oracle-pose is privileged: it needs a simulated driver with a ground-truth oracle "

@@ -8,8 +8,12 @@ import numpy as np
 from cell.core.data import (Grasp, GroundedPhrase, GroundingResult, JointTrajectory, MotionPlan, PlanStep,
                             PoseResult)
 from cell.core.geometry import invert, make_transform
-from cell.core.stages import GraspPlanner, MotionPlanner
+from cell.core.stages import GraspPlanner, Grounder, MotionPlanner
+from cell.plugins.grounding.mdetr.grounder import MdetrGrounder
 from cell.plugins.grounding.oracle import OracleGrounder
+from cell.plugins.hardware.pybullet.driver import PyBulletDriver
+from cell.plugins.motion.pinocchio.plugin import PinocchioGraspPlanner
+from cell.plugins.pose.lanpose.estimator import LanPoseEstimator
 from cell.plugins.pose.oracle import OraclePose
 
 
@@ -75,3 +79,55 @@ class PastJointLimits(MotionPlanner):
         from cell.core.data import GripperCommand
         return MotionPlan((PlanStep("bad", trajectory=tr), PlanStep("close", gripper=GripperCommand(0.0)),
                            PlanStep("open", gripper=GripperCommand(0.1))))
+
+
+class LanguageBlind(Grounder):
+    """Ignores the instruction: two fixed boxes beside the image centre (and it grounds an
+    empty instruction happily)."""
+
+    def ground(self, observation, instruction):
+        W, H = observation.width, observation.height
+        t = GroundedPhrase([W / 2 - 70, H / 2 - 30, W / 2 - 10, H / 2 + 30], 0.9)
+        b = GroundedPhrase([W / 2 + 10, H / 2 - 30, W / 2 + 70, H / 2 + 30], 0.9)
+        return GroundingResult(t, b, (W, H), instruction, None)
+
+
+class RoleSwapper(MdetrGrounder):
+    """The shipped mdetr grounder with its target and base exchanged."""
+
+    def ground(self, observation, instruction):
+        g = super().ground(observation, instruction)
+        return GroundingResult(g.base, g.target, g.image_size, g.instruction, g.action)
+
+
+class BoxIgnoringPose(LanPoseEstimator):
+    """The shipped lanpose estimator fed two fixed boxes beside the image centre, whatever the
+    grounding says."""
+
+    def estimate(self, observation, grounding, instruction):
+        blind = LanguageBlind().ground(observation, instruction)
+        g = GroundingResult(blind.target, blind.base, grounding.image_size, grounding.instruction, grounding.action)
+        return super().estimate(observation, g, instruction)
+
+
+class WideGrasp(PinocchioGraspPlanner):
+    """The shipped pinocchio grasp opened wider than the 2F-140's stroke."""
+
+    def plan_grasp(self, request):
+        from cell.core.robot.gripper import STROKE
+        g = super().plan_grasp(request)
+        return Grasp(g.T_world_tcp_grasp, g.T_target_tcp, g.T_world_tcp_place, STROKE + 0.03, g.force, g.score)
+
+
+class UnguardedDriver(PyBulletDriver):
+    """The PyBullet driver streaming trajectories without its safety guard."""
+
+    def execute(self, trajectory):
+        self.require_ready()
+        robot = self.world.robot
+        period = self.config.control_period
+        n_sub = max(int(round(period / self.config.physics_dt)), 1)
+        for t in np.arange(0.0, trajectory.t[-1] + 1e-9, period):
+            row = np.array([np.interp(t, trajectory.t, trajectory.q[:, j]) for j in range(trajectory.q.shape[1])])
+            robot.step_position_targets(row, n_substeps=n_sub)
+        robot.hold()
