@@ -73,6 +73,16 @@ def installed_plugins() -> dict[str, PluginInfo]:
     return out
 
 
+COMMAND_GROUP = "cell.commands"
+"""Entry-point group of the top-level verbs plugins add: name = the verb, value = the plugin."""
+
+
+def plugin_commands() -> dict[str, str]:
+    """Verb → plugin name, for the verbs installed plugins declare (distribution metadata only;
+    no plugin is imported)."""
+    return {ep.name: ep.value for ep in md.entry_points(group=COMMAND_GROUP)}
+
+
 def _entry_point(name: str) -> md.EntryPoint:
     for ep in md.entry_points(group=PLUGIN_GROUP):
         if ep.name == name:

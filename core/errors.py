@@ -29,6 +29,10 @@ class ConfigError(CellError):
     """A configuration file, section, key or ``--set`` override is invalid."""
 
 
+class WeightsError(ConfigError):
+    """A weights file is missing, unreadable, corrupt, or does not fit the model that loads it."""
+
+
 class UsageError(CellError):
     """The command line asks for something that cannot be done (exit status 2)."""
 

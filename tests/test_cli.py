@@ -129,3 +129,18 @@ def test_factory_that_raises_is_an_episode_failure_naming_plugin_and_stage(toy_p
     res = json.loads(r.stdout)
     assert res["failure_stage"] == "pose" and res["error_type"] == "PluginError"
     assert "bad-factory" in res["error"] and "weights file missing" in res["error"]
+
+
+def test_plugin_verbs_work_without_naming_the_plugin() -> None:
+    """A verb an installed plugin declares (``cell.commands`` entry points) is listed in
+    ``cell --help`` and loads its plugin on use: no ``--plugins iiwa`` needed."""
+    import subprocess
+    import sys
+
+    top = subprocess.run([sys.executable, "-m", "cell.core.cli.main", "--help"], capture_output=True, text=True,
+                         timeout=120)
+    assert top.returncode == 0 and "emulate" in top.stdout and "iiwa" in top.stdout
+    for argv in (["emulate", "sunrise", "--help"], ["iiwa", "status", "--help"]):
+        r = subprocess.run([sys.executable, "-m", "cell.core.cli.main", *argv], capture_output=True, text=True,
+                           timeout=120)
+        assert r.returncode == 0 and "usage: cell " + " ".join(argv[:2]) in r.stdout, r.stdout + r.stderr

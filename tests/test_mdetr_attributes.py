@@ -25,9 +25,12 @@ def _image() -> np.ndarray:
 
 @pytest.mark.parametrize("color", list(COLORS))
 def test_each_colour_is_recognised_under_shading(color: str) -> None:
+    """A shaded block on a table (the classifier reads pixels against the image, which the table
+    dominates) shows its colour and no other."""
     for shade in (1.0, 0.75 if color == "white" else 0.6):  # shaded white is grey: less margin
-        img = np.full((40, 40, 3), (np.array(COLORS[color]) * shade).astype(np.uint8), np.uint8)
-        box = np.array([0.0, 0, 40, 40])
+        img = np.full((120, 160, 3), (120, 110, 100), np.uint8)
+        img[40:80, 60:100] = (np.array(COLORS[color]) * shade).astype(np.uint8)
+        box = np.array([60.0, 40, 100, 80])
         assert color_fraction(img, box, color) > 0.9
         others = [c for c in COLORS if c != color]
         assert all(color_fraction(img, box, o) < 0.1 for o in others), (color, shade)
@@ -137,19 +140,20 @@ def test_a_spatial_relation_picks_the_candidate_on_the_named_side() -> None:
 
 
 def test_a_colour_is_read_on_the_block_pixels_when_given() -> None:
-    """A slanted white rod on a green table: its box shows more table than rod, so the box
-    reads green; its own pixels (from depth) read white, not green."""
+    """A slanted white rod lying on a green plate on the table: its box shows more plate than
+    rod, so the box reads green; its own pixels (from depth) read white, not green."""
     from cell.plugins.grounding.mdetr.attributes import pixel_color_fraction
 
-    img = np.full((60, 60, 3), COLORS["green"], np.uint8)
+    img = np.full((180, 180, 3), (120, 110, 100), np.uint8)
+    img[60:120, 60:120] = COLORS["green"]
     rows, cols = [], []
     for i in range(60):  # a 6-px-thick diagonal
         for j in range(max(0, i - 3), min(60, i + 3)):
-            rows.append(i)
-            cols.append(j)
+            rows.append(60 + i)
+            cols.append(60 + j)
     rows_a, cols_a = np.array(rows), np.array(cols)
     img[rows_a, cols_a] = COLORS["white"]
-    box = np.array([0.0, 0, 60, 60])
+    box = np.array([60.0, 60, 120, 120])
     assert color_fraction(img, box, "green") > 0.5
     assert pixel_color_fraction(img, rows_a, cols_a, "white") > 0.95
     assert pixel_color_fraction(img, rows_a, cols_a, "green") == 0.0

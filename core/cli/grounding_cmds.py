@@ -57,6 +57,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "on CPUs); --batch-size stays the global batch (docs/scaling.md)")
     t.set_defaults(func=cmd_train_grounding)
 
+    c = tsub.add_parser("colours", help="train mdetr's block-colour classifier",
+                        description="Train the pixel colour classifier the mdetr grounder's colour checks use "
+                                    "(plugins/grounding/mdetr/colours.py) on the visible masks of `cell datagen` "
+                                    "folders; writes OUT (safetensors) and prints its metrics.")
+    c.add_argument("--data", required=True, metavar="DIR[,DIR…]", help="training data folder(s), joined by commas")
+    c.add_argument("--out", required=True, metavar="FILE", help="weights file (.safetensors)")
+    c.add_argument("--images", type=int, default=1500, help="images used from each folder")
+    c.add_argument("--epochs", type=int, default=6)
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--val-data", default="", metavar="DIR[,DIR…]", help="folders to report block accuracy on")
+    c.add_argument("--val-images", type=int, default=300)
+    c.add_argument("--threads", type=int, default=1, help="torch threads")
+    c.set_defaults(func=cmd_train_colours)
+
     esub = verb_subparsers(sub, "eval", "evaluate")
     e = esub.add_parser("grounding", parents=[plugin_options()], help="Table I of a grounding plugin",
                         description="COCO AP/AP50/AP75 (pycocotools) over the target and base boxes and "
@@ -71,6 +85,24 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--json", action="store_true", help="print one JSON object")
     e.add_argument("--out", default=None, metavar="FILE", help="also write the JSON to FILE")
     e.set_defaults(func=cmd_eval_grounding)
+
+
+def cmd_train_colours(args: argparse.Namespace) -> int:
+    """Train the mdetr colour classifier."""
+    import torch
+
+    from cell.plugins.grounding.mdetr.colours import train_colours
+
+    dirs = [d for d in args.data.split(",") if d]
+    missing = [d for d in dirs + [v for v in args.val_data.split(",") if v] if not Path(d).is_dir()]
+    if missing:
+        err(f"no such data folder: {', '.join(missing)}")
+        return 2
+    torch.set_num_threads(max(args.threads, 1))
+    res = train_colours(dirs, args.out, images=args.images, epochs=args.epochs, seed=args.seed,
+                        val_dirs=[v for v in args.val_data.split(",") if v], val_images=args.val_images)
+    say(json.dumps(res))
+    return 0
 
 
 def cmd_train_grounding(args: argparse.Namespace) -> int:

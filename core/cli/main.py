@@ -10,7 +10,7 @@ from typing import Sequence
 from cell import __version__
 from cell.core.cli import plugins_cmd, run_cmd
 from cell.core.cli.output import err
-from cell.core.discovery import CellPlugins, parse_plugin_list
+from cell.core.discovery import CellPlugins, parse_plugin_list, plugin_commands
 from cell.core.errors import (
     CellError,
     ConfigError,
@@ -27,6 +27,25 @@ def _prescan_plugins(argv: Sequence[str]) -> list[str]:
         if a.startswith("--plugins="):
             return parse_plugin_list(a.split("=", 1)[1])
     return parse_plugin_list(os.environ.get("CELL_PLUGINS"))
+
+
+_VALUED = {"--plugins", "--log-level"}
+"""Top-level options that take a value (skipped when looking for the verb)."""
+
+
+def _verb(argv: Sequence[str]) -> str | None:
+    """The first positional word of ``argv`` (the command verb), or None."""
+    skip = False
+    for a in argv:
+        if skip:
+            skip = False
+            continue
+        if a in _VALUED:
+            skip = True
+            continue
+        if not a.startswith("-"):
+            return a
+    return None
 
 
 class _Parser(argparse.ArgumentParser):
@@ -55,6 +74,9 @@ def build_parser(extra_plugins: CellPlugins | None = None) -> argparse.ArgumentP
     builtin_commands.add_parsers(sub)
     if extra_plugins is not None:
         extra_plugins.safe_call("cell_add_commands", subparsers=sub)
+    for verb, plugin in sorted(plugin_commands().items()):  # verbs of plugins not loaded: listed in --help
+        if verb not in sub.choices:
+            sub.add_parser(verb, help=f"commands of the {plugin} plugin (cell {verb} --help)")
     return parser
 
 
@@ -64,6 +86,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     configure_logging(json_lines="--log-json" in argv)
     extra = None
     names = _prescan_plugins(argv)
+    owner = plugin_commands().get(_verb(argv) or "")
+    if owner is not None and owner not in names:  # a plugin's verb loads that plugin
+        names = [*names, owner]
     if names:
         extra = CellPlugins()
         try:

@@ -11,6 +11,27 @@ from cell.core.data.camera import Camera
 from cell.core.errors import ValidationError
 
 
+MAX_DEPTH_M = 20.0
+"""m: a median depth beyond this is no table-top scene in metres (the D435i's ideal range ends
+near 10 m); such depth is taken to be in another unit and refused."""
+
+
+def check_depth_values(depth: np.ndarray) -> None:
+    """Refuse (:class:`ValidationError`) a depth image (H×W m, 0 = no measurement) that has no
+    measurement at all, or whose values are not metres (median beyond :data:`MAX_DEPTH_M`:
+    millimetres or raw sensor units, with the conversion to apply)."""
+    valid = depth > 0
+    if not valid.any():
+        raise ValidationError("depth has no measurement (every pixel is 0): check the depth stream, or pass "
+                              "depth=None for an RGB-only observation", field="depth")
+    med = float(np.median(depth[valid]))
+    if med > MAX_DEPTH_M:
+        hint = (f"it looks like millimetres: divide by 1000 (median {med:.0f} → {med / 1000:.3f} m)"
+                if med < 20000.0 else "it looks like raw sensor units: multiply by the depth scale")
+        raise ValidationError(f"depth must be in metres, but its median is {med:.1f}; {hint}", field="depth",
+                              value=med)
+
+
 @dataclass(frozen=True)
 class Observation:
     """One capture.
@@ -46,6 +67,7 @@ class Observation:
             d = frozen_array(self.depth, "depth", shape=(h, w), dtype=np.float32)
             if np.any(d < 0):
                 raise ValidationError("depth must be ≥ 0 (0 = no measurement)", field="depth")
+            check_depth_values(d)
             object.__setattr__(self, "depth", d)
 
     @property

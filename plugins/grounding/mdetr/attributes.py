@@ -3,77 +3,51 @@
 The tiny MDETR trained here finds the blocks well but often gives a role's best score to the
 *other* phrase's block. Where the role's phrase names a colour ("the violet piece left of the
 cube"), the candidates are re-ranked: the best-scoring one whose box shows enough pixels of that
-colour wins. Pixels are classified by hue and saturation (HSV), robust to the shading of the
-scene: saturation below :data:`WHITE_MAX_SAT` with value above :data:`WHITE_MIN_VAL` is white,
-else the nearest nominal hue of :data:`cell.core.blocks.vocabulary.COLORS`. With depth the colour is read on the
-candidate's own block pixels (:func:`pixel_color_fraction`) rather than its box. A phrase without a
-colour, or one the rule parser cannot read, is not verified.
+colour wins. Pixels are named by the learned colour classifier
+(:mod:`cell.plugins.grounding.mdetr.colours`: trained on rendered images of both sensor models,
+it reads a pixel relative to its image, so exposure and white balance are part of what it
+learned). With depth the colour is read on the candidate's own block pixels
+(:func:`pixel_color_fraction`) rather than its box. A phrase without a colour, or one the rule
+parser cannot read, is not verified.
 """
 
 from __future__ import annotations
 
 from dataclasses import replace
 
-import cv2
 import numpy as np
 
-from cell.core.blocks.vocabulary import COLORS
 
-WHITE_MAX_SAT = 0.22
-"""Saturation (0..1) below which a bright pixel is white."""
-WHITE_MIN_VAL = 0.55
-"""Value (0..1) above which a low-saturation pixel is white."""
-MIN_SAT = 0.35
-"""Saturation (0..1) a pixel needs to count for a chromatic colour."""
 MIN_FRACTION = 0.12
 """Fraction of a box's central pixels that must show the colour."""
 
 
-def _hue_deg(rgb: tuple[int, int, int]) -> float:
-    hsv = cv2.cvtColor(np.uint8([[rgb]]), cv2.COLOR_RGB2HSV_FULL)[0, 0]
-    return float(hsv[0]) * 360.0 / 256.0
-
-
-_HUES = {c: _hue_deg(v) for c, v in COLORS.items() if c != "white"}
-
-
 def color_fraction(rgb: np.ndarray, box_xyxy: np.ndarray, color: str, shrink: float = 0.15) -> float:
     """Fraction of the pixels in ``box_xyxy`` (px; shrunk by ``shrink`` of its size each side)
-    of ``rgb`` (H×W×3 uint8) classified as ``color``."""
+    of ``rgb`` (H×W×3 uint8) the colour classifier names ``color``."""
+    from cell.plugins.grounding.mdetr.colours import default_classifier, image_reference
+
     H, W = rgb.shape[:2]
     x1, y1, x2, y2 = (float(v) for v in box_xyxy)
     dx, dy = shrink * (x2 - x1), shrink * (y2 - y1)
     X1, Y1 = int(np.clip(np.floor(x1 + dx), 0, W - 1)), int(np.clip(np.floor(y1 + dy), 0, H - 1))
     X2, Y2 = int(np.clip(np.ceil(x2 - dx), X1 + 1, W)), int(np.clip(np.ceil(y2 - dy), Y1 + 1, H))
-    patch = cv2.cvtColor(np.ascontiguousarray(rgb[Y1:Y2, X1:X2]), cv2.COLOR_RGB2HSV_FULL).reshape(-1, 3).astype(np.float32)
-    return _classified_fraction(patch, color)
+    patch = np.ascontiguousarray(rgb[Y1:Y2, X1:X2]).reshape(-1, 3)
+    return default_classifier().fraction(patch, image_reference(rgb), color)
 
 
 def pixel_color_fraction(rgb: np.ndarray, rows: np.ndarray, cols: np.ndarray, color: str) -> float:
-    """Fraction of the pixels (``rows``, ``cols``: px of ``rgb``) classified as ``color``: the
-    colour of a block read on its own pixels (e.g. those depth shows standing out of the table)
-    instead of its box, whose corners show the table around a slanted block."""
+    """Fraction of the pixels (``rows``, ``cols``: px of ``rgb``) the colour classifier names
+    ``color``: the colour of a block read on its own pixels (e.g. those depth shows standing out
+    of the table) instead of its box, whose corners show the table around a slanted block."""
+    from cell.plugins.grounding.mdetr.colours import default_classifier, image_reference
+
     H, W = rgb.shape[:2]
     rows, cols = np.asarray(rows, np.int64), np.asarray(cols, np.int64)
     ok = (rows >= 0) & (rows < H) & (cols >= 0) & (cols < W)
     if not ok.any():
         return 0.0
-    px = np.ascontiguousarray(rgb[rows[ok], cols[ok]][None])
-    hsv = cv2.cvtColor(px, cv2.COLOR_RGB2HSV_FULL).reshape(-1, 3).astype(np.float32)
-    return _classified_fraction(hsv, color)
-
-
-def _classified_fraction(hsv: np.ndarray, color: str) -> float:
-    """Fraction of N×3 HSV_FULL pixels classified as ``color`` (see the module docstring)."""
-    h, s, v = hsv[:, 0] * 360.0 / 256.0, hsv[:, 1] / 255.0, hsv[:, 2] / 255.0
-    if color == "white":
-        return float(np.mean((s < WHITE_MAX_SAT) & (v > WHITE_MIN_VAL)))
-    names = list(_HUES)
-    hues = np.array([_HUES[c] for c in names])
-    d = np.abs(h[:, None] - hues[None])
-    d = np.minimum(d, 360.0 - d)
-    nearest = np.array(names)[d.argmin(1)]
-    return float(np.mean((nearest == color) & (s >= MIN_SAT) & (v > 0.15)))
+    return default_classifier().fraction(rgb[rows[ok], cols[ok]], image_reference(rgb), color)
 
 
 def phrase_color(phrase: str) -> str | None:

@@ -16,14 +16,10 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
-from cell.core.errors import ConfigError
+from cell.core.errors import ConfigError, WeightsError  # noqa: F401 - WeightsError is raised here and re-exported
 from cell.plugins.pose.lanpose.config import ModelConfig
 
 FORMAT = "lanpose/1"
-
-
-class WeightsError(ConfigError):
-    """A LanPose weights file is missing, corrupt or does not match the model."""
 
 
 def save_weights(model: torch.nn.Module, path: Path, cfg: ModelConfig, meta: dict[str, Any] | None = None) -> Path:
