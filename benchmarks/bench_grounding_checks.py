@@ -6,11 +6,11 @@ missed (IoU < 0.5 of 2 × images) per variant.
 
 Variants (each adds one switch to the one before it; the last is the shipped default):
 
-- ``session6``: colours read on whole boxes, any anchor that may fit, sizes only;
+- ``base``: colours read on whole boxes, any anchor that may fit, sizes only;
 - ``+color_on_block``: colours read on the candidate block's own depth pixels;
 - ``+decided_anchors``: a relation anchor that fits its type outranks undecidable ones;
 - ``+openings``: hole block / slot block / cube told apart by the opening in the top;
-- ``+blocks_only``: a box in which depth shows no block satisfies no role (session 8);
+- ``+blocks_only``: a box in which depth shows no block satisfies no role;
 - ``+relation_on_measured``: a referent's relation is read only on pixels measuring as one block;
 - ``+unique_anchors``: of several possible anchors, those under which one referent lies on the side;
 - ``+join_occluded``: a block part beyond an occluder joins the block;
@@ -29,13 +29,13 @@ import numpy as np
 
 STEPS = ("color_on_block", "decided_anchors", "verify_openings", "blocks_only", "relation_on_measured",
          "unique_anchors", "join_occluded", "maximal_mentions")
-"""The grounder switches in the order they were added; ``session6`` has them all off."""
+"""The grounder switches in the order they were added; ``base`` has them all off."""
 NAMES = {"verify_openings": "openings"}
 
 
 def _variants() -> dict[str, dict[str, bool]]:
     """Each variant switches on one more of :data:`STEPS` than the one before."""
-    out = {"session6": dict.fromkeys(STEPS, False)}
+    out = {"base": dict.fromkeys(STEPS, False)}
     for i, step in enumerate(STEPS):
         out["+" + NAMES.get(step, step)] = {s: j <= i for j, s in enumerate(STEPS)}
     return out

@@ -1,7 +1,7 @@
 """Latency of the mdetr grounder: one 640×480 image + one instruction → target and base boxes
 (resize, text encoding, network, joint role decision), median over N runs on this CPU, side by
 side: RGB only (the paper's input) and RGB-D (plus the depth type checks and box refinement that
-run in `cell run`), and RGB-D without the session-8 changes (``rgbd_session7``: no-block boxes may
+run in `cell run`), and RGB-D without the later depth checks (``rgbd_fewer_checks``: no-block boxes may
 satisfy roles, relations on any region, any anchor, no occluded parts joined, no argument rule),
 interleaved run by run.
 
@@ -50,11 +50,11 @@ def main() -> int:
     import dataclasses
 
     rgbd = Observation(rgb=rgb, camera=cam, depth=depth)
-    observations = {"rgb": Observation(rgb=rgb, camera=cam), "rgbd": rgbd, "rgbd_session7": rgbd}
+    observations = {"rgb": Observation(rgb=rgb, camera=cam), "rgbd": rgbd, "rgbd_fewer_checks": rgbd}
     g = MdetrGrounder(MdetrConfig(weights=args.weights, num_threads=args.threads))
     g.setup()
     configs = {"rgb": g.config, "rgbd": g.config,
-               "rgbd_session7": dataclasses.replace(g.config, blocks_only=False, relation_on_measured=False,
+               "rgbd_fewer_checks": dataclasses.replace(g.config, blocks_only=False, relation_on_measured=False,
                                                     unique_anchors=False, join_occluded=False,
                                                     maximal_mentions=False)}
     text = s.task.instruction
@@ -71,7 +71,7 @@ def main() -> int:
             g.config = configs[mode]
             t0 = time.perf_counter()
             try:
-                g.ground(obs, f"{text}{' ' * (i % 7)}{'.' * (1 + i // 7)}{'!' * ('rgbd' in mode)}{'?' * (mode == 'rgbd_session7')}")
+                g.ground(obs, f"{text}{' ' * (i % 7)}{'.' * (1 + i // 7)}{'!' * ('rgbd' in mode)}{'?' * (mode == 'rgbd_fewer_checks')}")
             except GroundingError:
                 pass
             times[mode].append(1000 * (time.perf_counter() - t0))

@@ -1,6 +1,6 @@
 """How the mdetr grounder reads phrasings it was not trained on: the role tagger's per-token
 argmax, the tagger decoded over the instruction's mentions, the decoding with the action
-phrasing's cue (session 7), and with the two phrases the instruction's arguments (the shipped
+phrasing's cue, and with the two phrases the instruction's arguments (the shipped
 default, ``maximal_mentions``), side by side on the same images, per sentence template.
 
     python benchmarks/bench_phrasings.py --data data2/val_heldout data2/val_novel [--images 300]

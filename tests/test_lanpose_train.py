@@ -161,7 +161,7 @@ def test_stage3_from_weights_without_type_head(tiny_data, tiny_weights, tmp_path
     sd = {k: v for k, v in load_file(str(out)).items() if not k.startswith(("type_head.", "action_head."))}
     md = read_metadata(out)
     cfg = json.loads(md["model_config"])
-    del cfg["type_head"], cfg["action_head"]  # as the session-2 files were written
+    del cfg["type_head"], cfg["action_head"]  # as files written before the type and action heads
     old = tmp_path / "old.safetensors"
     save_file(sd, str(old), metadata={**md, "model_config": json.dumps(cfg)})
     model, _ = load_model(old)

@@ -29,13 +29,13 @@ ROLE_INDEX = {"target": 1, "base": 2}
 FAILED_CHECK_FACTOR = 1e-4
 """The confidence of a role decision is scaled by this for each named check its chosen candidate
 fails (:meth:`RoleDecision.confidence`). Small enough that such decisions (about half of them
-wrong) rank below every other: chosen on data2/dev among 0.1, 0.01, 1e-3, 1e-4, 1e-6 (session 8:
+wrong) rank below every other: chosen on data2/dev among 0.1, 0.01, 1e-3, 1e-4, 1e-6 (
 AP50 0.98458 at 0.1 → 0.98511 at 1e-4, with :data:`UNMEASURED_FACTOR` 1e-3)."""
 UNMEASURED_FACTOR = 1e-3
 """The confidence of a role decision is scaled by this when depth could not measure the chosen
 box's block as a single block (:attr:`RoleDecision.measured`): its box may cover several (on
 data2/dev about 1 in 10 such boxes is wrong, against 1 in 300 of the measured ones). Chosen on
-data2/dev among 0.1, 0.01, 1e-3, 1e-4 (session 8)."""
+data2/dev among 0.1, 0.01, 1e-3, 1e-4."""
 
 
 @dataclass(frozen=True)
