@@ -25,7 +25,8 @@ from typing import Any
 import structlog
 import torch
 
-from cell.core.errors import ConfigError
+from cell.core.errors import ConfigError, WeightsError
+from cell.core.weights import DIGEST_KEY, tensor_digest, verify_tensors
 from cell.plugins.grounding.mdetr.config import MdetrModelConfig, full_size_config
 
 log = structlog.get_logger(__name__)
@@ -65,6 +66,7 @@ def save_weights(path: str | Path, model: torch.nn.Module, cfg: MdetrModelConfig
     meta = {"format": FORMAT, "model_config": json.dumps(cfg.to_dict()), "text_model": text_model}
     for k, v in (extra or {}).items():
         meta[k] = v if isinstance(v, str) else json.dumps(v)
+    meta[DIGEST_KEY] = tensor_digest(sd)
     tmp = path.with_suffix(path.suffix + ".tmp")
     save_file(sd, str(tmp), metadata=meta)
     tmp.replace(path)
@@ -80,20 +82,30 @@ def read_metadata(path: str | Path) -> dict[str, str]:
 
 
 def load_weights(path: str | Path) -> tuple[torch.nn.Module, MdetrModelConfig, dict[str, str]]:
-    """Build the model described by ``path``'s metadata and load its weights (eval mode)."""
+    """Build the model described by ``path``'s metadata and load its weights (eval mode).
+    Raises :class:`WeightsError` for a missing, unreadable or corrupt file (content digest,
+    finite values, :mod:`cell.core.weights`) or one that does not fit its model config."""
     from safetensors.torch import load_file
 
     from cell.plugins.grounding.mdetr.model import MDETR
 
     path = Path(path)
     if not path.is_file():
-        raise ConfigError(f"mdetr weights {path} not found (train some with `cell train grounding`)")
-    meta = read_metadata(path)
+        raise WeightsError(f"mdetr weights {path} not found (train some with `cell train grounding`)")
+    try:
+        meta = read_metadata(path)
+        sd = load_file(str(path))
+    except Exception as exc:  # noqa: BLE001 - whatever safetensors raises for a damaged file
+        raise WeightsError(f"mdetr weights {path} cannot be read as safetensors: {exc}") from None
     if meta.get("format") != FORMAT:
-        raise ConfigError(f"{path} is not a cell mdetr weights file (format {meta.get('format')!r})")
+        raise WeightsError(f"{path} is not a cell mdetr weights file (format {meta.get('format')!r})")
+    verify_tensors(sd, meta, path)
     cfg = MdetrModelConfig.from_dict(json.loads(meta["model_config"]))
     model = MDETR(cfg)
-    model.load_state_dict(load_file(str(path)))
+    try:
+        model.load_state_dict(sd)
+    except RuntimeError as exc:
+        raise WeightsError(f"mdetr weights {path} do not fit the model config in its metadata: {exc}") from None
     model.eval()
     return model, cfg, meta
 

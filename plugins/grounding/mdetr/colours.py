@@ -69,10 +69,17 @@ class ColourClassifier:
         path = Path(path)
         if not path.exists():
             raise WeightsError(f"colour classifier weights {path} not found (train them: cell train colours)")
+        from safetensors import safe_open
+
+        from cell.core.weights import verify_tensors
+
         try:
             state = load_file(str(path))
+            with safe_open(str(path), framework="pt") as f:
+                meta = dict(f.metadata() or {})
         except Exception as exc:  # noqa: BLE001 - a corrupt file, whatever safetensors says
             raise WeightsError(f"{path} cannot be read as safetensors: {exc}") from None
+        verify_tensors(state, meta, path)
         if "0.weight" not in state or state["0.weight"].ndim != 2:
             raise WeightsError(f"{path} is not a colour classifier: no first layer '0.weight'")
         net = build_net(int(state["0.weight"].shape[0]))
@@ -252,7 +259,10 @@ def train_colours(data_dirs: Sequence[str | Path], out: str | Path, *, images: i
                                "seconds": round(time.perf_counter() - t0, 1)}
     for v in val_dirs:
         metrics[f"block_accuracy {v}"] = block_accuracy(clf.labels, v, val_images)["accuracy"]
-    meta = {"classes": json.dumps(CLASSES), "data": json.dumps([str(d) for d in data_dirs]), "images": str(images),
+    from cell.core.weights import DIGEST_KEY, tensor_digest
+
+    state = {k: v.contiguous() for k, v in net.state_dict().items()}
+    meta = {DIGEST_KEY: tensor_digest(state), "classes": json.dumps(CLASSES), "data": json.dumps([str(d) for d in data_dirs]), "images": str(images),
             "epochs": str(epochs), "seed": str(seed), "metrics": json.dumps(metrics)}
-    save_file({k: v.contiguous() for k, v in net.state_dict().items()}, str(out), metadata=meta)
+    save_file(state, str(out), metadata=meta)
     return metrics

@@ -17,6 +17,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 from cell.core.errors import ConfigError, WeightsError  # noqa: F401 - WeightsError is raised here and re-exported
+from cell.core.weights import DIGEST_KEY, tensor_digest, verify_tensors
 from cell.plugins.pose.lanpose.config import ModelConfig
 
 FORMAT = "lanpose/1"
@@ -29,6 +30,7 @@ def save_weights(model: torch.nn.Module, path: Path, cfg: ModelConfig, meta: dic
     md = {"format": FORMAT, "model_config": json.dumps(cfg.to_dict())}
     md.update({k: (v if isinstance(v, str) else json.dumps(v)) for k, v in (meta or {}).items()})
     sd = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
+    md[DIGEST_KEY] = tensor_digest(sd)
     tmp = path.with_name(path.name + ".tmp")
     save_file(sd, str(tmp), metadata=md)
     tmp.replace(path)
@@ -65,6 +67,7 @@ def load_model(path: Path) -> tuple[torch.nn.Module, dict[str, str]]:
         sd = load_file(str(path))
     except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
         raise WeightsError(f"LanPose weights file {path} is corrupt ({exc})") from exc
+    verify_tensors(sd, md, path)
     load_state(model, sd, str(path))
     model.eval()
     return model, md
