@@ -84,6 +84,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="RGB only (the paper's setting): do not give the stage the data's depth images")
     e.add_argument("--json", action="store_true", help="print one JSON object")
     e.add_argument("--out", default=None, metavar="FILE", help="also write the JSON to FILE")
+    e.add_argument("--force", action="store_true", help="replace an existing --out file")
     e.set_defaults(func=cmd_eval_grounding)
 
 
@@ -192,6 +193,9 @@ def evaluate_stage(stage: Any, data_dir: str, limit: int = 0, absent: bool = Fal
 
 def cmd_eval_grounding(args: argparse.Namespace) -> int:
     """Evaluate the grounding stage of --plugins."""
+    if args.out:
+        from cell.core.cli.output import check_out_file
+        check_out_file(Path(args.out), force=args.force)
     from cell.core.session import open_session
     from cell.core.stages import StageContext
 

@@ -35,6 +35,43 @@ def write_result_dir(out_dir: Path, result: dict[str, Any], resolved_config: dic
     (out_dir / "config.json").write_text(json.dumps(config_to_jsonable(resolved_config), indent=2, sort_keys=True))
 
 
+def check_out_dir(out_dir: Path, *, holds: str, force: bool) -> None:
+    """Before any work: refuse (:class:`~cell.core.errors.UsageError`) an ``--out`` folder that
+    is a file, that already holds ``holds`` (unless ``force``), or that cannot be written."""
+    import tempfile
+
+    from cell.core.errors import UsageError
+
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise UsageError(f"--out {out_dir} is a file, not a folder")
+    if (out_dir / holds).exists() and not force:
+        raise UsageError(f"--out {out_dir} already holds a {holds}; choose another folder or add --force to replace it")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=out_dir, prefix=".write-check-"):
+            pass
+    except OSError as exc:
+        raise UsageError(f"--out {out_dir} cannot be written: {exc.strerror or exc}") from None
+
+
+def check_out_file(path: Path, *, force: bool) -> None:
+    """Before any work: refuse (:class:`~cell.core.errors.UsageError`) an ``--out`` file that is
+    a folder, that exists (unless ``force``), or whose folder cannot be written."""
+    import os
+
+    from cell.core.errors import UsageError
+
+    path = Path(path)
+    if path.is_dir():
+        raise UsageError(f"--out {path} is a folder, not a file")
+    if path.exists() and not force:
+        raise UsageError(f"--out {path} exists; choose another name or add --force to replace it")
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir() or not os.access(parent, os.W_OK):
+        raise UsageError(f"--out {path} cannot be written: {parent} is not a writable folder")
+
+
 def err(message: str) -> None:
     """Write an error line to standard error."""
     sys.stderr.write(f"cell: error: {message}\n")

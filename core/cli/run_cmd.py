@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from cell.core.cli.common import plugin_options
-from cell.core.cli.output import emit_json, say, write_result_dir
+from cell.core.cli.output import check_out_dir, emit_json, say, write_result_dir
 from cell.core.data import EpisodeResult, StageRecord
 from cell.core.errors import PluginError
 from cell.core.orchestrator import Orchestrator
@@ -21,6 +21,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--instruction", metavar="TEXT", help="the assembly instruction (simulation: default from the scene)")
     p.add_argument("--seed", type=int, default=0, help="episode seed (simulation: selects the scene)")
     p.add_argument("--out", metavar="DIR", type=Path, help="write result.json and the resolved config.json here")
+    p.add_argument("--force", action="store_true", help="replace the result an existing --out folder holds")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--gui", action="store_true", help="open the simulator window (same as --set pybullet.gui=true)")
     p.add_argument("--record", metavar="FILE.mp4", type=Path,
@@ -45,6 +46,8 @@ def summary_lines(res: EpisodeResult) -> list[str]:
 
 def cmd_run(args: argparse.Namespace) -> int:
     """Run one episode and report it."""
+    if args.out:
+        check_out_dir(args.out, holds="result.json", force=args.force)
     sets = list(args.sets) + (["pybullet.gui=true"] if args.gui else [])
     session = open_session(plugins=args.plugins or getattr(args, "global_plugins", None), stages=args.stage,
                            sets=sets, config_path=args.config)
