@@ -66,9 +66,37 @@ def check_dataset(root: str | Path, *, max_images: int | None = None, check_mask
                 probs.append(f"models/obj_{i:06d}.ply: missing")
     except Exception as exc:  # noqa: BLE001
         probs.append(f"models/models_info.json: missing or malformed ({exc})")
+    if not isinstance(splits, dict):
+        return probs + [f"{meta_path}: 'splits' must map split names to their records, got {type(splits).__name__}"]
     for split, sm in splits.items():
-        probs += _check_split(root, split, sm, W, H, max_images, check_masks)
+        if not isinstance(sm, dict):
+            probs.append(f"{meta_path}: split {split!r} must be a record, got {type(sm).__name__}")
+            continue
+        try:
+            probs += _check_split(root, split, sm, W, H, max_images, check_masks)
+        except Exception as exc:  # noqa: BLE001 - a malformed dataset is reported, never a traceback
+            probs.append(f"{split}: malformed ({type(exc).__name__}: {exc})")
     return probs
+
+
+def file_complete(path: Path) -> bool:
+    """Whether an image file ends the way its format ends (JPEG: the EOI marker ``FF D9``; PNG:
+    the ``IEND`` chunk): a file cut short by an interrupted write or copy does not, although a
+    decoder may still return part of it."""
+    try:
+        with open(path, "rb") as f:
+            f.seek(0, 2)
+            size = f.tell()
+            f.seek(max(0, size - 16))
+            tail = f.read()
+    except OSError:
+        return False
+    suffix = path.suffix.lower()
+    if suffix in (".jpg", ".jpeg"):
+        return tail.rstrip(b"\x00").endswith(b"\xff\xd9")
+    if suffix == ".png":
+        return b"IEND" in tail
+    return size > 0
 
 
 def _check_split(root: Path, split: str, sm: dict[str, Any], W: int, H: int, max_images: int | None,
@@ -76,7 +104,8 @@ def _check_split(root: Path, split: str, sm: dict[str, Any], W: int, H: int, max
     probs: list[str] = []
     scenes = bop.split_scenes(root, split)
     if not sm.get("complete"):
-        probs.append(f"{split}: incomplete ({sm.get('images_written', 0)} of {sm.get('images')} images); rerun datagen")
+        on_disk = sum(len(list((sd / "rgb").glob("*.*"))) for sd in scenes)
+        probs.append(f"{split}: incomplete ({on_disk} of {sm.get('images')} images on disk); rerun datagen to finish it")
     n_checked = 0
     bop_gt: dict[tuple[int, int], list[dict[str, Any]]] = {}
     n_images = 0
@@ -91,41 +120,55 @@ def _check_split(root: Path, split: str, sm: dict[str, Any], W: int, H: int, max
             continue
         if not (set(cams) == set(gts) == set(infos)):
             probs.append(f"{rel}: scene_camera / scene_gt / scene_gt_info have different image ids")
-        n_images += len(gts)
-        for key in sorted(gts, key=int):
+        bad_keys = [k for k in gts if not str(k).isdigit()]
+        for k in bad_keys:
+            probs.append(f"{rel}/scene_gt.json: image id {k!r} is not an integer")
+        n_images += len(gts) - len(bad_keys)
+        for key in sorted((k for k in gts if str(k).isdigit()), key=int):
             im = int(key)
-            bop_gt[(int(sd.name), im)] = gts[key]
-            where = f"{rel} image {im}"
-            c = cams.get(key, {})
-            K = np.asarray(c.get("cam_K", [0] * 9), dtype=float).reshape(3, 3)
-            if not (K[0, 0] > 0 and K[1, 1] > 0 and K[2, 2] == 1):
-                probs.append(f"{where}: bad cam_K")
-            if len(infos.get(key, [])) != len(gts[key]):
-                probs.append(f"{where}: scene_gt and scene_gt_info differ in length")
-                continue
-            for g, (gt, inf) in enumerate(zip(gts[key], infos[key])):
-                if not 1 <= int(gt.get("obj_id", 0)) <= len(BLOCK_TYPES):
-                    probs.append(f"{where} gt {g}: obj_id {gt.get('obj_id')} unknown")
-                T = bop.pose_from_gt(gt)
-                pp = _pose_problem(T)
-                if pp:
-                    probs.append(f"{where} gt {g}: pose {pp}")
-                elif T[2, 3] <= 0:
-                    probs.append(f"{where} gt {g}: object behind the camera (t_z = {T[2, 3]:.3f} m)")
-                vf = inf.get("visib_fract", -1)
-                if not 0 <= vf <= 1:
-                    probs.append(f"{where} gt {g}: visib_fract {vf} outside [0, 1]")
-                if inf["px_count_visib"] > 0 and not _box_inside(inf["bbox_visib"], W, H):
-                    probs.append(f"{where} gt {g}: bbox_visib {inf['bbox_visib']} outside the {W}×{H} image")
-                if inf["px_count_visib"] > inf["px_count_all"]:
-                    probs.append(f"{where} gt {g}: px_count_visib > px_count_all")
-            if max_images is not None and n_checked >= max_images:
-                continue
+            try:
+                probs += _check_image(sd, rel, key, im, cams, gts, infos, bop_gt, W, H, check_masks,
+                                      files=max_images is None or n_checked < max_images)
+            except Exception as exc:  # noqa: BLE001 - name the image and the problem, never a traceback
+                probs.append(f"{rel} image {im}: malformed annotation ({type(exc).__name__}: {exc})")
             n_checked += 1
-            probs += _check_files(sd, im, gts[key], infos[key], W, H, where, check_masks)
     if n_images != sm.get("images") and sm.get("complete"):
         probs.append(f"{split}: dataset.json says {sm.get('images')} images, found {n_images}")
     probs += _check_grounding(root, split, bop_gt, W, H)
+    return probs
+
+
+def _check_image(sd: Path, rel: str, key: str, im: int, cams: dict, gts: dict, infos: dict, bop_gt: dict,
+                 W: int, H: int, check_masks: bool, files: bool) -> list[str]:
+    """Problems of one image's BOP records (and, with ``files``, its files)."""
+    probs: list[str] = []
+    bop_gt[(int(sd.name), im)] = gts[key]
+    where = f"{rel} image {im}"
+    c = cams.get(key, {})
+    K = np.asarray(c.get("cam_K", [0] * 9), dtype=float).reshape(3, 3)
+    if not (K[0, 0] > 0 and K[1, 1] > 0 and K[2, 2] == 1):
+        probs.append(f"{where}: bad cam_K")
+    if len(infos.get(key, [])) != len(gts[key]):
+        probs.append(f"{where}: scene_gt and scene_gt_info differ in length")
+        return probs
+    for g, (gt, inf) in enumerate(zip(gts[key], infos[key])):
+        if not 1 <= int(gt.get("obj_id", 0)) <= len(BLOCK_TYPES):
+            probs.append(f"{where} gt {g}: obj_id {gt.get('obj_id')} unknown")
+        T = bop.pose_from_gt(gt)
+        pp = _pose_problem(T)
+        if pp:
+            probs.append(f"{where} gt {g}: pose {pp}")
+        elif T[2, 3] <= 0:
+            probs.append(f"{where} gt {g}: object behind the camera (t_z = {T[2, 3]:.3f} m)")
+        vf = inf.get("visib_fract", -1)
+        if not 0 <= vf <= 1:
+            probs.append(f"{where} gt {g}: visib_fract {vf} outside [0, 1]")
+        if inf["px_count_visib"] > 0 and not _box_inside(inf["bbox_visib"], W, H):
+            probs.append(f"{where} gt {g}: bbox_visib {inf['bbox_visib']} outside the {W}×{H} image")
+        if inf["px_count_visib"] > inf["px_count_all"]:
+            probs.append(f"{where} gt {g}: px_count_visib > px_count_all")
+    if files:
+        probs += _check_files(sd, im, gts[key], infos[key], W, H, where, check_masks)
     return probs
 
 
@@ -139,10 +182,14 @@ def _check_files(sd: Path, im: int, gts: list, infos: list, W: int, H: int, wher
         img = cv2.imread(str(rgbs[0]), cv2.IMREAD_COLOR)
         if img is None or img.shape[:2] != (H, W):
             probs.append(f"{where}: rgb unreadable or not {W}×{H}")
+        elif not file_complete(rgbs[0]):
+            probs.append(f"{where}: rgb file {rgbs[0].name} is cut short (truncated)")
     dpath = sd / "depth" / f"{im:06d}.png"
     d = cv2.imread(str(dpath), cv2.IMREAD_UNCHANGED) if dpath.exists() else None
     if d is None or d.shape != (H, W) or d.dtype != np.uint16:
         probs.append(f"{where}: depth missing, unreadable or not uint16 {W}×{H}")
+    elif not file_complete(dpath):
+        probs.append(f"{where}: depth file {dpath.name} is cut short (truncated)")
     if not check_masks:
         return probs
     for g, inf in enumerate(infos):
