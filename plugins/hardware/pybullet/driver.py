@@ -25,6 +25,10 @@ from cell.plugins.hardware.pybullet.scene import SceneConfig
 log = structlog.get_logger(__name__)
 
 
+MAX_SCENE_BLOCKS = 12
+"""The most blocks a simulated scene is built with (the plane holds no more without piling)."""
+
+
 @dataclass(frozen=True)
 class PyBulletConfig:
     """Options of the ``pybullet`` driver (section ``[pybullet]``).
@@ -62,6 +66,29 @@ class PyBulletConfig:
     max_gradient_deg: float = 15.0
     split: str = "train"
     sensor: str = "ideal"
+
+    def __post_init__(self) -> None:
+        def need(ok: bool, what: str) -> None:
+            if not ok:
+                raise ConfigError(f"[pybullet] {what}")
+
+        need(self.control_period > 0, f"control_period must be > 0 s, got {self.control_period}")
+        need(0 < self.physics_dt <= self.control_period,
+             f"physics_dt must be in (0, control_period = {self.control_period}] s, got {self.physics_dt}")
+        need(self.fx > 0 and self.fy > 0, f"fx and fy must be > 0 px, got {self.fx}, {self.fy}")
+        need(self.width > 0 and self.height > 0, f"width and height must be > 0 px, got {self.width}×{self.height}")
+        need(self.position_margin >= 0, f"position_margin must be ≥ 0 rad, got {self.position_margin}")
+        for name in ("velocity_scale", "acceleration_scale"):
+            v = getattr(self, name)
+            need(0 < v <= 1, f"{name} must be in (0, 1] (a fraction of the limits), got {v}")
+        need(self.success_threshold_mm > 0, f"success_threshold_mm must be > 0, got {self.success_threshold_mm}")
+        need(self.settle_time >= 0, f"settle_time must be ≥ 0 s, got {self.settle_time}")
+        need(2 <= self.min_blocks <= self.max_blocks <= MAX_SCENE_BLOCKS,
+             f"need 2 ≤ min_blocks ≤ max_blocks ≤ {MAX_SCENE_BLOCKS}, got {self.min_blocks} and {self.max_blocks}")
+        need(0 <= self.max_gradient_deg <= 30, f"max_gradient_deg must be in [0, 30], got {self.max_gradient_deg}")
+        need(self.split in ("train", "held_out", "novel"), f"split must be train, held_out or novel, got {self.split!r}")
+        from cell.core.sensor import SENSORS
+        need(self.sensor in SENSORS, f"sensor must be one of {', '.join(SENSORS)}, got {self.sensor!r}")
 
     def intrinsics(self) -> CameraIntrinsics:
         """The configured camera intrinsics."""

@@ -1,0 +1,33 @@
+"""Config values outside their range are usage errors (exit 2, one line naming the key and the
+range) when the config is read, before any simulation or motion."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from cell.core.errors import ConfigError
+from cell.plugins.hardware.pybullet.driver import PyBulletConfig
+
+
+@pytest.mark.parametrize("setting, words", [
+    ("pybullet.physics_dt=0", "physics_dt must be in (0"),
+    ("pybullet.settle_time=-5", "settle_time must be ≥ 0"),
+    ("pybullet.velocity_scale=5", "velocity_scale must be in (0, 1]"),
+    ("pybullet.min_blocks=9", "min_blocks ≤ max_blocks"),
+    ("pybullet.sensor='d415'", "sensor must be one of"),
+])
+def test_out_of_range_values_are_usage_errors(setting: str, words: str) -> None:
+    r = subprocess.run([sys.executable, "-m", "cell.core.cli.main", "run", "--plugins",
+                        "oracle-grounding,oracle-pose,pinocchio,pybullet", "--set", setting],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and words in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+def test_the_defaults_and_edges_are_accepted() -> None:
+    PyBulletConfig()
+    PyBulletConfig(velocity_scale=1.0, settle_time=0.0, min_blocks=2, max_blocks=2, physics_dt=0.005)
+    with pytest.raises(ConfigError):
+        PyBulletConfig(physics_dt=0.01)  # longer than the control period
