@@ -109,6 +109,11 @@ class InstructionError(GroundingError):
     """The instruction text is empty or cannot be parsed into target, base and action."""
 
 
+class ImplausibleResult(StageError):
+    """A stage returned a result no real scene can produce (a box too small or too large for any
+    block, a pose outside the camera's working range; :mod:`cell.core.plausibility`)."""
+
+
 class PoseEstimationFailed(StageError):
     """The pose stage could not estimate a pose."""
 

@@ -9,6 +9,8 @@ the failing step — never as an exception.
 
 from __future__ import annotations
 
+import dataclasses
+
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
@@ -29,9 +31,10 @@ from cell.core.data import (
     Verification,
 )
 from cell.core.discovery import CellPlugins
-from cell.core.errors import CellError, ContractViolation, InstructionError, NothingGrounded, UsageError, \
+from cell.core.errors import CellError, ContractViolation, ImplausibleResult, InstructionError, NothingGrounded, UsageError, \
     ValidationError
 from cell.core.oracle import SimOracle
+from cell.core.plausibility import grounding_problem, pose_problem
 from cell.core.robot.moves import joint_move
 from cell.core.stages import Driver, GraspPlanner, Grounder, MotionPlanner, PoseEstimator, Stage, StageContext
 
@@ -218,6 +221,10 @@ class Orchestrator:
             raise _StepFailed("grounding", ContractViolation(
                 f"plugin {p.plugin_names['grounding']!r} (grounding) returned boxes for a {g.image_size} image, "
                 f"the observation is {(obs.width, obs.height)}", plugin=p.plugin_names["grounding"], stage="grounding"))
+        why = grounding_problem(g, obs.camera.intrinsics)
+        if why is not None:
+            records[-1] = dataclasses.replace(records[-1], ok=False)
+            raise _StepFailed("grounding", ImplausibleResult(f"{p.plugin_names['grounding']!r} (grounding): {why}"))
         return obs, g
 
     def _survey_views(self) -> list[np.ndarray]:
@@ -283,6 +290,10 @@ class Orchestrator:
                 log.warning("oracle identify raised", error=str(exc))
         poses: PoseResult = self._step("pose", lambda: poser.estimate(obs, g, text),
                                        {"observation": obs, "grounding": g, "instruction": text}, PoseResult, records)
+        why = pose_problem(poses)
+        if why is not None:
+            records[-1] = dataclasses.replace(records[-1], ok=False)
+            raise _StepFailed("pose", ImplausibleResult(f"{p.plugin_names.get('pose')!r} (pose): {why}"))
         greq = GraspRequest(obs, g, poses)
         grasp: Grasp = self._step("grasp", lambda: grasper.plan_grasp(greq), {"request": greq}, Grasp, records)
         mreq = MotionRequest(driver.joint_state(), grasp, greq)

@@ -59,6 +59,20 @@ def test_malformed_results_fail_the_episode_naming_plugin_and_stage(toy_plugins,
     assert ("error", step, "ContractViolation") in s.plugins.loaded["recorder"].events
 
 
+@pytest.mark.parametrize("plugin, stage, needle", [
+    ("tiny-box", "grounding", "smaller than any block part"),
+    ("whole-image-box", "grounding", "larger than any block"),
+    ("far-pose", "pose", "outside the working range"),
+])
+def test_implausible_results_fail_the_stage_that_made_them(toy_plugins, plugin, stage, needle):
+    """A box no block can fill or a pose beyond the camera's working range fails its own step
+    (``ImplausibleResult``), not a later stage that trusted it."""
+    res, _ = run(TOY_SET + f",{plugin}", stages=[f"{stage}={plugin}"])
+    assert not res.success and res.failure_stage == stage and res.error_type == "ImplausibleResult"
+    assert needle in res.error and f"'{plugin}'" in res.error
+    assert [r.ok for r in res.stages if r.step == stage] == [False]
+
+
 def test_driver_safety_refusal_is_an_execute_failure(toy_plugins):
     res, _ = run(TOY_SET, sets=["toy-driver.max_speed=0.1"])
     assert not res.success and res.failure_stage == "execute" and res.error_type == "SafetyViolation"

@@ -49,6 +49,32 @@ class OutsideBox(ToyGrounder):
         return GroundingResult(far, good.base, good.image_size, instruction)
 
 
+class TinyBox(ToyGrounder):
+    """A 0.5 × 0.5 px target box: no block part is that small at any depth of the working range
+    (the toy camera has fx = 150 px)."""
+
+    def ground(self, observation, instruction):
+        good = super().ground(observation, instruction)
+        return GroundingResult(GroundedPhrase([20.0, 20.0, 20.5, 20.5], 0.9), good.base, good.image_size, instruction)
+
+
+class WholeImageBox(ToyGrounder):
+    def ground(self, observation, instruction):
+        good = super().ground(observation, instruction)
+        whole = GroundedPhrase([0, 0, observation.width, observation.height], 0.9)
+        return GroundingResult(whole, good.base, good.image_size, instruction)
+
+
+class FarPose(ToyPose):
+    """The target 2.9 m in front of the camera."""
+
+    def estimate(self, observation, grounding, instruction):
+        p = super().estimate(observation, grounding, instruction)
+        T = np.array(p.T_cam_target)
+        T[:3, 3] *= 2.9 / T[2, 3]
+        return PoseResult(T, p.T_cam_base, p.T_cam_assembly)
+
+
 class BareRaise(ToyGrounder):
     def ground(self, observation, instruction):
         raise RuntimeError("index out of range somewhere")
@@ -85,5 +111,8 @@ skew_pose = _Reg("pose", "skew-pose", SkewPose)
 wrong_type = _Reg("pose", "wrong-type", WrongType)
 outside_box = _Reg("grounding", "outside-box", OutsideBox)
 bare_raise = _Reg("grounding", "bare-raise", BareRaise)
+tiny_box = _Reg("grounding", "tiny-box", TinyBox)
+whole_image_box = _Reg("grounding", "whole-image-box", WholeImageBox)
+far_pose = _Reg("pose", "far-pose", FarPose)
 strict = _Reg("grounding", "strict", Strict, StrictConfig)
 bad_hook = _BadHook()
