@@ -119,8 +119,10 @@ def test_cli_eval_grounding_on_tiny_set(tmp_path, random_weights) -> None:
     r = subprocess.run([sys.executable, "-m", "cell.core.cli.main", "eval", "grounding", "--plugins", "mdetr",
                         "--data", str(tmp_path / "toy"), "--json", "--set", f"mdetr.weights='{random_weights}'"],
                        capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0, r.stderr
     m = json.loads(r.stdout)
+    # random weights may refuse every image: the figures are printed, and the exit status says so
+    assert r.returncode == (1 if m["refused"] == m["n_images"] else 0), r.stderr
+    assert r.returncode == 0 or "every one of the 6 images was refused" in r.stderr
     for k in ("AP", "AP50", "AP75", "p_at_1_target", "p_at_1_base"):
         assert 0.0 <= m[k] <= 1.0
     assert m["n_images"] == 6

@@ -50,3 +50,11 @@ def test_run_force_replaces_the_result(tmp_path: Path) -> None:
               "--force")
     assert r.returncode in (0, 1), r.stderr  # an episode ran (success or a failed episode)
     assert "success" in json.loads((out / "result.json").read_text())
+
+
+def test_evals_refuse_a_folder_that_is_no_dataset_at_once(tmp_path: Path) -> None:
+    for verb in ("pose", "grounding"):
+        t0 = time.perf_counter()
+        r = _cell("eval", verb, "--data", str(tmp_path / "missing"))
+        assert r.returncode == 2 and "not a cell datagen folder" in r.stderr, (verb, r.stderr)
+        assert time.perf_counter() - t0 < 10, verb  # before loading any model

@@ -196,6 +196,11 @@ def cmd_eval_grounding(args: argparse.Namespace) -> int:
     if args.out:
         from cell.core.cli.output import check_out_file
         check_out_file(Path(args.out), force=args.force)
+    data = Path(args.data)
+    if not ((data / "dataset.json").is_file() or list(data.glob("grounding_*.json"))
+            or list(data.glob("*/*/scene_grounding.json"))):
+        err(f"--data {args.data} is not a cell datagen folder (no dataset.json or grounding file)")
+        return 2
     from cell.core.session import open_session
     from cell.core.stages import StageContext
 
@@ -220,4 +225,7 @@ def cmd_eval_grounding(args: argparse.Namespace) -> int:
         say(f"  AP {m['AP']:.3f}  AP50 {m['AP50']:.3f}  AP75 {m['AP75']:.3f}   "
             f"P@1 target {m['p_at_1_target']:.3f}  base {m['p_at_1_base']:.3f}   refused {m['refused']}")
         say("  paper (ResNet-101 MDETR): AP 0.794  AP50 0.990  AP75 0.930")
+    if m["n_images"] and m["refused"] >= m["n_images"]:
+        err(f"every one of the {m['n_images']} images was refused: the figures measure nothing")
+        return 1
     return 0

@@ -120,6 +120,9 @@ def cmd_train_pose(args: argparse.Namespace) -> int:
 
 def cmd_eval_pose(args: argparse.Namespace) -> int:
     """Evaluate a pose plugin on a datagen folder (Table II)."""
+    if not (Path(args.data) / "dataset.json").is_file():  # before the heavy imports
+        err(f"--data {args.data} is not a cell datagen folder (no dataset.json)")
+        return 2
     from cell.plugins.pose.lanpose.eval import METRICS, evaluate
     from cell.core.session import open_session
     try:
@@ -150,12 +153,17 @@ def cmd_eval_pose(args: argparse.Namespace) -> int:
     except CellError as exc:
         err(str(exc))
         return 2
+    every_failed = res["images"] > 0 and res.get("failures", 0) >= res["images"]
     if args.json:
         emit_json(res)
-        return 0
-    for part in ("object", "assembly"):
-        say(f"{part} pose ({res['images']} images, boxes: {res['boxes']})")
-        rows = [[b] + [f"{v[m]:.2f}" for m in METRICS] for b, v in res[part]["per_block"].items()]
-        rows.append(["mean"] + [f"{res[part]['mean'][m]:.2f}" for m in METRICS])
-        emit_table(rows, ["block"] + list(METRICS))
+    else:
+        for part in ("object", "assembly"):
+            say(f"{part} pose ({res['images']} images, boxes: {res['boxes']})")
+            rows = [[b] + [f"{v[m]:.2f}" for m in METRICS] for b, v in res[part]["per_block"].items()]
+            rows.append(["mean"] + [f"{res[part]['mean'][m]:.2f}" for m in METRICS])
+            emit_table(rows, ["block"] + list(METRICS))
+    if every_failed:
+        err(f"every one of the {res['images']} estimates failed: the figures measure nothing (see the log)")
+        return 1
     return 0
+
