@@ -11,11 +11,15 @@ from __future__ import annotations
 import argparse
 import json
 import time
+
+import structlog
 from pathlib import Path
 from typing import Any
 
 from cell.core.cli.common import plugin_options, verb_subparsers
 from cell.core.cli.output import emit_json, err, say
+
+log = structlog.get_logger(__name__)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -144,7 +148,7 @@ def evaluate_stage(stage: Any, data_dir: str, limit: int = 0, absent: bool = Fal
     import numpy as np
 
     from cell.core.data import Camera, CameraIntrinsics, Observation
-    from cell.core.errors import GroundingError
+    from cell.core.errors import GroundingError, ValidationError
     from cell.plugins.grounding.mdetr.data import load_examples, read_depth_of, read_resized
     from cell.plugins.grounding.mdetr.eval import table_one
 
@@ -167,8 +171,14 @@ def evaluate_stage(stage: Any, data_dir: str, limit: int = 0, absent: bool = Fal
         if dk is not None:
             depth, K = dk
             with_depth += 1
-        obs = Observation(rgb=rgb, camera=Camera(CameraIntrinsics.from_K(K, ex.width, ex.height), np.eye(4)),
-                          depth=depth)
+        try:
+            obs = Observation(rgb=rgb, camera=Camera(CameraIntrinsics.from_K(K, ex.width, ex.height), np.eye(4)),
+                              depth=depth)
+        except ValidationError as exc:  # e.g. no depth at all (closer than the sensor's range): a miss
+            log.warning("image refused as input", image=str(ex.path), error=str(exc))
+            refused += 1
+            preds.append(None)
+            continue
         if absent:
             try:
                 stage.ground(obs, absent_variant(ex)[1])

@@ -120,9 +120,9 @@ def evaluate(data_dir: Path, estimator: Any, *, grounder: Any = None, plots: Pat
         rgb = cv2.cvtColor(cv2.imread(str(rec.rgb_path), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
         raw = cv2.imread(str(rec.depth_path), cv2.IMREAD_UNCHANGED) if rec.depth_path.exists() else None
         depth = None if raw is None else raw.astype(np.float32) * np.float32(getattr(rec, "_depth_scale") / 1000.0)
-        obs = Observation(rgb=rgb, camera=Camera(CameraIntrinsics.from_K(rec.K, rec.width, rec.height), rec.T_world_cam),
-                          depth=depth)
         try:
+            obs = Observation(rgb=rgb, camera=Camera(CameraIntrinsics.from_K(rec.K, rec.width, rec.height),
+                                                     rec.T_world_cam), depth=depth)
             if grounder is not None:
                 g = grounder.ground(obs, rec.instruction)
             else:
