@@ -163,7 +163,9 @@ def test_stage3_from_weights_without_type_head(tiny_data, tiny_weights, tmp_path
     cfg = json.loads(md["model_config"])
     del cfg["type_head"], cfg["action_head"]  # as files written before the type and action heads
     old = tmp_path / "old.safetensors"
-    save_file(sd, str(old), metadata={**md, "model_config": json.dumps(cfg)})
+    from cell.core.weights import DIGEST_KEY
+    kept = {k: v for k, v in md.items() if k != DIGEST_KEY}  # old files carry no digest of their tensors
+    save_file(sd, str(old), metadata={**kept, "model_config": json.dumps(cfg)})
     model, _ = load_model(old)
     assert model.type_head is None and model.cfg.type_head is False and model.action_head is None
     with pytest.raises(RuntimeError, match="no type head"):
