@@ -133,12 +133,10 @@ def test_cli_conformance_table():
 def test_metamorphic_checks_catch_stages_that_ignore_their_inputs(tmp_path):
     """A grounder blind to the words, one that exchanges the roles, and a pose estimator blind
     to the boxes pass the contract checks; the metamorphic checks reject each of them, while the
-    shipped grounder and estimator pass the same checks."""
+    shipped grounder and estimator pass the same checks (in their own suites)."""
     _run_suite(tmp_path, '''
         import pytest
         from cell.core.testing import GroundingConformance, PoseConformance
-        from cell.plugins.grounding.mdetr.grounder import MdetrGrounder
-        from cell.plugins.pose.lanpose.estimator import LanPoseEstimator
         from toy_cell import defective as d
 
         class TestBlind(GroundingConformance):
@@ -152,21 +150,11 @@ def test_metamorphic_checks_catch_stages_that_ignore_their_inputs(tmp_path):
             def stage_factory(self):
                 return d.RoleSwapper
 
-        class TestMdetr(GroundingConformance):
-            @pytest.fixture
-            def stage_factory(self):
-                return MdetrGrounder
-
         class TestBoxBlind(PoseConformance):
             @pytest.fixture
             def stage_factory(self):
                 return d.BoxIgnoringPose
-
-        class TestLanpose(PoseConformance):
-            @pytest.fixture
-            def stage_factory(self):
-                return LanPoseEstimator
-        ''', "-k", "follow or roles or empty or accuracy or jitter")
+        ''', "-k", "follow or roles or empty_instruction or accuracy")
     by = {(r["suite"], r["check"]): r["status"] for r in json.loads((tmp_path / "report.json").read_text())}
     assert by[("TestBlind", "check_roles_follow_the_words")] == "fail"
     assert by[("TestBlind", "check_target_follows_a_new_referent")] == "fail"
@@ -176,9 +164,8 @@ def test_metamorphic_checks_catch_stages_that_ignore_their_inputs(tmp_path):
     assert by[("TestSwapper", "check_accuracy")] == "fail"
     assert by[("TestBoxBlind", "check_roles_follow_the_boxes")] == "fail"
     assert by[("TestBoxBlind", "check_accuracy")] == "fail"
-    for suite in ("TestMdetr", "TestLanpose"):
-        mine = {c: st for (su, c), st in by.items() if su == suite}
-        assert mine and all(st in ("pass", "skip") for st in mine.values()), mine
+    # the shipped grounder and estimator pass these checks in tests/test_mdetr_conformance.py and
+    # tests/test_first_party_conformance.py
 
 
 def test_grasp_and_driver_suites_catch_their_defects(tmp_path):
@@ -187,7 +174,6 @@ def test_grasp_and_driver_suites_catch_their_defects(tmp_path):
     _run_suite(tmp_path, '''
         import pytest
         from cell.core.testing import DriverConformance, GraspConformance
-        from cell.plugins.motion.pinocchio.plugin import PinocchioGraspPlanner
         from toy_cell import defective as d
 
         class TestWide(GraspConformance):
@@ -195,18 +181,12 @@ def test_grasp_and_driver_suites_catch_their_defects(tmp_path):
             def stage_factory(self):
                 return d.WideGrasp
 
-        class TestPinocchio(GraspConformance):
-            @pytest.fixture
-            def stage_factory(self):
-                return PinocchioGraspPlanner
-
         class TestUnguarded(DriverConformance):
             @pytest.fixture
             def stage_factory(self):
                 return d.UnguardedDriver
-        ''', "-k", "valid or support or turns or limit_violation")
+        ''', "-k", "valid_grasps or limit_violation")
     by = {(r["suite"], r["check"]): r["status"] for r in json.loads((tmp_path / "report.json").read_text())}
     assert by[("TestWide", "check_valid_grasps_on_scenes")] == "fail"
     assert by[("TestUnguarded", "check_refuses_limit_violation_without_moving")] == "fail"
-    for check in ("check_valid_grasps_on_scenes", "check_grasp_clear_of_the_support", "check_grasp_turns_with_the_scene"):
-        assert by[("TestPinocchio", check)] == "pass", (check, by)
+    # the shipped pinocchio grasp passes these checks in tests/test_first_party_conformance.py

@@ -91,16 +91,16 @@ def test_an_out_that_is_a_file_is_refused_before_anything_runs(tmp_path: Path) -
 def test_ctrl_c_stops_cleanly_with_a_consistent_folder(tmp_path: Path) -> None:
     out = tmp_path / "int"
     p = subprocess.Popen([sys.executable, "-m", "cell.core.cli.main", "eval", "episodes", "--plugins", PLUGINS,
-                          "--episodes", "6", "--seed", "3", "--out", str(out), "--no-progress"],
+                          "--episodes", "40", "--seed", "3", "--out", str(out), "--no-progress"],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 240
     while time.monotonic() < deadline and len(read_rows(out / "episodes.jsonl")) < 1:
-        time.sleep(0.5)
+        time.sleep(0.2)
     os.kill(p.pid, signal.SIGINT)
     _, stderr = p.communicate(timeout=120)
     assert p.returncode == 130 and "Traceback" not in stderr and "--resume" in stderr
     rows = read_rows(out / "episodes.jsonl")
-    assert 1 <= len(rows) < 6 and _summary(out)["episodes"] == len(rows)
+    assert 1 <= len(rows) < 40 and _summary(out)["episodes"] == len(rows)
 
 
 def test_local_workers_give_the_rows_of_one_process(finished: Path, tmp_path: Path) -> None:
