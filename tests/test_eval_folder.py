@@ -92,7 +92,10 @@ def test_ctrl_c_stops_cleanly_with_a_consistent_folder(tmp_path: Path) -> None:
     out = tmp_path / "int"
     p = subprocess.Popen([sys.executable, "-m", "cell.core.cli.main", "eval", "episodes", "--plugins", PLUGINS,
                           "--episodes", "40", "--seed", "3", "--out", str(out), "--no-progress"],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         # an ignored SIGINT is inherited across exec (a test before may leave it ignored
+                         # in this process); a user's shell gives the command the default disposition
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 240
     while time.monotonic() < deadline and len(read_rows(out / "episodes.jsonl")) < 1:
         time.sleep(0.2)
