@@ -5,7 +5,11 @@ this scores one look). A scene counts as understood when both boxes hit the true
 (IoU ≥ 0.5) and the action is the one asked for; a refusal is a miss.
 
 With ``--refusals`` it also grounds the inputs that must be refused (nonsense, questions,
-unsupported and impossible requests) and reports how many the stage refuses.
+unsupported and impossible requests) and reports how many are refused. With a pose plugin in
+``--plugins`` (``mdetr,lanpose,pybullet``) a grounded refusal-set input goes on to pose
+estimation, where an assembly the blocks do not allow is refused: a refusal at grounding or at
+pose counts, as it would in an episode (the motion stage is never reached); a grounded blind-set
+instruction is also estimated, and a refusal there counts as a false refusal.
 
     python benchmarks/bench_blind_set.py [--plugins mdetr,pybullet] [--limit N] [--refusals]
         [--out FILE]
@@ -51,12 +55,25 @@ def main() -> int:
     items = _load(HERE / "instructions.jsonl")
     if args.limit:
         items = items[:args.limit]
-    session = open_session(plugins=args.plugins, sets=args.sets, needed=("grounding", "driver"))
+    with_pose = "lanpose" in args.plugins.split(",")
+    session = open_session(plugins=args.plugins, sets=args.sets,
+                           needed=("grounding", "pose", "driver") if with_pose else ("grounding", "driver"))
     pipe = session.pipeline()
     driver, grounder = pipe.stages["driver"], pipe.stages["grounding"]
+    pose = pipe.stages.get("pose") if with_pose else None
     driver.setup()
     oracle = session.plugins.hook.cell_make_oracle(driver=driver)
     grounder.setup()
+    if pose is not None:
+        pose.setup()
+
+    def understood(obs, text: str):  # type: ignore[no-untyped-def]
+        """The grounding, after the pose stage accepted it where one is loaded; raises CellError."""
+        g = grounder.ground(obs, text)
+        if pose is not None:
+            pose.estimate(obs, g, text)
+        return g
+
     counts: Counter = Counter()
     per_part: dict[str, Counter] = {}
     rows = []
@@ -77,13 +94,13 @@ def main() -> int:
             rows.append(row)
             continue
         try:
-            g = grounder.ground(obs, it["instruction"])
+            g = understood(obs, it["instruction"])
         except CellError as exc:
             row.update(refused=True, error=f"{type(exc).__name__}: {exc}")
             g = None
         if g is not None:
-            row.update(refused=False, target=_iou(g.target.box_xyxy, truth.target.box_xyxy) >= 0.5,
-                       base=_iou(g.base.box_xyxy, truth.base.box_xyxy) >= 0.5, action=g.action == it["action"],
+            row.update(refused=False, target=bool(_iou(g.target.box_xyxy, truth.target.box_xyxy) >= 0.5),
+                       base=bool(_iou(g.base.box_xyxy, truth.base.box_xyxy) >= 0.5), action=g.action == it["action"],
                        action_read=g.action)
             row["all"] = bool(row["target"] and row["base"] and row["action"])
         for k in ("target", "base", "action", "all", "refused"):
@@ -107,13 +124,18 @@ def main() -> int:
             c = kinds.setdefault(it["kind"], Counter())
             c["n"] += 1
             try:  # grounded, with or without an action, the episode goes on (pose fills the action in)
-                grounder.ground(obs, it["text"])
-            except CellError:
+                understood(obs, it["text"])
+            except CellError as exc:
                 c["refused"] += 1
-        out["refusals"] = {k: {"inputs": v["n"], "refused": v["refused"] / v["n"]} for k, v in sorted(kinds.items())}
+                c[f"at {type(exc).__name__}"] += 1
+        out["refusals"] = {k: {"inputs": v["n"], "refused": v["refused"] / v["n"],
+                               "by": {e[3:]: c for e, c in sorted(v.items()) if e.startswith("at ")}}
+                           for k, v in sorted(kinds.items())}
         tot = sum(v["n"] for v in kinds.values())
         out["refused_overall"] = sum(v["refused"] for v in kinds.values()) / max(tot, 1)
     grounder.close()
+    if pose is not None:
+        pose.close()
     driver.close()
     text = json.dumps(out, indent=1)
     print(text)

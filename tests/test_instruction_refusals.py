@@ -53,3 +53,23 @@ def test_an_assembly_the_blocks_do_not_allow_is_refused_before_any_motion(capsys
     assert rc == 1 and res["failure_stage"] == "pose" and res["error_type"] == "ImpossibleAssembly"
     assert "no hole" in res["error"]
     assert "execute" not in res["stages"] and "motion" not in res["stages"]
+
+
+@pytest.mark.parametrize("text", ["what colour is the orange cube?", "throw the red bar at the wall", "qwerty uiop"])
+def test_mdetr_refuses_what_is_no_assembly_request_before_any_motion(text, capsys, restore_logging):
+    from cell.core.cli.main import main
+    rc = main(["run", "--plugins", "mdetr,lanpose,pybullet", "--seed", "3", "--instruction", text, "--json"])
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert rc == 1 and res["failure_stage"] == "grounding" and res["error_type"] == "NotAnInstruction"
+    assert "motion" not in res["stages"] and "execute" not in res["stages"]
+
+
+def test_mdetr_grounds_an_operator_sentence_in_its_own_words(capsys, restore_logging):
+    """Seed 3 shows an orange cube and a red bar; words the templates never use."""
+    from cell.core.cli.main import main
+    text = "ok robot, grab the tangerine box and pop it on top of the crimson brick please"
+    main(["run", "--plugins", "mdetr,lanpose,pybullet", "--seed", "3", "--instruction", text, "--json"])
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert res["failure_stage"] != "grounding", res
+    g = res["stages"]["grounding"]
+    assert g["action"] == "stack"

@@ -94,7 +94,7 @@ def test_ambiguous_reference_reports_candidates(scene, random_weights, monkeypat
     b = RoleCandidate(1, np.array([0.6, 0.6, 0.7, 0.7]), 0.7)
     c = RoleCandidate(2, np.array([0.4, 0.1, 0.5, 0.2]), 0.9)
     dec = {"target": RoleDecision(a, (b,), (0, 3)), "base": RoleDecision(c, (), (4, 6))}
-    monkeypatch.setattr(g, "infer", lambda rgb, text, depth=None, K=None: (dec, None))
+    monkeypatch.setattr(g, "infer", lambda rgb, text, depth=None, K=None, places=None: (dec, None))
     with pytest.raises(AmbiguousReference) as ei:
         g.ground(_obs(scene["rgb"]), scene["instruction"])
     assert ei.value.role == "target" and len(ei.value.candidates) == 2

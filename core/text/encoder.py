@@ -146,6 +146,31 @@ class TextEncoder:
         return TokenFeatures(torch.from_numpy(feats), torch.from_numpy(mask), offs)
 
 
+def encode_batched(encoder: TextEncoder, texts: list[str], batch_size: int = 64) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Features and offsets of each text (L_i×D float32, L_i×2 int64), run ``batch_size`` texts
+    at a time and not cached: for encoding a training set. Texts longer than the encoder's
+    ``max_tokens`` raise :class:`InstructionError`, as in :meth:`TextEncoder.encode`."""
+    encoder.load()
+    torch = encoder._torch
+    out: list[tuple[np.ndarray, np.ndarray]] = []
+    for i in range(0, len(texts), batch_size):
+        chunk = texts[i:i + batch_size]
+        for t in chunk:
+            if not isinstance(t, str) or not t.strip():
+                raise InstructionError("the instruction is empty")
+        enc = encoder._tok(chunk, return_offsets_mapping=True, truncation=False, padding=True, return_tensors="pt")
+        offsets = enc.pop("offset_mapping").numpy().astype(np.int64)
+        lengths = enc["attention_mask"].sum(1).numpy()
+        if int(lengths.max()) > encoder.config.max_tokens:
+            raise InstructionError(f"a text is {int(lengths.max())} tokens long; this encoder reads at most "
+                                   f"{encoder.config.max_tokens}")
+        with torch.inference_mode():
+            hid = encoder._model(**enc).last_hidden_state.numpy().astype(np.float32)
+        for j, n in enumerate(lengths):
+            out.append((hid[j, :n].copy(), offsets[j, :n].copy()))
+    return out
+
+
 def span_token_mask(offsets: np.ndarray, span: tuple[int, int]) -> np.ndarray:
     """Boolean mask over tokens whose character range overlaps ``span`` = [start, end)."""
     s, e = span

@@ -131,10 +131,12 @@ class MdetrConfig:
     pairs of phrases that can be the instruction's two arguments are preferred: every mention
     overlaps one of them, and neither is nested in a longer mention that leaves the other out (a
     relation's anchor); where no pair qualifies the tagger decides as before
-    (:func:`~cell.plugins.grounding.mdetr.spans.decode_roles`).
+    (:func:`~cell.plugins.grounding.mdetr.spans.decode_roles`). ``reader_weights``: the
+    instruction reader's weights (``cell train reader``; empty = the shipped ones).
     """
 
     weights: str = ""
+    reader_weights: str = ""
     text_model: str = "minilm"
     min_score: float | None = None
     ambiguity_ratio: float = 0.75

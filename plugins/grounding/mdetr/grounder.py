@@ -7,10 +7,16 @@ size is resized to the network input when its aspect ratio matches (within
 ``min_score`` → :class:`NothingGrounded` (never a random box); a second candidate box for the
 same role (IoU ≤ 0.5 with the best) scoring at least ``ambiguity_ratio`` × the best (and ≥
 ``min_score``) → :class:`AmbiguousReference` with the candidates (pixel boxes, scores). The
-target and base phrases are whole mentions of the instruction, chosen by the role tagger and the
-action phrasing's cue (``decode_spans``, :mod:`cell.plugins.grounding.mdetr.spans`); the action
-comes from :func:`cell.core.language.match_action` read outside those phrases (None when no
-phrasing matches).
+instruction is read first by the learned instruction reader (:mod:`cell.core.reader`): the action,
+the target and base references and what they name. Anything that is no assembly request (a
+question, a remark, an unsupported action, nonsense) is refused there
+(:class:`~cell.core.reader.NotAnInstruction`). The network grounds the reading written in its
+training vocabulary (:func:`cell.core.reader.canonical.canonical_instruction`: "stick the lemon pin
+in the navy socket" is grounded as "insert the yellow peg into the blue block with the hole"),
+whose two phrases are whole mentions chosen by the role tagger and the phrasing's cue
+(``decode_spans``, :mod:`cell.plugins.grounding.mdetr.spans`). The result carries the operator's
+own words: each phrase and span is the reference as the reader found it in the instruction, and
+the action is the reader's.
 With a depth image and ``verify_type``, a candidate must also fit the size of the block type its
 phrase names (measured from depth) to satisfy its role; with ``verify_relation``, lie on the side
 of the anchor its phrase's spatial relation names. With a depth image and ``refine_boxes``, the
@@ -74,6 +80,8 @@ class MdetrGrounder(Grounder):
             raise ConfigError(f"mdetr weights {path} were trained with text model {trained_with!r}, "
                               f"but text_model is {text_model!r}")
         self.encoder = TextEncoder(TextEncoderConfig(model=text_model, max_tokens=self.model_cfg.num_token_slots)).load()
+        from cell.core.reader import InstructionReader
+        self.reader = InstructionReader(self.config.reader_weights or None).load()
         self._torch = torch
         ms = self.config.min_score
         self.min_score = float(ms) if ms is not None else float(self.meta.get("min_score", 0.3))
@@ -103,9 +111,12 @@ class MdetrGrounder(Grounder):
 
     # -- inference -------------------------------------------------------------------------------
     def infer(self, rgb: np.ndarray, instruction: str, depth: np.ndarray | None = None,
-              K: np.ndarray | None = None) -> tuple[dict[str, Any], np.ndarray]:
+              K: np.ndarray | None = None, places: dict[str, str | None] | None = None) -> tuple[dict[str, Any], np.ndarray]:
         """Run the network on one image; returns (role decisions, token offsets). With ``depth``
-        (H×W m, the size of ``rgb``) and ``K`` (3×3) the chosen boxes are refined from depth."""
+        (H×W m, the size of ``rgb``) and ``K`` (3×3) the chosen boxes are refined from depth.
+        ``places``: per role, the place in the picture its reference names (``"top left"`` …),
+        which settles a choice between blocks that fit the phrase equally
+        (:mod:`cell.plugins.grounding.mdetr.places`)."""
         from cell.plugins.grounding.mdetr.roles import predict_roles
 
         if not isinstance(instruction, str) or not instruction.strip():
@@ -141,9 +152,30 @@ class MdetrGrounder(Grounder):
             decisions = {r: replace(d, peers=decided_peers(d, instruction[d.span[0]:d.span[1]] if d.span else "",
                                                            meas, rgb))
                          for r, d in decisions.items()}
+        if places:
+            decisions = {r: self.settle_by_place(d, places.get(r)) for r, d in decisions.items()}
         if self.config.refine_boxes and meas is not None:
             decisions = refine_decisions(decisions, meas)
         return decisions, tf.offsets[0]
+
+    def settle_by_place(self, d: Any, place: str | None) -> Any:
+        """``d`` with the block its ``place`` picks among the chosen one and its rivals as the
+        choice, and no rivals left (:func:`~cell.plugins.grounding.mdetr.places.pick_by_place`);
+        ``d`` unchanged without a place, without rivals, or when no block stands out."""
+        from dataclasses import replace
+
+        from cell.plugins.grounding.mdetr.places import pick_by_place
+
+        rivals = self.rivals(d) if place else []
+        if not rivals:
+            return d
+        cands = [d.best, *rivals]
+        k = pick_by_place([c.box_xyxy for c in cands], place)
+        if k is None:
+            return d
+        taken = {c.query for c in cands}
+        return replace(d, best=cands[k], alternatives=tuple(a for a in d.alternatives if a.query not in taken),
+                       peers=())
 
     def score_floor(self, d: Any) -> float:
         """The lowest role score grounded: ``min_score``; none for a candidate whose box shows
@@ -164,38 +196,54 @@ class MdetrGrounder(Grounder):
         return (d.color_fit is False or d.type_in_view is False or d.best.score < self.score_floor(d)
                 or bool(self.rivals(d)))
 
+    def read(self, instruction: str) -> tuple[Any, str]:
+        """(the reader's :class:`~cell.core.reader.ReadInstruction`, the text the network
+        grounds). Raises :class:`~cell.core.errors.InstructionError` for an empty or overlong
+        instruction and :class:`~cell.core.reader.NotAnInstruction` for one that asks for no
+        assembly."""
+        from cell.core.reader.canonical import canonical_instruction
+
+        if not isinstance(instruction, str) or not instruction.strip():
+            raise InstructionError("the instruction is empty")
+        reading = self.reader.read(instruction).require()
+        return reading, canonical_instruction(reading)[0]
+
     def ground(self, observation: Observation, instruction: str) -> GroundingResult:
         t0 = time.perf_counter()
         W, H = observation.width, observation.height
-        decisions, _ = self.infer(observation.rgb, instruction, observation.depth, observation.camera.intrinsics.K)
+        reading, text = self.read(instruction)
+        decisions, _ = self.infer(observation.rgb, text, observation.depth, observation.camera.intrinsics.K,
+                                  places={r: getattr(reading, r).place for r in ROLES})
         scale = np.array([W, H, W, H], float)
         phrases: dict[str, GroundedPhrase] = {}
         for role in ROLES:
             d = decisions[role]
-            phrase = instruction[d.span[0]:d.span[1]] if d.span else ""
+            ref = getattr(reading, role)
+            read_as = text[d.span[0]:d.span[1]] if d.span else ""
+            phrase = ref.phrase(instruction)
+            note = f" (read as {read_as!r})" if read_as.lower() != phrase.lower() else ""
             if d.color_fit is False:
-                raise NothingGrounded(f"no block in view matches the {role} phrase {phrase!r} "
+                raise NothingGrounded(f"no block in view matches the {role} phrase {phrase!r}{note} "
                                       f"(no candidate box shows {d.color})")
             if d.type_in_view is False:
-                raise NothingGrounded(f"no block in view matches the {role} phrase {phrase!r} "
+                raise NothingGrounded(f"no block in view matches the {role} phrase {phrase!r}{note} "
                                       f"(depth measures no candidate as a {d.type_name})")
             floor = self.score_floor(d)
             if d.best.score < floor:
-                raise NothingGrounded(f"no block in view matches the {role} phrase {phrase!r} "
+                raise NothingGrounded(f"no block in view matches the {role} phrase {phrase!r}{note} "
                                       f"(best score {d.best.score:.2f} < {floor:.2f})")
             rivals = self.rivals(d)
             if rivals:
                 cands = [(tuple(float(v) for v in (c.box_xyxy * scale)), float(c.score)) for c in [d.best] + rivals]
-                raise AmbiguousReference(f"the {role} phrase {phrase!r} fits {len(cands)} blocks "
+                raise AmbiguousReference(f"the {role} phrase {phrase!r}{note} fits {len(cands)} blocks "
                                          f"(scores {', '.join(f'{c[1]:.2f}' for c in cands)})",
                                          role=role, candidates=cands)
             box = _pixel_box(d.best.box_xyxy * scale, W, H)
-            phrases[role] = GroundedPhrase(box_xyxy=box, score=d.confidence(),
-                                           phrase=phrase, span=d.span)
+            phrases[role] = GroundedPhrase(box_xyxy=box, score=d.confidence(), phrase=phrase, span=ref.span)
         log.debug("grounded", ms=round(1000 * (time.perf_counter() - t0), 1))
         return GroundingResult(target=phrases["target"], base=phrases["base"], image_size=(W, H),
                                instruction=instruction,
-                               action=parse_action(instruction, [p.span for p in phrases.values() if p.span]))
+                               action=reading.action)
 
 
 class DepthMeasure:

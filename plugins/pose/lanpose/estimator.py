@@ -228,7 +228,9 @@ class LanPoseEstimator(PoseEstimator):
             torch.set_num_threads(self.config.threads)
         path = Path(self.config.weights) if self.config.weights else DEFAULT_WEIGHTS
         self.model, self.meta = load_model(path)
-        self.encoder = TextEncoder(TextEncoderConfig(model=self.config.text_model)).load()
+        from cell.core.reader.reader import MAX_TOKENS  # read whatever the grounding stage's reader reads
+
+        self.encoder = TextEncoder(TextEncoderConfig(model=self.config.text_model, max_tokens=MAX_TOKENS)).load()
         if self.encoder.dim != self.model.cfg.text_dim:
             from cell.plugins.pose.lanpose.weights import WeightsError
             raise WeightsError(f"weights {path} expect {self.model.cfg.text_dim}-d text features but text model "

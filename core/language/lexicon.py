@@ -1,0 +1,222 @@
+"""Words and frames people use for assembly instructions, far wider than the templates.
+
+The operator-language generator (:mod:`cell.core.language.operator`) draws from these lists to
+train the learned instruction reader. Every list is split *by construction*: the entry at
+position ``i`` is held out when ``i % HOLD_OUT_EVERY == HOLD_OUT_EVERY - 1`` (:func:`part`), so
+a quarter of the verbs, nouns, colour words, relation words and sentence frames never appear in
+training, and an evaluation on the ``"held_out"`` variety measures words and frames the reader
+has never seen.
+
+Nothing here is read at run time to decide what an instruction means: the reader is a learned
+model; these lists only make its training sentences.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence, TypeVar
+
+from cell.core.errors import ValidationError
+
+HOLD_OUT_EVERY: int = 4
+"""Every fourth entry of each list is kept out of training."""
+
+VARIETIES: tuple[str, ...] = ("train", "held_out")
+"""``"train"``: the training part of every list; ``"held_out"``: only entries kept out of training."""
+
+T = TypeVar("T")
+
+
+def check_variety(variety: str) -> str:
+    """Return ``variety`` if it is one of :data:`VARIETIES`, else raise ValidationError."""
+    if variety not in VARIETIES:
+        raise ValidationError(f"unknown language variety {variety!r}; known: {', '.join(VARIETIES)}",
+                              field="variety", value=variety)
+    return variety
+
+
+def part(items: Sequence[T], variety: str) -> tuple[T, ...]:
+    """The entries of ``items`` in ``variety`` (a list shorter than :data:`HOLD_OUT_EVERY` is
+    all training material, and its held-out part is the whole list)."""
+    check_variety(variety)
+    held = tuple(x for i, x in enumerate(items) if i % HOLD_OUT_EVERY == HOLD_OUT_EVERY - 1)
+    if variety == "held_out":
+        return held or tuple(items)
+    return tuple(x for i, x in enumerate(items) if i % HOLD_OUT_EVERY != HOLD_OUT_EVERY - 1)
+
+
+# --- blocks -------------------------------------------------------------------------------------
+
+NOUNS: dict[str, tuple[str, ...]] = {
+    "cube": ("cube", "box", "square block", "die", "cubic block", "square", "block cube", "dice",
+             "small box", "cube block", "square piece", "chunk"),
+    "bar": ("bar", "brick", "long block", "slab", "beam", "cuboid", "plank", "rectangular block",
+            "long piece", "flat bar", "oblong", "rectangle"),
+    "cylinder": ("cylinder", "round block", "drum", "can", "puck", "disc", "round piece", "barrel",
+                 "tube", "roller", "disk", "round thing"),
+    "hole_block": ("block with the hole", "socket", "holed block", "hole block", "block with a hole",
+                   "receptacle", "base with the hole", "square with a hole", "block that has a hole",
+                   "piece with the hole", "block with the round hole", "holder"),
+    "peg": ("peg", "pin", "rod", "stick", "dowel", "post", "plug", "shaft", "little rod", "spike",
+            "round stick", "pole"),
+    "slot_block": ("block with the slot", "slotted block", "channel block", "slot block",
+                   "block with a groove", "grooved block", "u block", "block with the channel",
+                   "block with a slot", "notched block", "u-shaped block", "piece with the slot"),
+    "tongue": ("tongue", "plate", "tab", "flat piece", "key", "blade", "fin", "thin plate",
+               "tile", "flat plate", "wafer", "sheet"),
+}
+"""Nouns per block type (the first is canonical)."""
+
+GENERIC_NOUNS: tuple[str, ...] = ("block", "piece", "object", "one", "thing", "part", "item", "shape",
+                                  "bit", "component", "lump", "brick thing")
+"""Nouns that fit any block type."""
+
+COLOR_WORDS: dict[str, tuple[str, ...]] = {
+    "red": ("red", "crimson", "scarlet", "cherry red", "bright red", "dark red", "ruby", "tomato red"),
+    "green": ("green", "lime", "emerald", "grass green", "dark green", "light green", "forest green", "leafy green"),
+    "blue": ("blue", "navy", "royal blue", "dark blue", "cobalt", "light blue", "sky blue", "bluish"),
+    "yellow": ("yellow", "golden", "lemon", "gold", "mustard", "bright yellow", "yellowish", "sunny yellow"),
+    "purple": ("purple", "violet", "lilac", "magenta", "plum", "lavender", "dark purple", "mauve"),
+    "orange": ("orange", "amber", "tangerine", "orangey", "bright orange", "dark orange", "pumpkin", "rust orange"),
+    "white": ("white", "ivory", "cream", "off-white", "snow white", "pale", "whitish", "milky"),
+}
+"""Colour words per colour name (shades a person might use for the rendered colour)."""
+
+SIZE_WORDS: tuple[str, ...] = ("little", "small", "big", "large", "tall", "short", "long", "flat", "thin",
+                               "tiny", "chunky", "wooden", "plastic", "skinny", "fat", "wide")
+"""Adjectives that say nothing the reader transcribes."""
+
+PLACES: dict[str, tuple[str, ...]] = {
+    "left": ("on the left", "to the left", "on the left side", "over on the left", "at the left",
+             "on the left of the picture", "furthest to the left", "on the far left"),
+    "right": ("on the right", "to the right", "on the right side", "over on the right", "at the right",
+              "on the right of the picture", "furthest to the right", "on the far right"),
+    "top": ("at the top", "at the top of the picture", "near the top", "up top", "at the top of the image",
+            "higher up in the picture", "up at the top", "near the top edge"),
+    "bottom": ("at the bottom", "at the bottom of the picture", "near the bottom", "down at the bottom",
+               "at the bottom of the image", "lower down in the picture", "down below", "near the bottom edge"),
+    "top left": ("in the top left", "in the top left corner", "at the top left", "in the upper left",
+                 "up in the top left", "top left", "in the upper left corner", "at the upper left"),
+    "top right": ("in the top right", "in the top right corner", "at the top right", "in the upper right",
+                  "up in the top right", "top right", "in the upper right corner", "at the upper right"),
+    "bottom left": ("in the bottom left", "in the bottom left corner", "at the bottom left", "in the lower left",
+                    "down in the bottom left", "bottom left", "in the lower left corner", "at the lower left"),
+    "bottom right": ("in the bottom right", "in the bottom right corner", "at the bottom right", "in the lower right",
+                     "down in the bottom right", "bottom right", "in the lower right corner", "at the lower right"),
+    "middle": ("in the middle", "in the centre", "in the center", "in the middle of the picture",
+               "at the centre of the image", "right in the middle", "near the middle", "in the center of the picture"),
+}
+"""Where in the picture a block is, per place (as the image shows it: left / right, top / bottom)."""
+
+UNPLACED: tuple[str, ...] = ("over there", "by itself", "on the table", "nearest the edge", "closest to you",
+                             "near the camera", "all alone", "that you can see")
+"""Words after a reference that say no place in the picture."""
+
+RELATION_WORDS: dict[str, tuple[str, ...]] = {
+    "left": ("left of", "to the left of", "on the left of", "on the left side of", "just left of",
+             "to the left side of", "left of where", "directly left of"),
+    "right": ("right of", "to the right of", "on the right of", "on the right side of", "just right of",
+              "to the right side of", "right of where", "directly right of"),
+    "front": ("in front of", "closer to the camera than", "before", "nearer than", "ahead of",
+              "in front of where", "just in front of", "nearer to you than"),
+    "behind": ("behind", "at the back of", "beyond", "in back of", "farther away than", "past",
+               "further back than", "just behind"),
+}
+"""Spatial relations inside a reference ("the cube left of the bar"), per relation kind."""
+
+# --- actions --------------------------------------------------------------------------------------
+
+VERBS: dict[str, tuple[str, ...]] = {
+    "into": ("insert", "put", "push", "plug", "stick", "drop", "lower", "slide", "slot", "fit", "poke",
+             "place", "shove", "set", "sink", "feed", "seat", "jam", "pop", "get", "stuff", "guide",
+             "press", "thread"),
+    "join": ("combine", "join", "mate", "connect", "couple", "attach", "fit", "lock", "engage",
+             "put together", "assemble", "marry", "interlock", "match up", "hook up", "link"),
+    "stack": ("stack", "put", "place", "set", "rest", "pile", "lay", "sit", "drop", "balance", "lower",
+              "stand", "mount", "perch", "lift", "move"),
+    "side": ("put", "place", "set", "move", "position", "assemble", "attach", "leave", "drop", "stand",
+             "park", "line up", "slide", "bring", "shift", "mount"),
+}
+"""Verbs per family: ``into`` (insert or combine, by the base), ``join`` (combine or insert),
+``stack`` and ``side`` (front, right, left, back)."""
+
+PREPS: dict[str, tuple[str, ...]] = {
+    "insert": ("into", "in", "inside", "down into", "into the hole of", "in the hole of", "into the hole in",
+               "into the opening of", "inside of", "all the way into", "through the top of", "deep into"),
+    "combine": ("into", "in", "into the slot of", "with", "into the groove of", "in the channel of",
+                "into the channel of", "in the slot of", "onto", "to", "into the notch of", "inside"),
+    "join": ("with", "to", "and", "onto", "together with", "to fit", "into", "against"),
+    "stack": ("on", "onto", "on top of", "upon", "atop", "on to", "over", "up on", "on the top of",
+              "right on top of", "on the top face of", "above"),
+    "front": ("in front of", "to the front of", "at the front of", "on the front side of", "before",
+              "ahead of", "on the near side of", "in front, next to", "just in front of",
+              "against the front of", "by the front of", "at the near side of"),
+    "back": ("behind", "to the back of", "at the back of", "in back of", "at the rear of",
+             "on the far side of", "beyond", "against the back of", "on the back side of",
+             "just behind", "to the rear of", "past"),
+    "left": ("to the left of", "on the left of", "left of", "on the left side of", "to the left side of",
+             "at the left of", "against the left side of", "by the left side of", "just left of",
+             "next to, on the left of", "on the left-hand side of", "along the left of"),
+    "right": ("to the right of", "on the right of", "right of", "on the right side of", "to the right side of",
+              "at the right of", "against the right side of", "by the right side of", "just right of",
+              "next to, on the right of", "on the right-hand side of", "along the right of"),
+}
+"""Prepositions per action (``join``: those that go with the joining verbs)."""
+
+PICKUP: tuple[str, ...] = ("pick up", "grab", "take", "get", "lift", "fetch", "hold", "grasp", "collect",
+                           "seize", "pick", "snatch")
+"""Verbs of a first step that takes the target ("grab X and ...")."""
+
+# --- the sentence around it -------------------------------------------------------------------------
+
+OPENERS: tuple[str, ...] = ("please", "could you", "can you", "would you", "i'd like you to", "i need you to",
+                            "go ahead and", "now", "next,", "ok robot,", "hey,", "robot, please",
+                            "alright,", "so", "um,", "okay so", "right, now", "time to", "let's",
+                            "would you please", "i want you to", "kindly", "could you please", "uh")
+"""Words before the command."""
+
+CLOSERS: tuple[str, ...] = ("please", "thanks", "for me", "if you can", "thank you", "cheers", "now",
+                            "when you're ready", "carefully", "gently", "right away", "ok?")
+"""Words after the command."""
+
+FILLERS: tuple[str, ...] = ("um", "uh", "like", "er", "you know", "hmm", "so", "well")
+"""Spoken fillers that can appear between words."""
+
+DESTINATIONS: tuple[str, ...] = ("the table", "the floor", "the bin", "the shelf", "the tray", "my hand",
+                                 "the corner", "the edge of the table", "your pocket", "the bucket",
+                                 "the drawer", "the window")
+"""Places that are no block: "put the cube on the floor" is no assembly."""
+
+UNSUPPORTED: tuple[str, ...] = (
+    "throw {T}", "paint {T} blue", "break {T}", "roll {T} away", "spin {T}", "flip {T} over", "shake {T}",
+    "clean {T}", "hide {T}", "hand me {T}", "give me {T}", "bring me {T}", "count the blocks", "weigh {T}",
+    "measure {T}", "pick up {T}", "knock over {T}", "remove {T}", "take {T} away", "throw {T} at {B}",
+    "hit {B} with {T}", "swap {T} and {B}", "sort the blocks by colour", "line up all the blocks",
+    "toss {T} to me", "crush {T}", "kick {T}", "wave {T} around", "rotate {T}", "turn {T} upside down",
+    "lick {T}", "eat {T}", "melt {T}", "smash {B} with {T}", "push {T} off the table", "juggle the blocks",
+    "bury {T}", "wrap {T}", "colour {T} red", "point at {T}",
+)
+"""Requests the cell cannot carry out ({T}, {B}: block references)."""
+
+QUESTIONS: tuple[str, ...] = (
+    "is {T} {R} {B}?", "where is {T}?", "what colour is {T}?", "how many blocks are there?", "can you see {T}?",
+    "which block is the biggest?", "is there {T} on the table?", "what is {T} made of?",
+    "did you put {T} on {B}?", "how tall is {T}?", "why is {T} there?", "is {T} bigger than {B}?",
+    "what shape is {T}?", "are there any red blocks?", "does {B} have a hole?", "is {T} touching {B}?",
+    "who moved {T}?", "how far is {T} from {B}?", "what are you doing?", "are you ready?",
+)
+"""Questions and remarks about the scene: no request."""
+
+CHATTER: tuple[str, ...] = (
+    "hello", "good morning", "thank you", "never mind", "stop", "ok", "the weather is nice today",
+    "i like pizza", "what time is it", "this is a test", "nice work", "hmm let me think", "wait",
+    "sorry, wrong window", "testing one two three", "the quick brown fox jumps over the lazy dog",
+    "my cat is asleep", "how are you", "lunch is at noon", "see you tomorrow",
+)
+"""Things said that are no instruction."""
+
+WORDS: tuple[str, ...] = (
+    "apple", "river", "seven", "blue", "quickly", "under", "bottle", "music", "window", "the", "of", "and",
+    "green", "purple", "cloud", "table", "run", "jump", "into", "on", "cube", "block", "paper", "yesterday",
+    "phone", "happy", "garden", "orange", "slowly", "mountain", "please", "put", "red", "stone", "bridge",
+)
+"""Words for word salads (nonsense that contains block and colour words)."""

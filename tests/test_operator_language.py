@@ -1,0 +1,117 @@
+"""The operator-language generator: exact spans, honest labels, a held-out variety by construction."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+
+from cell.core.errors import ValidationError
+from cell.core.language import lexicon as lx
+from cell.core.language.operator import generate_operator_example, generate_operator_examples
+from cell.core.reader.labels import IGNORE, token_tags
+
+
+def _lists():
+    for name in ("NOUNS", "COLOR_WORDS", "RELATION_WORDS", "VERBS", "PREPS", "PLACES"):
+        for key, items in getattr(lx, name).items():
+            yield f"{name}[{key}]", items
+    for name in ("GENERIC_NOUNS", "SIZE_WORDS", "UNPLACED", "PICKUP", "OPENERS", "CLOSERS"):
+        yield name, getattr(lx, name)
+
+
+@pytest.mark.parametrize("name,items", list(_lists()))
+def test_every_list_keeps_a_part_out_of_training(name, items):
+    train, held = set(lx.part(items, "train")), set(lx.part(items, "held_out"))
+    assert held and train, name
+    assert not train & held, name
+    assert train | held == set(items), name
+
+
+def test_unknown_variety_is_refused():
+    with pytest.raises(ValidationError):
+        lx.part(("a", "b"), "test")
+    with pytest.raises(ValidationError):
+        generate_operator_example(np.random.default_rng(0), "novel")
+
+
+def test_same_seed_same_sentences():
+    a = [e.text for e in generate_operator_examples(50, 11)]
+    b = [e.text for e in generate_operator_examples(50, 11)]
+    c = [e.text for e in generate_operator_examples(50, 12)]
+    assert a == b and a != c
+
+
+def test_spans_cover_whole_words_and_anchors_lie_inside():
+    for e in generate_operator_examples(800, 3):
+        r = e.reading
+        if r.action is None:
+            assert r.target is None and r.base is None
+            continue
+        spans = []
+        for ref in (r.target, r.base):
+            s, t = ref.span
+            assert 0 <= s < t <= len(e.text)
+            assert s == 0 or not e.text[s - 1].isalnum(), (e.text, ref)
+            assert t == len(e.text) or not e.text[t].isalnum(), (e.text, ref)
+            if ref.anchor_span is not None:
+                assert s <= ref.anchor_span[0] < ref.anchor_span[1] <= t
+                assert ref.relation is not None
+            assert ref.place is None or ref.relation is None
+            spans.append((s, t))
+        (a0, a1), (b0, b1) = spans
+        assert a1 <= b0 or b1 <= a0, e.text  # the two references never overlap
+
+
+def test_held_out_words_never_reach_the_training_variety():
+    """Nouns only the held-out part of a list has (in no training list anywhere) never appear
+    in training sentences, and do appear in held-out ones."""
+    train_words = set()
+    for _, items in _lists():
+        for x in lx.part(items, "train"):
+            train_words.update(x.lower().split())
+    held_only = {x for items in lx.NOUNS.values() for x in lx.part(items, "held_out")
+                 if " " not in x and x not in train_words}
+    assert len(held_only) >= 5
+    pattern = re.compile(r"\b(" + "|".join(sorted(held_only)) + r")\b")
+    train_hits = sum(bool(pattern.search(e.text.lower())) for e in generate_operator_examples(2000, 5, "train")
+                     if e.source == "operator")
+    held_hits = sum(bool(pattern.search(e.text.lower())) for e in generate_operator_examples(2000, 5, "held_out")
+                    if e.source == "operator")
+    assert train_hits == 0
+    assert held_hits > 50
+
+
+def test_joining_verbs_follow_the_base_named():
+    from cell.core.language.operator import _joining_action
+
+    assert _joining_action("put", "into", "hole_block", "combine") == "insert"
+    assert _joining_action("slide", "into", "slot_block", "insert") == "combine"
+    assert _joining_action("join", "with", None, "insert") == "combine"
+    assert _joining_action("join", "with", "hole_block", "combine") == "insert"
+    assert _joining_action("stick", "into the slot of", None, "insert") == "combine"
+
+
+def test_every_action_and_negative_kind_is_generated():
+    ex = generate_operator_examples(3000, 8)
+    actions = {e.reading.action for e in ex}
+    sources = {e.source for e in ex}
+    assert actions == {None, "insert", "combine", "stack", "front", "back", "left", "right"}
+    assert {"operator", "template", "question", "chatter", "unsupported", "nonsense", "destination"} <= sources
+
+
+def test_token_tags_mark_each_reference():
+    from cell.core.language.operator import OperatorExample, Reading, RefReading
+
+    text = "put the red cube left of the bar on the blue box"
+    e = OperatorExample(text, Reading("stack", RefReading((4, 32), "red", "cube", "left", None, "bar", (25, 32)),
+                                      RefReading((36, 48), "blue", "cube")), "test")
+    # offsets of the words, plus a special token at each end
+    words = [(m.start(), m.end()) for m in re.finditer(r"\S+", text)]
+    offsets = np.array([(0, 0), *words, (0, 0)])
+    tags = token_tags(offsets, e)
+    assert tags[0] == IGNORE and tags[-1] == IGNORE
+    named = [t for t in tags[1:-1]]
+    # put the red cube left of the bar on the blue box
+    assert named == [0, 1, 1, 1, 1, 1, 2, 2, 0, 3, 3, 3]
