@@ -70,6 +70,5 @@ def test_mdetr_grounds_an_operator_sentence_in_its_own_words(capsys, restore_log
     text = "ok robot, grab the tangerine box and pop it on top of the crimson brick please"
     main(["run", "--plugins", "mdetr,lanpose,pybullet", "--seed", "3", "--instruction", text, "--json"])
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert res["failure_stage"] != "grounding", res
-    g = res["stages"]["grounding"]
-    assert g["action"] == "stack"
+    assert res["failure_stage"] not in ("grounding", "pose"), res
+    assert res["action"] == "stack"  # read from the words; the scene's own task is another one
