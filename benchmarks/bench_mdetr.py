@@ -8,8 +8,9 @@ interleaved run by run.
     python benchmarks/bench_mdetr.py [--runs 50] [--threads 2] [--weights FILE]
 
 The image is a datagen render (rgb, depth, K, instruction). The text encoder caches features of
-repeated texts; each run uses a new instruction (characters appended) so the language model runs
-every time, as for a fresh command.
+repeated texts; the caches are emptied before every run, so the language model reads both the
+instruction (for the instruction reader) and its reading (for the network), as for a fresh
+command.
 """
 
 from __future__ import annotations
@@ -31,7 +32,8 @@ def main() -> int:
     import torch
 
     from cell.core.data import Camera, CameraIntrinsics, Observation
-    from cell.core.errors import GroundingError
+    from cell.core.errors import GroundingError, InstructionError
+    from cell.core.text.encoder import _CACHES
     from cell.plugins.grounding.mdetr.config import MdetrConfig
     from cell.plugins.grounding.mdetr.grounder import MdetrGrounder
 
@@ -62,17 +64,19 @@ def main() -> int:
         for mode, obs in observations.items():
             g.config = configs[mode]
             try:
-                g.ground(obs, f"{text} ({i})")
-            except GroundingError:
+                g.ground(obs, text)
+            except (GroundingError, InstructionError):
                 pass
     times: dict[str, list[float]] = {k: [] for k in observations}
     for i in range(args.runs):
         for mode, obs in observations.items():
             g.config = configs[mode]
+            for cache in _CACHES.values():
+                cache.clear()
             t0 = time.perf_counter()
             try:
-                g.ground(obs, f"{text}{' ' * (i % 7)}{'.' * (1 + i // 7)}{'!' * ('rgbd' in mode)}{'?' * (mode == 'rgbd_fewer_checks')}")
-            except GroundingError:
+                g.ground(obs, text)
+            except (GroundingError, InstructionError):
                 pass
             times[mode].append(1000 * (time.perf_counter() - t0))
     out = {"runs": args.runs, "threads": torch.get_num_threads(), "image": [rgb.shape[1], rgb.shape[0]],
