@@ -109,7 +109,7 @@ def test_tiny_model_trains_on_tiny_dataset(tmp_path) -> None:
         opt.zero_grad()
         loss.backward()
         opt.step()
-        losses.append(float(loss))
+        losses.append(float(loss.detach()))
     assert np.mean(losses[-3:]) < 0.8 * np.mean(losses[:3])
 
 
