@@ -80,3 +80,24 @@ def stamp_digest(path: str | Path) -> str:
     save_file(tensors, str(tmp), metadata=meta)
     tmp.replace(path)
     return meta[DIGEST_KEY]
+
+
+def load_verified(path: str | Path, what: str, train_hint: str) -> tuple[dict[str, Any], dict[str, str]]:
+    """(tensors, metadata) of the safetensors file ``path``, checked by :func:`verify_tensors`.
+    :class:`~cell.core.errors.WeightsError` names ``what`` the file should hold and how to make
+    it (``train_hint``, e.g. "cell train reader") when it is missing, and says so when it cannot
+    be read."""
+    from safetensors import safe_open
+    from safetensors.torch import load_file
+
+    path = Path(path)
+    if not path.is_file():
+        raise WeightsError(f"{what} weights {path} not found (train them: {train_hint})")
+    try:
+        tensors = load_file(str(path))
+        with safe_open(str(path), framework="pt") as f:
+            meta = dict(f.metadata() or {})
+    except Exception as exc:  # noqa: BLE001 - a corrupt file, whatever safetensors says
+        raise WeightsError(f"{path} cannot be read as safetensors: {exc}") from None
+    verify_tensors(tensors, meta, path)
+    return tensors, meta

@@ -189,22 +189,11 @@ def read_batch(net: Any, features: Any, mask: Any, offsets: np.ndarray, texts: l
 def load_reader_net(path: str | Path = DEFAULT_READER_WEIGHTS) -> tuple[Any, dict[str, str]]:
     """(:class:`~.model.ReaderNet` in eval mode, metadata) from safetensors written by
     ``cell train reader``; :class:`WeightsError` for a missing, corrupt or foreign file."""
-    from safetensors import safe_open
-    from safetensors.torch import load_file
-
     from cell.core.reader.model import ReaderNet, ReaderNetConfig
-    from cell.core.weights import verify_tensors
+    from cell.core.weights import load_verified
 
     path = Path(path)
-    if not path.is_file():
-        raise WeightsError(f"instruction reader weights {path} not found (train them: cell train reader)")
-    try:
-        state = load_file(str(path))
-        with safe_open(str(path), framework="pt") as f:
-            meta = dict(f.metadata() or {})
-    except Exception as exc:  # noqa: BLE001 - a corrupt file, whatever safetensors says
-        raise WeightsError(f"{path} cannot be read as safetensors: {exc}") from None
-    verify_tensors(state, meta, path)
+    state, meta = load_verified(path, "instruction reader", "cell train reader")
     if "net_config" not in meta:
         raise WeightsError(f"{path} is no instruction reader (no net_config in its metadata)")
     net = ReaderNet(ReaderNetConfig(**json.loads(meta["net_config"])))

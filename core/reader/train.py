@@ -190,9 +190,10 @@ def train_reader(out: str | Path, *, examples: int = 40000, seed: int = 0, epoch
             torch.nn.utils.clip_grad_norm_(net.parameters(), 1.0)
             opt.step()
             sched.step()
-            total += float(loss.detach())
+            value = float(loss.detach())
+            total += value
             bar.update(1)
-            bar.set_postfix(loss=f"{float(loss):.3f}")
+            bar.set_postfix(loss=f"{value:.3f}")
         m = evaluate(net, val)
         history.append({"epoch": ep + 1, "loss": round(total / steps_per, 4), "val_all": m["all"]})
         log.info("reader epoch", **history[-1])

@@ -62,24 +62,11 @@ class ColourClassifier:
     def load(cls, path: str | Path = DEFAULT_COLOUR_WEIGHTS) -> "ColourClassifier":
         """Load safetensors weights written by :func:`train_colours`; :class:`WeightsError`
         when the file is missing or does not hold this network."""
-        from safetensors.torch import load_file
-
         from cell.core.errors import WeightsError
+        from cell.core.weights import load_verified
 
         path = Path(path)
-        if not path.exists():
-            raise WeightsError(f"colour classifier weights {path} not found (train them: cell train colours)")
-        from safetensors import safe_open
-
-        from cell.core.weights import verify_tensors
-
-        try:
-            state = load_file(str(path))
-            with safe_open(str(path), framework="pt") as f:
-                meta = dict(f.metadata() or {})
-        except Exception as exc:  # noqa: BLE001 - a corrupt file, whatever safetensors says
-            raise WeightsError(f"{path} cannot be read as safetensors: {exc}") from None
-        verify_tensors(state, meta, path)
+        state, meta = load_verified(path, "colour classifier", "cell train colours")
         if "0.weight" not in state or state["0.weight"].ndim != 2:
             raise WeightsError(f"{path} is not a colour classifier: no first layer '0.weight'")
         net = build_net(int(state["0.weight"].shape[0]))
