@@ -101,3 +101,15 @@ def load_verified(path: str | Path, what: str, train_hint: str) -> tuple[dict[st
         raise WeightsError(f"{path} cannot be read as safetensors: {exc}") from None
     verify_tensors(tensors, meta, path)
     return tensors, meta
+
+
+def source_commit() -> str:
+    """The short HEAD commit of the repository this code runs from, or "unknown" (an installed
+    copy, no git): the training record every weights file carries."""
+    import subprocess
+
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              cwd=Path(__file__).parent, timeout=10).stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"

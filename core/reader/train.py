@@ -10,7 +10,6 @@ each reference's attributes (the gold reference parts pool the tokens during tra
 from __future__ import annotations
 
 import json
-import subprocess
 import time
 from pathlib import Path
 from typing import Any, Sequence
@@ -22,14 +21,6 @@ from cell.core.language.operator import OperatorExample, generate_operator_examp
 from cell.core.reader.labels import (ACTION_CLASSES, IGNORE, ROLE_TAGS, attribute_labels, token_tags)
 
 log = structlog.get_logger(__name__)
-
-
-def _commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                              cwd=Path(__file__).parent, timeout=10).stdout.strip() or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
 
 
 class Encoded:
@@ -162,7 +153,7 @@ def train_reader(out: str | Path, *, examples: int = 40000, seed: int = 0, epoch
 
     from cell.core.reader.model import ReaderNet, ReaderNetConfig
     from cell.core.text.encoder import TextEncoder, TextEncoderConfig
-    from cell.core.weights import DIGEST_KEY, tensor_digest
+    from cell.core.weights import DIGEST_KEY, source_commit, tensor_digest
 
     t0 = time.perf_counter()
     torch.manual_seed(seed)
@@ -203,7 +194,7 @@ def train_reader(out: str | Path, *, examples: int = 40000, seed: int = 0, epoch
     state = {k: v.contiguous() for k, v in net.state_dict().items()}
     meta = {DIGEST_KEY: tensor_digest(state), "net_config": json.dumps(cfg.to_dict()), "text_model": text_model,
             "max_tokens": str(max_tokens), "examples": str(examples), "seed": str(seed), "epochs": str(epochs),
-            "commit": _commit(), "metrics": json.dumps(metrics)}
+            "commit": source_commit(), "metrics": json.dumps(metrics)}
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     save_file(state, str(out), metadata=meta)
     return metrics

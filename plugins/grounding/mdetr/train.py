@@ -21,7 +21,6 @@ import csv
 import json
 import math
 import os
-import subprocess
 import sys
 import time
 from dataclasses import asdict
@@ -32,16 +31,9 @@ import numpy as np
 import structlog
 
 from cell.plugins.grounding.mdetr.config import TrainConfig
+from cell.core.weights import source_commit
 
 log = structlog.get_logger(__name__)
-
-
-def _git_commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=Path(__file__).parent,
-                              capture_output=True, text=True, timeout=10).stdout.strip() or "unknown"
-    except Exception:  # noqa: BLE001
-        return "unknown"
 
 
 def _data_seed(spec: str) -> Any:
@@ -387,7 +379,7 @@ def train(cfg: TrainConfig, dist: Any = None) -> dict[str, Any]:
             "model_config": json.dumps(mcfg.to_dict()), "data_seed": _data_seed(cfg.data),
             "val_seed": _data_seed(cfg.val_data) if cfg.val_data else None, "n_train": N,
             "n_val": len(val_data) if val_data else 0, "command": " ".join(["cell"] + sys.argv[1:]),
-            "commit": _git_commit(), "steps": step, "epochs": step / steps_per_epoch,
+            "commit": source_commit(), "steps": step, "epochs": step / steps_per_epoch,
             "elapsed_min": elapsed / 60, "best": best, "best_step": best_step, "final_metrics": final_metrics}
     write_model_card(out.parent / "MODEL_CARD.md", cfg, info)
     return {"weights": str(out), "steps": step, "elapsed_min": elapsed / 60, "metrics": final_metrics}

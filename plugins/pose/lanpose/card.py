@@ -14,11 +14,11 @@ def write_model_card(weights: Path, *, summary: dict[str, Any], data: str, seed:
                      table: dict[str, Any] | None = None, extra: str = "") -> Path:
     """Write ``weights`` with suffix ``.md``: data and seed, command, commit, training summary and
     (when given) the measured Table II beside the paper's."""
-    from cell.plugins.pose.lanpose.train import git_commit
+    from cell.core.weights import source_commit
     weights = Path(weights)
     lines = [f"# LanPose weights `{weights.name}`", "",
              f"- data: `{data}` (training seed of the data: see its dataset.json); training seed {seed}",
-             f"- command: `{command}`", f"- commit: {git_commit()}",
+             f"- command: `{command}`", f"- commit: {source_commit()}",
              f"- size: {weights.stat().st_size / 1e6:.2f} MB" if weights.exists() else "- size: ?", "",
              "## Training summary", "", "```json", json.dumps(summary, indent=1), "```", ""]
     if table is not None:

@@ -18,7 +18,6 @@ import csv
 import dataclasses
 import json
 import math
-import subprocess
 import sys
 import time
 from dataclasses import dataclass
@@ -31,6 +30,7 @@ import torch
 
 from cell.core.blocks.vocabulary import BLOCK_TYPES
 from cell.core.data.actions import ACTIONS
+from cell.core.weights import source_commit
 from cell.plugins.pose.lanpose.config import ModelConfig, TrainConfig
 from cell.plugins.pose.lanpose.data import build_cache, cache_path, load_cache
 from cell.plugins.pose.lanpose.geometry import padded_symmetry_rotations, surface_points
@@ -268,15 +268,6 @@ class StageLosses(torch.nn.Module):
 
     def forward(self, b: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:  # noqa: D102
         return STAGE_LOSSES[self.stage](self.model, b, self.autocast)
-
-
-def git_commit() -> str:
-    """The repository's HEAD commit (or "unknown")."""
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                              cwd=Path(__file__).parent, timeout=10).stdout.strip() or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
 
 
 def _plot_curves(csv_path: Path, png: Path) -> None:
@@ -601,7 +592,7 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
     summary.update({"images": int(len(data.A["img_K"])), "val_images": int(len(split["val_imgs"])),
                     "train_instances": int(len(split["train_inst"])),
                     "wall_minutes": round((time.time() - t_start) / 60, 1)})
-    meta = {"data": str(data_dir), "seed": tcfg.seed, "command": command, "commit": git_commit(),
+    meta = {"data": str(data_dir), "seed": tcfg.seed, "command": command, "commit": source_commit(),
             "train_config": json.dumps(dataclasses.asdict(tcfg)), "summary": json.dumps(summary)}
     save_weights(model, out, mcfg, meta)
     return summary
