@@ -1,9 +1,7 @@
 """Latency of the mdetr grounder: one 640×480 image + one instruction → target and base boxes
 (resize, text encoding, network, joint role decision), median over N runs on this CPU, side by
 side: RGB only (the paper's input) and RGB-D (plus the depth type checks and box refinement that
-run in `cell run`), and RGB-D without the later depth checks (``rgbd_fewer_checks``: no-block boxes may
-satisfy roles, relations on any region, any anchor, no occluded parts joined, no argument rule),
-interleaved run by run.
+run in `cell run`), interleaved run by run.
 
     python benchmarks/bench_mdetr.py [--runs 50] [--threads 2] [--weights FILE]
 
@@ -49,20 +47,13 @@ def main() -> int:
         gen.close()
     rgb, depth = s.rgb, s.depth
     cam = Camera(CameraIntrinsics.from_K(s.K, rgb.shape[1], rgb.shape[0]), s.T_world_cam)
-    import dataclasses
-
     rgbd = Observation(rgb=rgb, camera=cam, depth=depth)
-    observations = {"rgb": Observation(rgb=rgb, camera=cam), "rgbd": rgbd, "rgbd_fewer_checks": rgbd}
+    observations = {"rgb": Observation(rgb=rgb, camera=cam), "rgbd": rgbd}
     g = MdetrGrounder(MdetrConfig(weights=args.weights, num_threads=args.threads))
     g.setup()
-    configs = {"rgb": g.config, "rgbd": g.config,
-               "rgbd_fewer_checks": dataclasses.replace(g.config, blocks_only=False, relation_on_measured=False,
-                                                    unique_anchors=False, join_occluded=False,
-                                                    maximal_mentions=False)}
     text = s.task.instruction
     for i in range(3):
         for mode, obs in observations.items():
-            g.config = configs[mode]
             try:
                 g.ground(obs, text)
             except (GroundingError, InstructionError):
@@ -70,7 +61,6 @@ def main() -> int:
     times: dict[str, list[float]] = {k: [] for k in observations}
     for i in range(args.runs):
         for mode, obs in observations.items():
-            g.config = configs[mode]
             for cache in _CACHES.values():
                 cache.clear()
             t0 = time.perf_counter()

@@ -149,10 +149,9 @@ def test_not_in_view_calibration_reads_the_decoded_phrases(tmp_path) -> None:
     cfg = MdetrModelConfig(**TINY)
     data = GroundingData(load_examples(tmp_path / "toy"), cfg.image_size, TextEncoder().load(), cfg.num_token_slots)
     model = MDETR(cfg)
-    for cue in (50.0, None):
-        absent, present = collect_scores(model, data, list(range(len(data))), cue_weight=cue)
-        assert absent.shape == present.shape == (len(data),)
-        assert np.all((absent >= 0) & (absent <= 1)) and np.all((present >= 0) & (present <= 1))
+    absent, present = collect_scores(model, data, list(range(len(data))))
+    assert absent.shape == present.shape == (len(data),)
+    assert np.all((absent >= 0) & (absent <= 1)) and np.all((present >= 0) & (present <= 1))
     t, a, p = best_threshold(np.array([0.01, 0.02, 0.5]), np.array([0.3, 0.6, 0.7, 0.9]), 0.25)
     assert p == 0.25 and a == 1.0 and 0.5 < t <= 0.6  # refusing 0.3 (1 of 4 true) buys the absent 0.5
     t0, a0, p0 = best_threshold(np.array([0.01, 0.02, 0.5]), np.array([0.3, 0.6, 0.7, 0.9]), 0.0)

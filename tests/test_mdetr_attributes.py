@@ -11,6 +11,7 @@ from cell.core.blocks.vocabulary import COLORS
 from cell.core.data.grounding import box_iou
 from cell.plugins.grounding.mdetr.attributes import color_fraction, phrase_color, verify_colors
 from cell.plugins.grounding.mdetr.roles import RoleCandidate, RoleDecision
+from depth_stub import DepthStub
 
 W, H = 200, 100
 
@@ -45,6 +46,7 @@ RED, BLUE, WHITE = [20, 20, 60, 60], [120, 20, 160, 60], [80, 70, 110, 95]
 
 def _iou(a, b) -> float:  # type: ignore[no-untyped-def]
     return box_iou(np.asarray(a), np.asarray(b))
+
 
 
 def test_the_phrase_colour_reorders_the_candidates() -> None:
@@ -98,8 +100,6 @@ def test_mention_score_lets_a_block_linked_to_the_wrong_phrase_take_its_colour_r
     out = verify_colors(dec, _image(), text, _iou, min_score=0.02)
     assert out["target"].best.query == 2 and out["base"].best.query == 0  # red's mention 0.955
     assert out["base"].color_fit is True
-    strict = verify_colors(dec, _image(), text, _iou, min_score=0.02, mention=False)
-    assert strict["base"].color_fit is None  # its base score alone (0.005) is below min_score
 
 
 def test_the_phrase_type_reorders_the_candidates_and_removes_rivals() -> None:
@@ -113,7 +113,7 @@ def test_the_phrase_type_reorders_the_candidates_and_removes_rivals() -> None:
 
     dec = {"target": RoleDecision(_cand(0, RED, 0.8), (_cand(1, WHITE, 0.6), _cand(2, [0, 0, 15, 15], 0.7)), (4, 11)),
            "base": RoleDecision(_cand(3, BLUE, 0.7), (), (15, 27))}
-    out = verify_colors(dec, _image(), text, _iou, fits=fits)
+    out = verify_colors(dec, _image(), text, _iou, measure=DepthStub(fits=fits))
     assert out["target"].best.query == 1 and out["target"].type_fit is True
     assert out["target"].alternatives == ()  # the cubes are no rivals
     assert out["target"].type_name == "tongue" and out["base"].type_name == "bar"
@@ -132,10 +132,11 @@ def test_a_spatial_relation_picks_the_candidate_on_the_named_side() -> None:
     blue, white = _cand(2, BLUE, 0.2), _cand(3, WHITE, 0.8)
     dec = {"target": RoleDecision(right_cube, (left_cube,), (4, 33), pool=(right_cube, left_cube, blue, white)),
            "base": RoleDecision(white, (blue,), (37, 52), pool=(white, blue, right_cube, left_cube))}
-    out = verify_colors(dec, _image(), text, _iou, locate=lambda c: where[c.query])
+    out = verify_colors(dec, _image(), text, _iou, measure=DepthStub(locate=lambda c: where[c.query]))
     assert out["target"].best.query == 1 and out["target"].relation_fit is True
     assert out["target"].alternatives == ()  # the other cube is on the wrong side: no rival
-    no_anchor = verify_colors(dec, _image(), text.replace("blue", "green"), _iou, locate=lambda c: where[c.query])
+    no_anchor = verify_colors(dec, _image(), text.replace("blue", "green"), _iou,
+                              measure=DepthStub(locate=lambda c: where[c.query]))
     assert no_anchor["target"].best.query == 0 and no_anchor["target"].relation_fit is None
 
 
@@ -173,14 +174,14 @@ def test_block_pixels_decide_the_colour_check() -> None:
     red_px = (np.arange(20, 60).repeat(40), np.tile(np.arange(20, 60), 40))
     blue_px = (np.arange(20, 60).repeat(40), np.tile(np.arange(120, 160), 40))
     px = {3: white_px, 1: red_px, 0: blue_px}
-    by_pixels = verify_colors(dec, _image(), text, _iou, pixels=lambda c: px.get(c.query))
+    by_pixels = verify_colors(dec, _image(), text, _iou, measure=DepthStub(pixels=lambda c: px.get(c.query)))
     assert by_pixels["target"].best.query == 1 and by_pixels["target"].color_fit is True
 
 
 def test_a_decided_anchor_outranks_undecided_ones() -> None:
     """"the piece left of the peg": the candidate the network prefers is the peg itself; another
-    block whose size may or may not be a peg lies right of it. With ``decided_anchors`` the block
-    that measures as a peg is the anchor, so the piece left of it wins."""
+    block whose size may or may not be a peg lies right of it. The block that measures as a peg
+    is the anchor, so the piece left of it wins."""
     text = "put the piece left of the peg on the white block"
     where = {0: np.array([-0.05, 0.0, 0.4]), 1: np.array([0.0, 0.0, 0.4]), 2: np.array([0.15, 0.0, 0.4]),
              3: np.array([0.0, 0.1, 0.4])}
@@ -190,9 +191,7 @@ def test_a_decided_anchor_outranks_undecided_ones() -> None:
     dec = {"target": RoleDecision(peg, (piece,), (4, 29), pool=(peg, piece, unsure, white)),
            "base": RoleDecision(white, (), (33, 48), pool=(white, piece, peg, unsure))}
     fits = lambda c, t: fit[c.query] if t == "peg" else None  # noqa: E731
-    loose = verify_colors(dec, _image(), text, _iou, locate=lambda c: where[c.query], fits=fits)
-    assert loose["target"].best.query == 1  # left of the undecidable block: the peg passes
-    sure = verify_colors(dec, _image(), text, _iou, locate=lambda c: where[c.query], fits=fits, decided_anchors=True)
+    sure = verify_colors(dec, _image(), text, _iou, measure=DepthStub(locate=lambda c: where[c.query], fits=fits))
     assert sure["target"].best.query == 0 and sure["target"].relation_fit is True
     assert sure["target"].alternatives == ()  # the peg is the anchor, no rival
 
@@ -204,9 +203,9 @@ def _span(text: str, phrase: str) -> tuple[int, int]:
 
 def test_a_box_without_a_block_satisfies_no_role() -> None:
     """"the piece behind the green piece": the right candidate's relation cannot be confirmed
-    (False) and a box in which depth shows no block has no centre (undecided). With
-    ``blocks_only`` the box without a block no longer wins on the undecided relation; the
-    network's choice stands, its relation check failed."""
+    (False) and a box in which depth shows no block has no centre (undecided). The box without a
+    block does not win on the undecided relation; the network's choice stands, its relation
+    check failed."""
     text = "put the piece behind the green piece on the white block"
     where = {0: np.array([0.0, 0.0, 0.40]), 1: None, 2: np.array([0.0, 0.0, 0.45]), 3: np.array([0.1, 0.0, 0.5])}
     piece, empty, green, white = (_cand(0, RED, 0.9), _cand(1, [0, 70, 15, 95], 0.01), _cand(2, BLUE, 0.05),
@@ -215,25 +214,22 @@ def test_a_box_without_a_block_satisfies_no_role() -> None:
     img[20:60, 120:160] = COLORS["green"]
     dec = {"target": RoleDecision(piece, (empty,), _span(text, "the piece behind the green piece"), pool=(piece, empty, green, white)),
            "base": RoleDecision(white, (), _span(text, "the white block"), pool=(white, piece, empty, green))}
-    kw = dict(locate=lambda c: where[c.query], is_block=lambda c: where[c.query] is not None,
-              fits=lambda c, t: None)
-    loose = verify_colors(dec, img, text, _iou, **kw)
-    assert loose["target"].best.query == 1  # no block, so no centre: its relation counts as holding
-    strict = verify_colors(dec, img, text, _iou, blocks_only=True, **kw)
+    m = DepthStub(locate=lambda c: where[c.query], is_block=lambda c: where[c.query] is not None)
+    strict = verify_colors(dec, img, text, _iou, measure=m)
     assert strict["target"].best.query == 0 and strict["target"].relation_fit is False
 
 
 def test_a_merged_region_leaves_the_relation_undecided() -> None:
     """A referent whose depth pixels are merged with a neighbour's (``measured`` False) has no
-    reliable centre: with ``measured`` its relation is undecided instead of failed."""
+    reliable centre: its relation is undecided instead of failed."""
     text = "put the piece behind the blue piece on the white block"
     where = {0: np.array([0.0, 0.0, 0.40]), 2: np.array([0.0, 0.0, 0.45]), 3: np.array([0.1, 0.0, 0.5])}
     piece, blue, white = _cand(0, RED, 0.9), _cand(2, BLUE, 0.05), _cand(3, WHITE, 0.9)
     dec = {"target": RoleDecision(piece, (), _span(text, "the piece behind the blue piece"), pool=(piece, blue, white)),
            "base": RoleDecision(white, (), _span(text, "the white block"), pool=(white, piece, blue))}
-    kw = dict(locate=lambda c: where[c.query])
-    assert verify_colors(dec, _image(), text, _iou, **kw)["target"].relation_fit is False
-    out = verify_colors(dec, _image(), text, _iou, measured=lambda c: c.query != 0, **kw)
+    loc = lambda c: where[c.query]  # noqa: E731
+    assert verify_colors(dec, _image(), text, _iou, measure=DepthStub(locate=loc))["target"].relation_fit is False
+    out = verify_colors(dec, _image(), text, _iou, measure=DepthStub(locate=loc, single_block=lambda c: c.query != 0))
     assert out["target"].relation_fit is None
 
 
@@ -254,9 +250,7 @@ def test_an_anchor_that_leaves_two_referents_is_not_the_one_meant() -> None:
     dec = {"target": RoleDecision(near_stick, (far_stick,), _span(text, "the stick left of the block with a groove"), pool=pool),
            "base": RoleDecision(white, (), _span(text, "the white block"), pool=(white, *pool[:4]))}
     fits = lambda c, t: fit[c.query] if t == "peg" else (None if c.query in (2, 3) else False)  # noqa: E731
-    kw = dict(locate=lambda c: where[c.query], fits=fits, decided_anchors=True)
-    assert verify_colors(dec, _image(), text, _iou, **kw)["target"].best.query == 1
-    out = verify_colors(dec, _image(), text, _iou, unique_anchors=True, **kw)
+    out = verify_colors(dec, _image(), text, _iou, measure=DepthStub(locate=lambda c: where[c.query], fits=fits))
     assert out["target"].best.query == 0 and out["target"].relation_fit is True
     anchors = [(near_block, where[2]), (far_block, where[3])]
     sticks = [(near_stick, where[1]), (far_stick, where[0])]

@@ -58,8 +58,7 @@ def _grounder(weights: Path, **kw) -> MdetrGrounder:
 
 
 def test_contract_on_scene_image(scene, random_weights) -> None:
-    # random weights: the colour check would (rightly) find no box showing the phrase's colour
-    g = _grounder(random_weights, min_score=0.0, ambiguity_ratio=2.0, verify_color=False)
+    g = _grounder(DEFAULT_WEIGHTS)
     res = g.ground(_obs(scene["rgb"]), scene["instruction"])
     assert isinstance(res, GroundingResult) and res.image_size == (640, 480)
     assert res.action == scene["action"]
@@ -75,7 +74,7 @@ def test_low_confidence_is_nothing_grounded(scene, random_weights) -> None:
 
 
 def test_bad_images_and_instructions(scene, random_weights) -> None:
-    g = _grounder(random_weights, min_score=0.0, ambiguity_ratio=2.0, verify_color=False)
+    g = _grounder(DEFAULT_WEIGHTS)
     gray = np.repeat(cv2.cvtColor(scene["rgb"], cv2.COLOR_RGB2GRAY)[..., None], 3, axis=2)
     with pytest.raises(ImageRefused, match="grayscale"):
         g.ground(_obs(gray), scene["instruction"])

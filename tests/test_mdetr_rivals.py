@@ -11,6 +11,7 @@ from cell.core.data.grounding import box_iou
 from cell.plugins.grounding.mdetr.attributes import verify_colors
 from cell.plugins.grounding.mdetr.grounder import DepthMeasure
 from cell.plugins.grounding.mdetr.roles import RoleCandidate, RoleDecision
+from depth_stub import DepthStub
 
 K = np.array([[600.0, 0, 320], [0, 600, 240], [0, 0, 1]])
 SCALE = np.array([640, 480, 640, 480], float)
@@ -62,10 +63,10 @@ def test_a_rival_must_fit_the_type_as_surely_as_the_choice() -> None:
     iou = lambda p, q: box_iou(np.asarray(p), np.asarray(q))  # noqa: E731
     dec = {"target": RoleDecision(a, (b,), (4, 16)), "base": RoleDecision(c, (), (20, 28))}
     undecided = {0: True, 1: None, 2: True}
-    out = verify_colors(dec, rgb, text, iou, fits=lambda x, t: undecided[x.query] if t == "cylinder" else True)
+    out = verify_colors(dec, rgb, text, iou, measure=DepthStub(fits=lambda x, t: undecided[x.query] if t == "cylinder" else True))
     assert out["target"].best.query == 0 and out["target"].alternatives == ()
     measured = {0: True, 1: True, 2: True}
-    out = verify_colors(dec, rgb, text, iou, fits=lambda x, t: measured[x.query] if t == "cylinder" else True)
+    out = verify_colors(dec, rgb, text, iou, measure=DepthStub(fits=lambda x, t: measured[x.query] if t == "cylinder" else True))
     assert [x.query for x in out["target"].alternatives] == [1]  # two measured cylinders: ambiguous
 
 

@@ -56,7 +56,7 @@ def test_decoding_snaps_a_cut_phrase_to_the_whole_mention() -> None:
     # the tagger forgets "block" of the target and gives "the" of the base to nobody
     t0, b0 = text.index("the violet"), text.index("red cube")
     probs = _probs(text, offs, {"target": (t0, text.index(" block")), "base": (b0, len(text))})
-    dec = decode_roles(text, probs, mask, offs, cue_weight=0.0)
+    dec = decode_roles(text, probs, mask, offs)
     assert dec is not None
     assert dec.target.text == "the violet channel block" and dec.base.text == "the red cube"
 
@@ -66,7 +66,7 @@ def test_decoding_never_gives_both_roles_overlapping_mentions() -> None:
     offs, mask = _words(text)
     everything = (text.index("the key"), len(text))
     probs = _probs(text, offs, {"target": everything, "base": everything})
-    dec = decode_roles(text, probs, mask, offs, cue_weight=0.0)
+    dec = decode_roles(text, probs, mask, offs)
     assert dec is not None and not dec.target.overlaps(dec.base)
 
 
@@ -81,9 +81,7 @@ def test_the_phrasing_cue_overrides_a_tagger_that_reads_word_order(text: str, ta
     first, second = ms[0], ms[-1]
     # a tagger that learned "first mention = target, second = base"
     probs = _probs(text, offs, {"target": (first.start, first.end), "base": (second.start, second.end)})
-    plain = decode_roles(text, probs, mask, offs, cue_weight=0.0)
-    cued = decode_roles(text, probs, mask, offs, cue_weight=50.0)
-    assert (plain.target.text, plain.base.text) == (first.text, second.text)
+    cued = decode_roles(text, probs, mask, offs)
     assert (cued.target.text, cued.base.text) == (target, base)
 
 
@@ -93,10 +91,10 @@ def test_ties_in_the_cue_leave_the_roles_to_the_tagger() -> None:
     g = (text.index("the green"), text.index(" in hand"))
     v = (text.index("the purple"), len(text))
     probs = _probs(text, offs, {"target": g, "base": v})
-    dec = decode_roles(text, probs, mask, offs, cue_weight=50.0)
+    dec = decode_roles(text, probs, mask, offs)
     assert (dec.target.text, dec.base.text) == ("the green piece", "the purple block")
     swapped = _probs(text, offs, {"base": g, "target": v})
-    dec = decode_roles(text, swapped, mask, offs, cue_weight=50.0)
+    dec = decode_roles(text, swapped, mask, offs)
     assert (dec.target.text, dec.base.text) == ("the purple block", "the green piece")
 
 
@@ -107,40 +105,37 @@ def test_free_text_without_two_mentions_is_left_to_the_tagger() -> None:
 
 
 def test_the_action_is_read_outside_the_references() -> None:
-    from cell.plugins.grounding.mdetr.grounder import parse_action
     from cell.plugins.grounding.mdetr.spans import phrasing_outside
 
     text = "I want you to put the yellow piece in front of the violet channel block upon the purple slotted block."
     t = "the yellow piece in front of the violet channel block"
     b = "the purple slotted block"
     spans = [(text.index(t), text.index(t) + len(t)), (text.index(b), text.index(b) + len(b))]
-    assert parse_action(text) == "front"  # the relation inside the target phrase reads as the action
-    assert phrasing_outside(text, spans).action == "stack" and parse_action(text, spans) == "stack"
+    assert phrasing_outside(text, []).action == "front"  # the relation inside the target phrase
+    assert phrasing_outside(text, spans).action == "stack"
     offs, mask = _words(text)
     # the tagger gets the phrases right: the cue, read outside them, agrees (put ... upon)
     probs = _probs(text, offs, {"target": spans[0], "base": spans[1]}, confidence=0.6)
-    dec = decode_roles(text, probs, mask, offs, cue_weight=50.0)
+    dec = decode_roles(text, probs, mask, offs)
     assert (dec.target.text, dec.base.text) == (t, b)
 
 
-def test_a_relation_anchor_is_no_phrase_of_its_own_with_maximal_mentions() -> None:
+def test_a_relation_anchor_is_no_phrase_of_its_own() -> None:
     """"the cylinder in front of the ivory cylinder is the base": a tagger that marks only the
-    anchor "the ivory cylinder" as base gives the base phrase to the anchor; with ``maximal`` the
-    base is the whole relational reference. A longer reading that runs into the other phrase
+    anchor "the ivory cylinder" as base still gets the whole relational reference as the base
+    phrase. A longer reading that runs into the other phrase
     ("the peg in front of the red block") does not stop "the peg" from being the target."""
     text = "the cylinder in front of the ivory cylinder is the base: place the square block behind it"
     offs, mask = _words(text)
     anchor, target = text.index("the ivory"), text.index("the square")
     probs = _probs(text, offs, {"target": (target, target + len("the square block")),
                                 "base": (anchor, anchor + len("the ivory cylinder"))})
-    loose = decode_roles(text, probs, mask, offs, cue_weight=0.0)
-    assert loose is not None and loose.base.text == "the ivory cylinder"
-    strict = decode_roles(text, probs, mask, offs, cue_weight=0.0, maximal=True)
+    strict = decode_roles(text, probs, mask, offs)
     assert strict is not None and strict.base.text == "the cylinder in front of the ivory cylinder"
     assert strict.target.text == "the square block"
     text = "place the peg in front of the red block"
     offs, mask = _words(text)
     probs = _probs(text, offs, {"target": (text.index("the peg"), text.index(" in front")),
                                 "base": (text.index("the red"), len(text))})
-    dec = decode_roles(text, probs, mask, offs, cue_weight=0.0, maximal=True)
+    dec = decode_roles(text, probs, mask, offs)
     assert dec is not None and (dec.target.text, dec.base.text) == ("the peg", "the red block")

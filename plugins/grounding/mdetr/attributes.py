@@ -14,6 +14,7 @@ parser cannot read, is not verified.
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -130,10 +131,29 @@ def uniquely_denoting_anchors(kind: str, anchors: list, referents: list, iou_fn)
     return out
 
 
+class BlockMeasure(Protocol):
+    """What depth tells about a candidate's block (the grounder's
+    :class:`~cell.plugins.grounding.mdetr.grounder.DepthMeasure` is one); every method takes a
+    :class:`~cell.plugins.grounding.mdetr.roles.RoleCandidate`."""
+
+    def fits(self, c: Any, type_name: str) -> bool | None:
+        """Whether the block can be a ``type_name`` (None: undecidable; False: no block)."""
+
+    def locate(self, c: Any) -> np.ndarray | None:
+        """The block's camera-frame centre (m), or None."""
+
+    def is_block(self, c: Any) -> bool:
+        """Whether a block stands out of the table in the candidate's box."""
+
+    def pixels(self, c: Any) -> tuple[np.ndarray, np.ndarray] | None:
+        """(rows, cols) px of the block's pixels, or None."""
+
+    def single_block(self, c: Any) -> bool:
+        """Whether the block's pixels measure as one block (not piled or touching ones)."""
+
+
 def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, min_fraction: float = MIN_FRACTION,
-                  min_score: float = 0.02, top_k: int = 8, mention: bool = True, fits=None, locate=None,
-                  is_block=None, pixels=None, decided_anchors: bool = False,
-                  blocks_only: bool = False, measured=None, unique_anchors: bool = False) -> dict:
+                  min_score: float = 0.02, top_k: int = 8, measure: BlockMeasure | None = None) -> dict:
     """Re-decide target and base of one image (``roles.RoleDecision``; boxes normalised xyxy)
     jointly, with the colours their phrases name as constraints.
 
@@ -146,43 +166,41 @@ def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, mi
     satisfy it, never the other role's block. ``color_fit`` records the verdict: True (the
     chosen box satisfies the colour), False (no candidate but the other role's block shows it:
     the grounder refuses it as not in view), None (not verified: no colour named, or only boxes
-    scoring below ``min_score`` show it). ``mention``: the score a candidate needs is its
+    scoring below ``min_score`` show it). The score a candidate needs is its
     *mention* score (its target plus base role score: the mass on either phrase's tokens), so a
     block the network links to the wrong phrase can still take the role its colour names.
 
-    ``fits(candidate, type) -> bool | None``: whether a candidate's block can be of the type its
-    role's phrase names (measured from depth, :func:`cell.core.blocks.identify.size_fits_type`);
-    with it, a candidate satisfies its role only when it also fits the type (False; None =
-    undecidable counts as fitting). The type ranks and filters rivals (``color_fit`` stays the
-    colour's verdict; ``type_fit`` records the type's for the chosen candidate). A measured type
-    needs no network score: the depth pixels show a block of that size. ``type_in_view`` is
-    False when depth measured every block among the role's candidates and none fits the named
-    type: the grounder then refuses the reference (the type is not in view).
+    ``measure`` (:class:`BlockMeasure`, from the observation's depth; None: RGB only) adds what
+    depth shows:
 
-    ``locate(candidate) -> point | None``: the camera-frame centre (m) of a candidate's block
-    (from depth). With it, a phrase with a spatial relation ("the drum behind the tab") is checked
-    the way the expression is defined (:func:`cell.core.language.referring.resolve`): a candidate
-    satisfies it when some other candidate matching the anchor's colour and type lies on the
-    named side of it (:func:`relation_holds`); undecidable (no located anchor) counts as holding.
-    ``relation_fit`` records the verdict for the chosen candidate.
-
-    ``is_block(candidate) -> bool``: whether depth shows a block in the candidate's box; such a
-    candidate needs no mention score to take the colour its box shows.
-
-    ``pixels(candidate) -> (rows, cols) | None``: the image pixels of the candidate's block (from
-    depth); with it a colour is read on those pixels (:func:`pixel_color_fraction`) rather than
-    on the box, where known. ``decided_anchors``: an anchor whose measured size fits the anchor's
-    type outranks those whose fit is undecidable: where some candidate fits it, the anchor is one
-    of those (and such a candidate, when it is the only one, is the anchor, not the referent).
-    ``blocks_only`` (with ``is_block``): a candidate in whose box no block stands out of the table
-    satisfies no role. ``measured(candidate) -> bool``: whether its depth pixels measure as one
-    block; a referent that does not leaves its relation undecided (its pixels' centre lies between
-    it and a touching neighbour). ``unique_anchors``: of several possible anchors, only those
-    under which exactly one candidate of the referent's description lies on the named side
-    (:func:`uniquely_denoting_anchors`).
+    - *type*: a candidate satisfies its role only when its block can be of the type its phrase
+      names (:meth:`BlockMeasure.fits`; undecidable counts as fitting). The type ranks and
+      filters rivals (``color_fit`` stays the colour's verdict; ``type_fit`` records the type's
+      for the chosen candidate). A measured type needs no network score: the depth pixels show a
+      block of that size. ``type_in_view`` is False when depth measured every block among the
+      role's candidates and none fits the named type: the grounder then refuses the reference.
+    - *relation*: a phrase with a spatial relation ("the drum behind the tab") is checked the way
+      the expression is defined (:func:`cell.core.language.referring.resolve`): a candidate
+      satisfies it when some other candidate matching the anchor's colour and type lies on the
+      named side of it (:func:`relation_holds`); undecidable (no located anchor) counts as
+      holding. An anchor whose size fits the anchor's type outranks those whose fit is
+      undecidable; of several possible anchors only those under which exactly one candidate of
+      the referent's description lies on the named side are kept
+      (:func:`uniquely_denoting_anchors`); a referent whose pixels do not measure as one block
+      leaves its relation undecided (its pixels' centre lies between it and a touching
+      neighbour). ``relation_fit`` records the verdict for the chosen candidate.
+    - *block*: a candidate in whose box no block stands out of the table satisfies no role; one
+      in which a block stands needs no mention score to take the colour its box shows.
+    - *colour on the block*: a colour is read on the block's own pixels
+      (:func:`pixel_color_fraction`) rather than on its box.
     """
     H, W = rgb.shape[:2]
     scale = np.array([W, H, W, H], float)
+    fits = measure.fits if measure is not None else None
+    locate = measure.locate if measure is not None else None
+    is_block = measure.is_block if measure is not None else None
+    pixels = measure.pixels if measure is not None else None
+    measured = measure.single_block if measure is not None else None
 
     def fraction(x, color: str) -> float:  # type: ignore[no-untyped-def]
         px = pixels(x) if pixels is not None else None
@@ -217,15 +235,14 @@ def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, mi
             located = [(a, p) for a, p in located if p is not None]
             anchor_queries = {a.query for a, _ in located}
             sure = {a.query for a, _ in located
-                    if decided_anchors and a_type is not None and fits is not None and fits(a, a_type) is True}
+                    if a_type is not None and fits is not None and fits(a, a_type) is True}
             where = {x.query: (locate(x) if measured is None or measured(x) else None) for x in pools[role]}
-            if unique_anchors:
-                usable = [(a, p) for a, p in located if not sure or a.query in sure]
-                matching = [x for x in pools[role] if where[x.query] is not None and shows[role][id(x)]
-                            and typed[role][id(x)] is not False and (is_block is None or is_block(x))]
-                keep = uniquely_denoting_anchors(kind, usable, [(x, where[x.query]) for x in matching], iou_fn)
-                if keep and len(keep) < len(usable):
-                    sure = keep
+            usable = [(a, p) for a, p in located if not sure or a.query in sure]
+            matching = [x for x in pools[role] if where[x.query] is not None and shows[role][id(x)]
+                        and typed[role][id(x)] is not False and (is_block is None or is_block(x))]
+            keep = uniquely_denoting_anchors(kind, usable, [(x, where[x.query]) for x in matching], iou_fn)
+            if keep and len(keep) < len(usable):
+                sure = keep
             for x in pools[role]:
                 px = where[x.query]
                 others = [p for a, p in located if a.query != x.query and iou_fn(a.box_xyxy, x.box_xyxy) <= 0.5
@@ -238,8 +255,6 @@ def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, mi
     role_score = {role: {x.query: x.score for x in decisions[role].candidates()} for role in ("target", "base")}
 
     def evidence(x) -> float:  # type: ignore[no-untyped-def]
-        if not mention:
-            return x.score
         return role_score["target"].get(x.query, 0.0) + role_score["base"].get(x.query, 0.0)
 
     def enough(x) -> bool:  # type: ignore[no-untyped-def]
@@ -251,7 +266,7 @@ def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, mi
     def ok(role: str, x) -> bool:  # type: ignore[no-untyped-def]
         if typed[role][id(x)] is False or related[role].get(id(x)) is False:
             return False
-        if blocks_only and is_block is not None and not is_block(x):
+        if is_block is not None and not is_block(x):
             return False
         return shows[role][id(x)] and (colors[role] is None or enough(x))
 

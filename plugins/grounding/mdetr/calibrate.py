@@ -20,11 +20,10 @@ from typing import Any
 import numpy as np
 
 
-def collect_scores(model: Any, data: Any, indices: list[int], batch_size: int = 32,
-                   cue_weight: float | None = 50.0) -> tuple[np.ndarray, np.ndarray]:
+def collect_scores(model: Any, data: Any, indices: list[int], batch_size: int = 32) -> tuple[np.ndarray, np.ndarray]:
     """(scores of absent roles, min role scores of present captions). The phrases are decoded
-    over the captions' mentions as the grounder does (``mdetr.decode_spans`` with
-    ``cue_weight``; None: the role tagger's per-token argmax)."""
+    over the captions' mentions as the grounder does
+    (:func:`cell.plugins.grounding.mdetr.spans.decode_roles`)."""
     import torch
 
     from cell.plugins.grounding.mdetr.roles import predict_roles
@@ -39,8 +38,8 @@ def collect_scores(model: Any, data: Any, indices: list[int], batch_size: int = 
                 out = model(model.normalize_images(images), feats, mask)
                 for b, i in enumerate(chunk):
                     off = data.negatives[i][4] if neg else data.text[i][1]
-                    text = None if cue_weight is None else (data.negatives[i][1] if neg else data.examples[i].caption)
-                    dec = predict_roles(out, b, off, text=text, cue_weight=cue_weight or 0.0)
+                    text = data.negatives[i][1] if neg else data.examples[i].caption
+                    dec = predict_roles(out, b, off, text=text)
                     if neg:
                         absent.append(dec[data.negatives[i][0]].best.score)
                     else:

@@ -96,43 +96,15 @@ class MdetrConfig:
     candidate scoring at least this fraction of the best one (and ≥ ``min_score``) makes the
     reference ambiguous; ``num_threads``: torch intra-op threads (0 = leave torch's default);
     ``resize``: resize images of another size with the same aspect ratio (else refuse);
-    ``verify_color``: re-rank each role's candidates by the colour its phrase names
-    (:mod:`cell.plugins.grounding.mdetr.attributes`; False = MDETR's ranking alone): a colour no
-    candidate shows is refused as not in view, and a candidate showing it is grounded down to
-    the role score ``color_min_score``; ``refine_boxes``: tighten the chosen boxes around the
-    blocks they cover with the observation's depth image (:func:`cell.core.depth.segment.refine_box`;
-    RGB-D, not in MDETR; without depth the network's boxes are kept); ``verify_type``: with depth,
-    a candidate satisfies its role only if its measured size fits the block type its phrase names
-    (ranks the joint decision and filters rivals, never refuses; needs ``verify_color``);
-    ``verify_relation``: with depth, a candidate satisfies a phrase with a spatial relation ("the
-    cube left of the red bar") only if a candidate matching the anchor lies on that side of it;
-    ``decode_spans``: the target and base phrases are the pair of whole mentions the role tagger
-    finds most likely (:mod:`cell.plugins.grounding.mdetr.spans`; False = the tagger's per-token
-    argmax); ``cue_weight``: the decoding's bonus (nats) for a mention right after the action's
-    preposition (base) or verb (target); 0 = the tagger alone; ``color_on_block``: with depth,
-    the colour check reads the pixels of the candidate's block (those standing out of the table)
-    instead of its whole box, whose corners show the table around a slanted block (False = the
-    box); ``decided_anchors``: with ``verify_relation``, an anchor whose measured size fits the
-    anchor phrase's type outranks those whose fit is undecidable
-    (:func:`~cell.plugins.grounding.mdetr.attributes.verify_colors`); ``verify_openings``: a
-    type fit also reads the opening in the block's top, which tells hole blocks, slot blocks and
-    cubes apart (:func:`cell.core.blocks.identify.size_fits_type`; False = sizes only);
-    ``blocks_only``: with depth and ``verify_type``, a candidate in whose box no block stands out
-    of the table satisfies no role, whatever its phrase names (False = only phrases naming a type
-    demand a block); ``relation_on_measured``: with ``verify_relation``, a referent whose depth
-    pixels do not measure as one block (piled or touching blocks, whose centre is not the
-    block's) leaves its relation undecided (False = its region's centre is used);
-    ``unique_anchors``: with ``verify_relation``, where several candidates may be a relation's
-    anchor, only those under which exactly one block of the referent's description lies on the
-    named side are kept, as a referring expression names its referent uniquely (False = any
-    anchor); ``join_occluded``: with depth, a part of a block beyond something standing in front
-    of it joins the block's pixels (:class:`cell.core.depth.segment.BoxRefineConfig`; False = only
-    parts lying almost wholly inside the box); ``maximal_mentions``: with ``decode_spans``,
-    pairs of phrases that can be the instruction's two arguments are preferred: every mention
-    overlaps one of them, and neither is nested in a longer mention that leaves the other out (a
-    relation's anchor); where no pair qualifies the tagger decides as before
-    (:func:`~cell.plugins.grounding.mdetr.spans.decode_roles`). ``reader_weights``: the
-    instruction reader's weights (``cell train reader``; empty = the shipped ones).
+    ``aspect_tolerance``: how far (relative) an image's aspect ratio may differ from the
+    network input's to be resized; ``color_min_score``: the mention score a candidate whose box
+    shows the colour its phrase names needs to take the role
+    (:mod:`cell.plugins.grounding.mdetr.attributes`); ``reader_weights``: the instruction
+    reader's weights (``cell train reader``; empty = the shipped ones).
+
+    The decision rules after the network (the colour, type, opening and relation checks and the
+    box refinement, which use depth where the observation has it; docs/mdetr.md) are the
+    grounder's one behaviour, not options.
     """
 
     weights: str = ""
@@ -143,21 +115,7 @@ class MdetrConfig:
     num_threads: int = 0
     resize: bool = True
     aspect_tolerance: float = 0.02
-    verify_color: bool = True
     color_min_score: float = 0.02
-    refine_boxes: bool = True
-    verify_type: bool = True
-    verify_relation: bool = True
-    decode_spans: bool = True
-    cue_weight: float = 50.0
-    color_on_block: bool = True
-    decided_anchors: bool = True
-    verify_openings: bool = True
-    blocks_only: bool = True
-    relation_on_measured: bool = True
-    unique_anchors: bool = True
-    join_occluded: bool = True
-    maximal_mentions: bool = True
 
 
 @dataclass

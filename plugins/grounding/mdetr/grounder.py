@@ -14,13 +14,12 @@ question, a remark, an unsupported action, nonsense) is refused there
 training vocabulary (:func:`cell.core.reader.canonical.canonical_instruction`: "stick the lemon pin
 in the navy socket" is grounded as "insert the yellow peg into the blue block with the hole"),
 whose two phrases are whole mentions chosen by the role tagger and the phrasing's cue
-(``decode_spans``, :mod:`cell.plugins.grounding.mdetr.spans`). The result carries the operator's
+(:mod:`cell.plugins.grounding.mdetr.spans`). The result carries the operator's
 own words: each phrase and span is the reference as the reader found it in the instruction, and
 the action is the reader's.
-With a depth image and ``verify_type``, a candidate must also fit the size of the block type its
-phrase names (measured from depth) to satisfy its role; with ``verify_relation``, lie on the side
-of the anchor its phrase's spatial relation names. With a depth image and ``refine_boxes``, the
-chosen boxes are tightened around the blocks they cover (:func:`cell.core.depth.segment.refine_box`);
+With a depth image, a candidate must also fit the size of the block type its phrase names
+(measured from depth) to satisfy its role, and lie on the side of the anchor its phrase's
+spatial relation names; the chosen boxes are tightened around the blocks they cover (:func:`cell.core.depth.segment.refine_box`);
 scores and decisions are unchanged.
 """
 
@@ -47,16 +46,6 @@ BORDER_PX = 2.0
 
 class ImageRefused(GroundingError):
     """The image cannot be grounded as given (grayscale, or another aspect ratio)."""
-
-
-def parse_action(instruction: str, spans: list[tuple[int, int]] | None = None) -> str | None:
-    """The action an instruction asks for, by the rule-based phrasing matcher, read outside the
-    grounded phrases' character ``spans`` where given (a relation inside a reference such as
-    "the cube in front of the bar" is no action); None if no phrasing matches."""
-    from cell.plugins.grounding.mdetr.spans import phrasing_outside
-
-    phrase = phrasing_outside(instruction, spans or [])
-    return None if phrase is None else phrase.action
 
 
 class MdetrGrounder(Grounder):
@@ -127,23 +116,13 @@ class MdetrGrounder(Grounder):
         with torch.no_grad():
             x = self.model.normalize_images(torch.from_numpy(img)[None])
             out = self.model(x, tf.features, tf.mask)
-        decisions = predict_roles(out, 0, tf.offsets[0], text=instruction if self.config.decode_spans else None,
-                                  cue_weight=self.config.cue_weight, maximal=self.config.maximal_mentions)
-        meas = (DepthMeasure(depth, K, openings=self.config.verify_openings, join_occluded=self.config.join_occluded)
-                if depth is not None and K is not None else None)
-        if self.config.verify_color:
-            from cell.core.data.grounding import box_iou
-            from cell.plugins.grounding.mdetr.attributes import verify_colors
-            fits = meas.fits if meas is not None and self.config.verify_type else None
-            locate = meas.locate if meas is not None and self.config.verify_relation else None
-            decisions = verify_colors(decisions, rgb, instruction, lambda a, b: box_iou(np.asarray(a), np.asarray(b)),
-                                      min_score=self.config.color_min_score, fits=fits, locate=locate,
-                                      is_block=meas.is_block if meas is not None and self.config.verify_type else None,
-                                      pixels=meas.pixels if meas is not None and self.config.color_on_block else None,
-                                      decided_anchors=self.config.decided_anchors,
-                                      blocks_only=self.config.blocks_only,
-                                      measured=meas.single_block if meas is not None and self.config.relation_on_measured else None,
-                                      unique_anchors=self.config.unique_anchors)
+        decisions = predict_roles(out, 0, tf.offsets[0], text=instruction)
+        meas = DepthMeasure(depth, K) if depth is not None and K is not None else None
+        from cell.core.data.grounding import box_iou
+        from cell.plugins.grounding.mdetr.attributes import verify_colors
+        decisions = verify_colors(decisions, rgb, instruction, lambda a, b: box_iou(np.asarray(a), np.asarray(b)),
+                                  min_score=self.config.color_min_score,
+                                  measure=meas)
         if meas is not None:
             from dataclasses import replace
             decisions = {r: replace(d, measured=meas.single_block(d.best),
@@ -154,7 +133,7 @@ class MdetrGrounder(Grounder):
                          for r, d in decisions.items()}
         if places:
             decisions = {r: self.settle_by_place(d, places.get(r)) for r, d in decisions.items()}
-        if self.config.refine_boxes and meas is not None:
+        if meas is not None:
             decisions = refine_decisions(decisions, meas)
         return decisions, tf.offsets[0]
 
@@ -248,19 +227,17 @@ class MdetrGrounder(Grounder):
 
 class DepthMeasure:
     """Candidates' blocks measured from ``depth`` (H×W m; ``K`` 3×3), cached per query: the
-    block's pixels (:func:`cell.core.depth.segment.segment_block`), its size
-    (:func:`cell.core.depth.measure.measure_region`) and centre. ``fits`` and ``locate`` are the
-    callables :func:`~.attributes.verify_colors` takes; ``openings``: whether a type fit also
-    reads the opening in the block's top (:func:`cell.core.blocks.identify.size_fits_type`);
-    ``join_occluded``: a block part beyond an occluder joins the block
-    (:class:`~cell.core.depth.segment.BoxRefineConfig`)."""
+    block's pixels (:func:`cell.core.depth.segment.segment_block`, a block part beyond an
+    occluder joining the block), its size (:func:`cell.core.depth.measure.measure_region`) and
+    centre. It is the :class:`~.attributes.BlockMeasure` that
+    :func:`~.attributes.verify_colors` takes; a type fit also reads the opening in the block's
+    top (:func:`cell.core.blocks.identify.size_fits_type`)."""
 
-    def __init__(self, depth: np.ndarray, K: np.ndarray, openings: bool = True, join_occluded: bool = True) -> None:
+    def __init__(self, depth: np.ndarray, K: np.ndarray) -> None:
         from cell.core.depth.segment import BoxRefineConfig
 
         self.depth, self.K = depth, K
-        self.openings = openings
-        self.refine = BoxRefineConfig(join_occluded=join_occluded)
+        self.refine = BoxRefineConfig()
         H, W = np.asarray(depth).shape[:2]
         self.scale = np.array([W, H, W, H], float)
         self._found: dict[int, Any] = {}
@@ -308,7 +285,7 @@ class DepthMeasure:
 
         if self._region(c) is None:
             return False  # no block stands out of the table in this box: it is no block of any type
-        fit = size_fits_type(self._measured(c), type_name, openings=self.openings)
+        fit = size_fits_type(self._measured(c), type_name)
         if fit is False and self.cut_by_border(c):
             return None  # the image shows only part of the block: its measured size says too little
         return fit
@@ -333,7 +310,7 @@ class DepthMeasure:
         if self._region(c) is None:
             return False
         size = self._measured(c)
-        return any(size_fits_type(size, t, openings=self.openings) is True for t in BLOCK_TYPES)
+        return any(size_fits_type(size, t) is True for t in BLOCK_TYPES)
 
     def same_block(self, a: Any, b: Any) -> bool:
         """Whether depth shows the same block in both candidates' boxes: the smaller of their
@@ -355,8 +332,8 @@ class DepthMeasure:
         if self._region(c) is None or self.cut_by_border(c):
             return False
         size = self._measured(c)
-        return (size_fits_type(size, type_name, openings=self.openings) is True
-                and not any(size_fits_type(size, t, openings=self.openings) is True for t in BLOCK_TYPES if t != type_name))
+        return (size_fits_type(size, type_name) is True
+                and not any(size_fits_type(size, t) is True for t in BLOCK_TYPES if t != type_name))
 
     def is_block(self, c: Any) -> bool:
         """Whether the candidate's box holds a block standing out of the table."""

@@ -171,18 +171,17 @@ def assign_roles(pred_logits: Tensor, pred_boxes: Tensor, role_probs: Tensor, te
 
 
 def predict_roles(outputs: dict, b: int, offsets: np.ndarray,
-                  spans: dict[str, tuple[int, int]] | None = None, text: str | None = None,
-                  cue_weight: float = 0.0, maximal: bool = False) -> dict[str, RoleDecision]:
+                  spans: dict[str, tuple[int, int]] | None = None, text: str | None = None) -> dict[str, RoleDecision]:
     """:func:`assign_roles` for batch row ``b`` of model ``outputs`` (role head, else ``spans``).
     With the instruction ``text`` the role head's tagging is decoded over the text's mentions
-    (:func:`cell.plugins.grounding.mdetr.spans.decode_roles`, with ``cue_weight`` and
-    ``maximal``)."""
+    (:func:`cell.plugins.grounding.mdetr.spans.decode_roles`); without it each token keeps the
+    tagger's own probabilities (the network alone)."""
     tm = outputs["text_mask"][b]
     if "role_logits" in outputs:
         rp = outputs["role_logits"][b].softmax(-1)
         if text is not None:
             from cell.plugins.grounding.mdetr.spans import decode_roles
-            dec = decode_roles(text, rp, tm, offsets, cue_weight=cue_weight, maximal=maximal)
+            dec = decode_roles(text, rp, tm, offsets)
             if dec is not None:
                 rp = role_probs_from_spans(offsets, {"target": (dec.target.start, dec.target.end),
                                                      "base": (dec.base.start, dec.base.end)}, tm.shape[0])

@@ -10,7 +10,7 @@ not overlapping; among those pairs the one the tagger finds most likely wins,
 
     log L(t, b) = Σ_{j∈t} log p_j(target) + Σ_{j∈b} log p_j(base) + Σ_{j∉t∪b} log p_j(other),
 
-plus ``cue_weight`` for each mention in a position the action's phrasing gives it: right after
+plus :data:`CUE_WEIGHT` for each mention in a position the action's phrasing gives it: right after
 the action's preposition → base ("… into the red cube", "onto the red cube, …"), right after its
 verb → target ("lower the peg …"). The phrasing comes from the rule matcher
 (:func:`cell.core.language.match_action`) found in the text *outside* the pair's two mentions
@@ -102,12 +102,11 @@ def _arguments(ms: list[Mention], i: int, k: int) -> bool:
     return True
 
 
-def decode_roles(text: str, role_probs: Tensor, text_mask: Tensor, offsets: np.ndarray,
-                 cue_weight: float = CUE_WEIGHT, maximal: bool = False) -> DecodedRoles | None:
+def decode_roles(text: str, role_probs: Tensor, text_mask: Tensor, offsets: np.ndarray) -> DecodedRoles | None:
     """The most likely (target, base) pair of mentions of ``text`` under the tagger's token
-    probabilities ``role_probs`` (L×3: other, target, base); None with fewer than two mentions
-    or when no mention covers a token. ``maximal``: pairs that can be the action's two
-    arguments (:func:`_arguments`) come first."""
+    probabilities ``role_probs`` (L×3: other, target, base) and the phrasing's cues; None with
+    fewer than two mentions or when no mention covers a token. Pairs that can be the action's
+    two arguments (:func:`_arguments`) come first."""
     ms = find_mentions(text)
     if len(ms) < 2:
         return None
@@ -122,9 +121,8 @@ def decode_roles(text: str, role_probs: Tensor, text_mask: Tensor, offsets: np.n
     for i in keep:
         for k in keep:
             if i != k and not ms[i].overlaps(ms[k]):
-                cue = sum(_cues(text, ms, i, k)) if cue_weight else 0.0
-                score = float(gain_t[i] + gain_b[k] + cue_weight * cue)
-                key = (bool(maximal and _arguments(ms, i, k)), score)
+                score = float(gain_t[i] + gain_b[k] + CUE_WEIGHT * sum(_cues(text, ms, i, k)))
+                key = (_arguments(ms, i, k), score)
                 if best is None or key > best[0]:
                     best = (key, i, k)
     return None if best is None else DecodedRoles(ms[best[1]], ms[best[2]])
