@@ -24,11 +24,9 @@ def main() -> int:
     ap.add_argument("--runs", type=int, default=50)
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0 = torch default)")
     ap.add_argument("--seed", type=int, default=3, help="cell scene seed of the image")
-    ap.add_argument("--refine", default="translation", choices=["none", "translation", "rigid"],
-                    help="depth refinement (the observation carries the rendered depth)")
     args = ap.parse_args()
     import torch
-    from cell.core.data import Camera, CameraIntrinsics, GroundedPhrase, GroundingResult, Observation
+    from cell.core.data import Camera, GroundedPhrase, GroundingResult, Observation
     from cell.plugins.pose.lanpose.config import LanPoseConfig
     from cell.plugins.pose.lanpose.estimator import LanPoseEstimator
     from cell.plugins.hardware.pybullet.camera import D435I_COLOR_640x480
@@ -48,7 +46,7 @@ def main() -> int:
     g = GroundingResult(GroundedPhrase(np.array([250.0, 200, 310, 260]), 1.0, "the yellow peg"),
                         GroundedPhrase(np.array([330.0, 210, 420, 300]), 1.0, "the blue block with the hole"),
                         image_size=(obs.width, obs.height), instruction=instruction)
-    est = LanPoseEstimator(LanPoseConfig(weights=args.weights, refine=args.refine))
+    est = LanPoseEstimator(LanPoseConfig(weights=args.weights))
     est.setup()
     est.encoder.config = type(est.encoder.config)(model=est.encoder.config.model, max_tokens=est.encoder.config.max_tokens,
                                                    cache_size=0)

@@ -10,8 +10,8 @@ user meets the stages:
 
 - grounding (``mdetr``, through ``ground``; a refusal is a miss): P@1 target / base, AP50,
   refused;
-- pose (``lanpose``, through ``estimate`` with the ground-truth boxes and the parsed action, as
-  ``cell eval pose --parse-action``; its Table II criteria): object ADD(-S) < 0.1 d (target and
+- pose (``lanpose``, through ``estimate`` with the ground-truth boxes and the action the
+  instruction reader reads, as ``cell eval pose --read-action``; its Table II criteria): object ADD(-S) < 0.1 d (target and
   base, over all estimates rather than per block type) and assembly ADD(-S) < 0.1 d.
 
 Writes ``sensor_scale.json`` and ``sensor_scale.png`` (one curve per figure) into ``--out`` and
@@ -63,7 +63,8 @@ def main() -> int:
     from cell.core.stages import StageContext
     from cell.plugins.grounding.mdetr.data import load_examples, read_depth_of, read_resized
     from cell.plugins.pose.lanpose.data import read_records
-    from cell.plugins.pose.lanpose.eval import _parsed_action, pose_correct
+    from cell.core.reader.reader import default_reader
+    from cell.plugins.pose.lanpose.eval import pose_correct
 
     session = open_session(plugins="mdetr,lanpose", needed=["grounding", "pose"])
     stages = {}
@@ -103,7 +104,7 @@ def main() -> int:
                                                      rec.T_world_cam), depth=depth)
             g = GroundingResult(GroundedPhrase(roles["target"]["box_xyxy"], 1.0, roles["target"].get("phrase", "")),
                                 GroundedPhrase(roles["base"]["box_xyxy"], 1.0, roles["base"].get("phrase", "")),
-                                (rec.width, rec.height), rec.instruction, _parsed_action(rec.instruction))
+                                (rec.width, rec.height), rec.instruction, default_reader().read(rec.instruction).action)
             n_pose += 1
             try:
                 p = stages["pose"].estimate(obs, g, rec.instruction)

@@ -1,21 +1,22 @@
-"""Table II side by side: LanPose variants against the paper on one dataset, in one run.
+"""Table II side by side: the pose stage as shipped, its network alone, and the paper, on one
+dataset, in one run.
 
-    python benchmarks/bench_table2.py --data data2/val --out runs/table2 [--variants default,no-fit,network-action,rgb,rgb-snap]
+    python benchmarks/bench_table2.py --data data2/val --out runs/table2 [--variants system,network-action,network]
 
-Each variant is one ``cell eval pose --plugins lanpose`` run with ground-truth boxes (the
-paper's Table II protocol); its JSON is kept in ``--out``. Variants:
+Each row is one ``cell eval pose --plugins lanpose`` run with ground-truth boxes (the paper's
+Table II protocol); its JSON is kept in ``--out``. Rows:
 
-* ``default``: RGB-D (depth translation refinement, support plane) and catalogue snapping with
-  the action the rule-based phrase matcher reads (what the mdetr grounder passes on);
-* ``no-fit``: as default without the model fit on the table plane (``lanpose.fit=none``);
-* ``network-action``: as default, but the snap candidate set comes from LanPose's own action
-  head (no parsed action);
-* ``rgb``: the paper's setting (RGB only, no support plane, no snapping);
-* ``rgb-snap``: RGB only, snapped with the parsed action.
+* ``system``: the stage as shipped (RGB-D: depth refinement, support plane, model fit; catalogue
+  snapping with the action the instruction reader reads, which is what the mdetr grounder
+  passes on);
+* ``network-action``: as ``system``, but no action is passed: the snap candidates come from
+  LanPose's own action head;
+* ``network``: the network alone, the paper's setting (``--network-only``: RGB only, the
+  regressed poses, no catalogue).
 
-Prints one JSON object: per variant and pose kind (object / assembly) the mean ADD(-S) at
-0.02d / 0.05d / 0.1d, 2°2cm and 5°5cm, next to the paper's 0.1d (98.09 / 93.55), and the
-variant's wall time.
+Prints one JSON object: per row and pose kind (object / assembly) the mean ADD(-S) at
+0.02d / 0.05d / 0.1d, 2°2cm and 5°5cm, next to the paper's 0.1d (98.09 / 93.55), and the row's
+wall time.
 """
 
 from __future__ import annotations
@@ -29,11 +30,9 @@ from pathlib import Path
 
 PAPER = {"object": 98.09, "assembly": 93.55}
 VARIANTS = {
-    "default": ["--parse-action"],
-    "no-fit": ["--parse-action", "--set", "lanpose.fit=none"],
+    "system": ["--read-action"],
     "network-action": [],
-    "rgb": ["--refine", "none", "--set", "lanpose.support=none", "--set", "lanpose.snap=none"],
-    "rgb-snap": ["--refine", "none", "--set", "lanpose.support=none", "--parse-action"],
+    "network": ["--network-only"],
 }
 
 

@@ -129,6 +129,15 @@ class Grounder(Stage):
         not in view, :class:`AmbiguousReference` when a phrase fits several blocks equally,
         :class:`InstructionError` for an empty or unparseable instruction."""
 
+    def ground_network(self, observation: Observation, instruction: str) -> GroundingResult:
+        """The learned model alone, for evaluation in the paper's setting (``cell eval grounding
+        --network-only``): RGB only (``observation.depth`` is not read), the instruction as
+        given, the network's best box per role, no rule-based checks and no refusal. Raises
+        :class:`UsageError` for a grounder without a network of its own (the default)."""
+        from cell.core.errors import UsageError
+
+        raise UsageError(f"the grounding plugin {type(self).__name__} has no network-only mode")
+
 
 class PoseEstimator(Stage):
     """Pose: 6D poses of target and base and the assembly pose, in the camera frame."""
@@ -139,6 +148,15 @@ class PoseEstimator(Stage):
     def estimate(self, observation: Observation, grounding: GroundingResult, instruction: str) -> PoseResult:
         """Return ``T_cam_target``, ``T_cam_base`` and ``T_cam_assembly`` (OpenCV camera frame,
         metres). Raise :class:`PoseEstimationFailed` when no pose can be given."""
+
+    def estimate_network(self, observation: Observation, grounding: GroundingResult, instruction: str) -> PoseResult:
+        """The learned model alone, for evaluation in the paper's setting (``cell eval pose
+        --network-only``): RGB only (``observation.depth`` is not read), the network's own
+        poses, no depth refinement, no catalogue. Raises :class:`UsageError` for an estimator
+        without a network of its own (the default)."""
+        from cell.core.errors import UsageError
+
+        raise UsageError(f"the pose plugin {type(self).__name__} has no network-only mode")
 
 
 class GraspPlanner(Stage):

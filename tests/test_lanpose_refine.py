@@ -52,7 +52,7 @@ def test_translation_mode_recovers_translation(instances) -> None:
     for d in instances:
         T = d["T"]
         t_bad = T[:3, 3] + np.array([0.01, -0.008, 0.03])  # a typical RGB depth error: 3 cm
-        r = refine_pose(T[:3, :3], t_bad, d["mask"], d["xyz"], d["roi"], d["K"], d["depth"], "translation",
+        r = refine_pose(T[:3, :3], t_bad, d["mask"], d["xyz"], d["roi"], d["K"], d["depth"],
                         symmetries=symmetry_transforms(d["type"]))
         assert r.mode == "translation" and r.n >= 12
         assert _sym_err_deg(r.R, T[:3, :3], d["type"]) < 0.5  # the rotation is the network's (up to symmetry)
@@ -60,23 +60,10 @@ def test_translation_mode_recovers_translation(instances) -> None:
     assert np.median(errs) < 1.5e-3, errs
 
 
-def test_rigid_mode_recovers_rotation_and_translation(instances) -> None:
-    rot, tr = [], []
-    for d in instances:
-        T = d["T"]
-        R_bad = rot_axis_angle(np.array([0.3, 0.2, 0.9]), np.radians(12.0)) @ T[:3, :3]
-        r = refine_pose(R_bad, T[:3, 3] + 0.02, d["mask"], d["xyz"], d["roi"], d["K"], d["depth"], "rigid")
-        if r.mode == "rigid":
-            rot.append(_sym_err_deg(r.R, T[:3, :3], d["type"]))
-            tr.append(np.linalg.norm(r.t - T[:3, 3]))
-    assert len(rot) >= len(instances) // 2
-    assert np.median(rot) < 3.0 and np.median(tr) < 2e-3, (rot, tr)
-
-
 def test_without_symmetries_translation_comes_from_the_fit(instances) -> None:
     d = instances[0]
     T = d["T"]
-    r = refine_pose(T[:3, :3], T[:3, 3] + 0.03, d["mask"], d["xyz"], d["roi"], d["K"], d["depth"], "translation")
+    r = refine_pose(T[:3, :3], T[:3, 3] + 0.03, d["mask"], d["xyz"], d["roi"], d["K"], d["depth"])
     assert np.linalg.norm(r.t - T[:3, 3]) < 3e-3
     np.testing.assert_allclose(r.R, T[:3, :3])
 
@@ -85,20 +72,18 @@ def test_no_evidence_leaves_the_pose_unchanged(instances) -> None:
     d = instances[0]
     T = d["T"]
     for depth, mask in ((np.zeros_like(d["depth"]), d["mask"]), (d["depth"], np.zeros_like(d["mask"]))):
-        r = refine_pose(T[:3, :3], T[:3, 3] + 0.03, mask, d["xyz"], d["roi"], d["K"], depth, "translation")
+        r = refine_pose(T[:3, :3], T[:3, 3] + 0.03, mask, d["xyz"], d["roi"], d["K"], depth)
         assert r.mode == "none" and r.n == 0
         np.testing.assert_allclose(r.t, T[:3, 3] + 0.03)
-    r = refine_pose(T[:3, :3], T[:3, 3], d["mask"], d["xyz"], d["roi"], d["K"], d["depth"], "none")
-    assert r.mode == "none"
-    with pytest.raises(ValueError, match="refine mode"):
-        refine_pose(T[:3, :3], T[:3, 3], d["mask"], d["xyz"], d["roi"], d["K"], d["depth"], "icp")
 
 
-def test_config_rejects_unknown_refine_mode() -> None:
+def test_config_rejects_a_bad_gate_and_pad() -> None:
     from cell.core.errors import ConfigError
     from cell.plugins.pose.lanpose.config import LanPoseConfig
-    with pytest.raises(ConfigError, match="refine"):
-        LanPoseConfig(refine="icp")
+    with pytest.raises(ConfigError, match="snap_gate"):
+        LanPoseConfig(snap_gate=float("nan"))
+    with pytest.raises(ConfigError, match="pad_scale"):
+        LanPoseConfig(pad_scale=0.5)
 
 
 def test_phrase_block_type() -> None:
@@ -113,7 +98,7 @@ def test_coordinates_that_do_not_fit_the_depth_leave_the_pose_unchanged(instance
     d = instances[0]
     T = d["T"]
     noise = np.random.default_rng(0).random(d["xyz"].shape).astype(np.float32)  # coordinates anywhere in ±5 cm
-    r = refine_pose(T[:3, :3], T[:3, 3] + 0.03, d["mask"], noise, d["roi"], d["K"], d["depth"], "translation",
+    r = refine_pose(T[:3, :3], T[:3, 3] + 0.03, d["mask"], noise, d["roi"], d["K"], d["depth"],
                     symmetries=symmetry_transforms(d["type"]))
     assert r.mode == "none" and r.residual > 0.01
     np.testing.assert_allclose(r.t, T[:3, 3] + 0.03)

@@ -134,6 +134,54 @@ def test_estimator_contract_on_cell_scene(tiny_weights, scene) -> None:
         LanPoseEstimator(LanPoseConfig(weights=str(bad))).setup()
 
 
+def test_network_only_is_the_network_alone(tiny_weights, scene) -> None:
+    """``estimate_network`` gives the regressed poses: depth is not read (with or without a depth
+    image the poses are identical), and the system's estimate with depth differs from them."""
+    from cell.core.data import Camera, CameraIntrinsics, Observation
+    from cell.plugins.pose.lanpose.config import LanPoseConfig
+    from cell.plugins.pose.lanpose.estimator import LanPoseEstimator
+    rgb, rec = scene
+    W, H = rec["image_size"]
+    cam = Camera(CameraIntrinsics.from_K(np.array(rec["K"]), W, H), np.array(rec["T_world_cam"]))
+    depth = np.full((H, W), 0.5, np.float32)  # a flat table half a metre away
+    g = _grounding(rgb, rec)
+    with LanPoseEstimator(LanPoseConfig(weights=str(tiny_weights[0]), threads=1)) as est:
+        a = est.estimate_network(Observation(rgb=rgb, camera=cam), g, rec["instruction"])
+        b = est.estimate_network(Observation(rgb=rgb, camera=cam, depth=depth), g, rec["instruction"])
+        for T, U in ((a.T_cam_target, b.T_cam_target), (a.T_cam_base, b.T_cam_base), (a.T_cam_assembly, b.T_cam_assembly)):
+            np.testing.assert_array_equal(T, U)
+        assert a.target_type is None and a.base_type is None
+        rgb_only = est.estimate(Observation(rgb=rgb, camera=cam), g, rec["instruction"])
+        np.testing.assert_allclose(rgb_only.T_cam_target, a.T_cam_target)  # no depth: the same direct branch
+
+
+def test_a_stage_without_a_network_refuses_network_only() -> None:
+    from cell.core.errors import UsageError
+    from cell.core.stages import Grounder, PoseEstimator
+
+    class Fixed(PoseEstimator):
+        def estimate(self, observation, grounding, instruction):  # type: ignore[no-untyped-def]
+            raise AssertionError("not called")
+
+    class Named(Grounder):
+        def ground(self, observation, instruction):  # type: ignore[no-untyped-def]
+            raise AssertionError("not called")
+
+    with pytest.raises(UsageError, match="no network-only mode"):
+        Fixed().estimate_network(None, None, "x")  # type: ignore[arg-type]
+    with pytest.raises(UsageError, match="no network-only mode"):
+        Named().ground_network(None, "x")  # type: ignore[arg-type]
+
+
+def test_cli_eval_pose_network_only(tiny_data, tiny_weights, capsys) -> None:
+    from cell.core.cli.main import main
+    rc = main(["eval", "pose", "--plugins", "lanpose", "--data", str(tiny_data), "--json", "--no-progress",
+               "--weights", str(tiny_weights[0]), "--network-only"])
+    assert rc == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert res["network_only"] is True and res["images"] > 0
+
+
 def test_cli_eval_pose_json(tiny_data, tiny_weights, capsys, tmp_path) -> None:
     from cell.core.cli.main import main
     rc = main(["eval", "pose", "--plugins", "lanpose", "--data", str(tiny_data), "--json", "--no-progress",

@@ -127,6 +127,36 @@ def test_cli_eval_grounding_on_tiny_set(tmp_path, random_weights) -> None:
     assert m["n_images"] == 6
 
 
+def test_network_only_is_the_network_alone(scene, random_weights) -> None:
+    """``ground_network``: the network's best box per role, never a refusal (random weights and an
+    absent colour, which ``ground`` refuses), depth not read, no action; an empty instruction is
+    still an input error."""
+    g = _grounder(random_weights)
+    text = "put the purple cube on the purple bar"
+    with pytest.raises((NothingGrounded, AmbiguousReference)):
+        g.ground(_obs(scene["rgb"]), text)
+    res = g.ground_network(_obs(scene["rgb"]), text)
+    assert isinstance(res, GroundingResult) and res.action is None
+    obs = _obs(scene["rgb"])
+    depth = Observation(rgb=obs.rgb, camera=obs.camera, depth=np.full(obs.rgb.shape[:2], 0.5, np.float32))
+    again = g.ground_network(depth, text)
+    np.testing.assert_array_equal(res.target.box_xyxy, again.target.box_xyxy)
+    with pytest.raises(InstructionError):
+        g.ground_network(obs, " ")
+
+
+def test_cli_eval_grounding_network_only(tmp_path, random_weights) -> None:
+    from cell.plugins.grounding.mdetr.toydata import write_toy_dataset
+
+    write_toy_dataset(tmp_path / "toy", n=4, seed=2, size=(128, 96))
+    r = subprocess.run([sys.executable, "-m", "cell.core.cli.main", "eval", "grounding", "--plugins", "mdetr",
+                        "--data", str(tmp_path / "toy"), "--json", "--network-only",
+                        "--set", f"mdetr.weights='{random_weights}'"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    m = json.loads(r.stdout)
+    assert m["network_only"] is True and m["refused"] == 0 and m["n_images"] == 4
+
+
 @pytest.mark.skipif(not DEFAULT_WEIGHTS.exists(), reason="no shipped weights")
 def test_depth_tightens_the_grounded_boxes() -> None:
     """With the observation's depth the shipped grounder's boxes fit the visible blocks closer

@@ -84,6 +84,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--skip", type=int, default=0, help="leave out the first N images")
     e.add_argument("--absent", action="store_true",
                    help="also measure refusals of absent-referent captions (absent_refused)")
+    e.add_argument("--network-only", action="store_true",
+                   help="score the grounding plugin's network alone, the paper's setting: RGB only, the instruction "
+                        "as given, the best box per role, no rule-based checks and no refusals (refused for a plugin "
+                        "without a network of its own)")
     e.add_argument("--no-depth", action="store_true",
                    help="RGB only (the paper's setting): do not give the stage the data's depth images")
     e.add_argument("--json", action="store_true", help="print one JSON object")
@@ -137,14 +141,16 @@ def cmd_train_grounding(args: argparse.Namespace) -> int:
 
 
 def evaluate_stage(stage: Any, data_dir: str, limit: int = 0, absent: bool = False, skip: int = 0,
-                   use_depth: bool = True) -> dict[str, Any]:
+                   use_depth: bool = True, network_only: bool = False) -> dict[str, Any]:
     """Table I of a set-up grounding ``stage`` on ``data_dir``, through the stage contract as a
     user meets it: every image is grounded with ``ground``, and a refusal (any
     :class:`GroundingError`) is a miss for AP and P@1; ``refused`` counts them. ``absent``:
     also ground each image's absent-referent caption (one phrase names a colour no visible block
     has) and report ``absent_refused``, the fraction answered with :class:`NothingGrounded`.
     ``skip``: leave out the first N images (e.g. those a threshold was calibrated on).
-    ``use_depth``: give the stage the data's depth images (with their intrinsics) where present."""
+    ``use_depth``: give the stage the data's depth images (with their intrinsics) where present.
+    ``network_only``: score the stage's network alone (:meth:`Grounder.ground_network`: RGB, the
+    instruction as given, no checks, no refusals; the paper's setting) instead of ``ground``."""
     import numpy as np
 
     from cell.core.data import Camera, CameraIntrinsics, Observation
@@ -166,7 +172,7 @@ def evaluate_stage(stage: Any, data_dir: str, limit: int = 0, absent: bool = Fal
     for ex in tqdm(exs, desc="eval grounding", unit="img", disable=len(exs) < 50):
         rgb = read_resized(ex.path, (ex.width, ex.height))
         K = np.asarray(ex.extra.get("K") or [[ex.width, 0, ex.width / 2], [0, ex.width, ex.height / 2], [0, 0, 1]])
-        dk = read_depth_of(ex) if use_depth else None
+        dk = read_depth_of(ex) if use_depth and not network_only else None
         depth = None
         if dk is not None:
             depth, K = dk
@@ -179,7 +185,7 @@ def evaluate_stage(stage: Any, data_dir: str, limit: int = 0, absent: bool = Fal
             refused += 1
             preds.append(None)
             continue
-        if absent:
+        if absent and not network_only:
             try:
                 stage.ground(obs, absent_variant(ex)[1])
             except NothingGrounded:
@@ -187,7 +193,7 @@ def evaluate_stage(stage: Any, data_dir: str, limit: int = 0, absent: bool = Fal
             except GroundingError:
                 pass
         try:
-            g = stage.ground(obs, ex.caption)
+            g = stage.ground_network(obs, ex.caption) if network_only else stage.ground(obs, ex.caption)
             preds.append({"target": (g.target.box_xyxy, g.target.score), "base": (g.base.box_xyxy, g.base.score)})
         except GroundingError:
             refused += 1
@@ -195,6 +201,7 @@ def evaluate_stage(stage: Any, data_dir: str, limit: int = 0, absent: bool = Fal
     m = table_one([e.boxes for e in exs], preds, [(e.width, e.height) for e in exs])
     m["refused"] = refused
     m["images_with_depth"] = with_depth
+    m["network_only"] = network_only
     if absent:
         m["absent_refused"] = absent_refused / max(len(exs), 1)
     m["seconds_per_image"] = (time.perf_counter() - t0) / max(len(exs), 1)
@@ -221,7 +228,7 @@ def cmd_eval_grounding(args: argparse.Namespace) -> int:
     stage.setup(StageContext(plugin=entry.plugin))
     try:
         m = evaluate_stage(stage, args.data, args.limit, absent=args.absent, skip=args.skip,
-                           use_depth=not args.no_depth)
+                           use_depth=not args.no_depth, network_only=args.network_only)
     finally:
         stage.close()
     m["plugin"] = entry.plugin

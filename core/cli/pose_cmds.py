@@ -70,12 +70,13 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--weights", type=Path, default=None, metavar="FILE", help="LanPose weights (= --set lanpose.weights=FILE)")
     e.add_argument("--max-images", type=int, default=0, help="evaluate only the first N images")
     e.add_argument("--threads", type=int, default=0, help="torch threads (0 = default)")
-    e.add_argument("--refine", default=None, choices=["none", "translation", "rigid"],
-                   help="lanpose depth refinement (= --set lanpose.refine=…; 'none' = RGB only, as the paper)")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
-    e.add_argument("--parse-action", action="store_true",
-                   help="with ground-truth boxes, also pass the action the rule-based phrase matcher reads from the "
-                        "instruction (as the mdetr grounder does); lanpose then snaps to that action's assembly")
+    e.add_argument("--read-action", action="store_true",
+                   help="with ground-truth boxes, also pass the action the learned instruction reader reads from "
+                        "the instruction (as the mdetr grounder does); lanpose then snaps to that action's assembly")
+    e.add_argument("--network-only", action="store_true",
+                   help="score the pose plugin's network alone, the paper's setting: RGB only, the regressed poses, "
+                        "no depth refinement and no catalogue (refused for a plugin without a network of its own)")
     e.set_defaults(func=cmd_eval_pose)
 
 
@@ -132,7 +133,7 @@ def cmd_eval_pose(args: argparse.Namespace) -> int:
         pose_names = [entry.plugin]
         import dataclasses
         overrides = {"weights": None if args.weights is None else str(args.weights),
-                     "threads": args.threads or None, "refine": args.refine}
+                     "threads": args.threads or None}
         cfg = session.stage_configs["pose"]  # the config file and --set, then the dedicated flags
         for key, value in overrides.items():
             if value is None:
@@ -148,7 +149,7 @@ def cmd_eval_pose(args: argparse.Namespace) -> int:
             from cell.plugins.pose.lanpose.eval import _make_grounder
             grounder = _make_grounder(args.grounding)
         res = evaluate(args.data, est, grounder=grounder, plots=args.plots, max_images=args.max_images,
-                       progress=not args.no_progress, parse_action=args.parse_action)
+                       progress=not args.no_progress, read_action=args.read_action, network_only=args.network_only)
         res["plugin"] = pose_names[0]
     except CellError as exc:
         err(str(exc))

@@ -187,6 +187,34 @@ class MdetrGrounder(Grounder):
         reading = self.reader.read(instruction).require()
         return reading, canonical_instruction(reading)[0]
 
+    def ground_network(self, observation: Observation, instruction: str) -> GroundingResult:
+        """The network alone, as MDETR is evaluated (see :meth:`Grounder.ground_network`): the
+        instruction as given (no reader), the RGB image (depth is not read), each role's box the
+        one its tokens score highest under the role tagger's own probabilities; no colour, type
+        or relation check and no refusal. The action is None."""
+        if not isinstance(instruction, str) or not instruction.strip():
+            raise InstructionError("the instruction is empty")
+        from cell.plugins.grounding.mdetr.roles import predict_roles
+
+        torch = self._torch
+        W, H = observation.width, observation.height
+        img = self.prepare_image(observation.rgb)
+        tf = self.encoder.encode([instruction])
+        with torch.no_grad():
+            out = self.model(self.model.normalize_images(torch.from_numpy(img)[None]), tf.features, tf.mask)
+        decisions = predict_roles(out, 0, tf.offsets[0])
+        scale = np.array([W, H, W, H], float)
+        phrases = {}
+        for role in ROLES:
+            d = decisions[role]
+            span = d.span
+            phrase = instruction[span[0]:span[1]] if span else ""
+            phrases[role] = GroundedPhrase(box_xyxy=_pixel_box(d.best.box_xyxy * scale, W, H),
+                                           score=float(np.clip(d.best.score, 0.0, 1.0)), phrase=phrase,
+                                           span=tuple(span) if span else None)
+        return GroundingResult(target=phrases["target"], base=phrases["base"], image_size=(W, H),
+                               instruction=instruction, action=None)
+
     def ground(self, observation: Observation, instruction: str) -> GroundingResult:
         t0 = time.perf_counter()
         W, H = observation.width, observation.height

@@ -137,45 +137,26 @@ class LanPoseConfig:
     ``weights``: safetensors file ("" → the shipped weights); ``text_model``: the text encoder
     (``"minilm"`` or a local Hugging Face folder); ``threads``: torch threads at inference
     (0 → leave torch's default); ``pad_scale``: ROI side = max(box w, h) · pad_scale;
-    ``refine``: depth refinement of the target and base poses when the observation carries a
-    depth image — ``"translation"`` (default: the network's rotation, the translation from the
-    predicted object coordinates and the measured depth), ``"rigid"`` (a trimmed Kabsch fit of
-    both) or ``"none"`` (RGB only, as the paper); see :mod:`cell.plugins.pose.lanpose.refine`.
-    ``support``: ``"plane"`` (default) fits the table plane to the depth around each box and
-    turns and moves the block to rest on it (:mod:`cell.plugins.pose.lanpose.support`; needs
-    depth), ``"none"`` leaves the poses as estimated.
-    ``fit``: ``"model"`` (default; needs depth, the support plane and a known type) fits the
-    block's catalogue model to its depth pixels within the plane — position on the table and yaw
-    (:func:`cell.core.depth.fit.fit_on_plane`; the fit is kept only when it explains the pixels);
-    ``"none"`` skips it.
-    ``snap``: ``"catalog"`` (default) snaps the regressed assembly pose onto the nearest valid
-    assembly of the two blocks' types composed with the (refined) base pose, when both types are
-    known (phrase or depth) and the nearest candidate lies within ``snap_gate`` m; ``"none"``
-    keeps the network's pose as regressed (the paper); see :mod:`cell.core.assembly.snap`.
-    ``snap_action``: only the instruction's action's catalogue entry is a candidate — the
-    action the grounding stage parsed, else the one the network's action head reads (without
-    either, or with ``False``, the regressed pose chooses among all).
+    ``snap_gate``: without a known action (neither the grounding's nor the action head's is
+    valid for the two blocks), the regressed assembly pose is snapped onto the nearest catalogue
+    assembly only when it lies within this distance (m); farther, the regressed pose stays
+    (:mod:`cell.core.assembly.snap`).
+
+    With a depth image the estimate is refined from depth, turned to rest on the table plane and
+    fitted to the block's catalogue model; the assembly pose is snapped onto the catalogue
+    (docs/lanpose.md). That is the stage's one behaviour, not options; the network's own poses
+    (the paper's setting) come from :meth:`~cell.plugins.pose.lanpose.estimator.LanPoseEstimator.estimate_network`
+    (``cell eval pose --network-only``).
     """
 
     weights: str = ""
     text_model: str = "minilm"
     threads: int = 0
     pad_scale: float = 1.5
-    refine: str = "translation"
-    support: str = "plane"
-    fit: str = "model"
-    snap: str = "catalog"
     snap_gate: float = 0.04
-    snap_action: bool = True
 
     def __post_init__(self) -> None:
-        if self.support not in ("none", "plane"):
-            raise ConfigError(f"lanpose.support must be 'none' or 'plane', got {self.support!r}")
-        if self.fit not in ("none", "model"):
-            raise ConfigError(f"lanpose.fit must be 'none' or 'model', got {self.fit!r}")
-        if self.snap not in ("none", "catalog"):
-            raise ConfigError(f"lanpose.snap must be 'none' or 'catalog', got {self.snap!r}")
         if not (self.snap_gate >= 0 and self.snap_gate < float("inf")):
             raise ConfigError(f"lanpose.snap_gate must be a finite distance ≥ 0 m, got {self.snap_gate!r}")
-        if self.refine not in ("none", "translation", "rigid"):
-            raise ConfigError(f"lanpose.refine must be 'none', 'translation' or 'rigid', got {self.refine!r}")
+        if not (self.pad_scale >= 1.0 and self.pad_scale < float("inf")):
+            raise ConfigError(f"lanpose.pad_scale must be a finite factor ≥ 1, got {self.pad_scale!r}")

@@ -214,6 +214,20 @@ def fit_model(observation: Observation, box: np.ndarray, plane: Any, block_type:
     return f.T_cam_block[:3, :3].copy(), f.T_cam_block[:3, 3].copy()
 
 
+def _pose(R: Any, t: Any, what: str) -> np.ndarray:
+    """4×4 float64 pose from a network rotation (3×3) and translation (3,) m; raises
+    :class:`PoseEstimationFailed` for a non-finite one or one behind the camera."""
+    from cell.core.geometry import orthonormalize
+
+    R_, t_ = R.double().numpy(), t.double().numpy()
+    if not (np.all(np.isfinite(R_)) and np.all(np.isfinite(t_))) or t_[2] <= 0:
+        raise PoseEstimationFailed(f"LanPose gave an invalid {what} pose (t = {t_.tolist()})")
+    T = np.eye(4)
+    T[:3, :3] = orthonormalize(R_)
+    T[:3, 3] = t_
+    return T
+
+
 class LanPoseEstimator(PoseEstimator):
     """Target pose from the direct branch on the target ROI; base pose and assembly pose from
     both branches on the base ROI + instruction (OpenCV camera frame, metres)."""
@@ -241,12 +255,10 @@ class LanPoseEstimator(PoseEstimator):
         self.model = None
         self.encoder = None
 
-    def estimate(self, observation: Observation, grounding: GroundingResult, instruction: str) -> PoseResult:
-        """See :meth:`PoseEstimator.estimate`. Raises :class:`InstructionError` for an empty
-        instruction, :class:`ValidationError` for a degenerate box or one outside the image and
-        :class:`PoseEstimationFailed` when the network's output is not a valid pose."""
+    def _network(self, observation: Observation, grounding: GroundingResult, instruction: str) -> tuple[list, dict]:
+        """(the two boxes xyxy px, the network's outputs :func:`~.inference.predict`) for one
+        observation; raises the input errors :meth:`estimate` documents."""
         import torch
-        from cell.core.geometry import orthonormalize
         from cell.plugins.pose.lanpose.inference import predict, prepare_rois
         if not isinstance(instruction, str) or not instruction.strip():
             raise InstructionError("the instruction is empty")
@@ -259,41 +271,61 @@ class LanPoseEstimator(PoseEstimator):
         K = torch.from_numpy(observation.camera.intrinsics.K).float()[None].expand(2, 3, 3)
         size = torch.tensor([[W, H]], dtype=torch.float32).expand(2, 2)
         tf = self.encoder.encode([instruction])
-        from cell.plugins.pose.lanpose.geometry import symmetry_transforms
         p = predict(model, x, rois, K, size, tf.features, tf.mask, base_index=1)
+        p["_rois"], p["_K"] = rois, K
+        return boxes, p
 
-        def pose(R: torch.Tensor, t: torch.Tensor, what: str) -> np.ndarray:
-            R_, t_ = R.double().numpy(), t.double().numpy()
-            if not (np.all(np.isfinite(R_)) and np.all(np.isfinite(t_))) or t_[2] <= 0:
-                raise PoseEstimationFailed(f"LanPose gave an invalid {what} pose (t = {t_.tolist()})")
-            T = np.eye(4)
-            T[:3, :3] = orthonormalize(R_)
-            T[:3, 3] = t_
-            return T
+    def estimate_network(self, observation: Observation, grounding: GroundingResult, instruction: str) -> PoseResult:
+        """The network alone, the paper's setting: the direct branch's target and base poses and
+        the language branch's regressed assembly pose from the RGB image, the boxes and the
+        instruction; no depth (``observation.depth`` is not read), no support plane, no model
+        fit, no catalogue. Block types are not resolved (None)."""
+        from dataclasses import replace as _replace
+
+        _, p = self._network(_replace(observation, depth=None) if observation.depth is not None else observation,
+                             grounding, instruction)
+        scores = [float(np.clip(v, 0.0, 1.0)) for v in p["mask_mean"].tolist()]
+        return PoseResult(T_cam_target=_pose(p["R"][0], p["t"][0], "target"), T_cam_base=_pose(p["R"][1], p["t"][1], "base"),
+                          T_cam_assembly=_pose(p["R_asm"][0], p["t_asm"][0], "assembly"),
+                          target_score=scores[0], base_score=scores[1], assembly_score=scores[1])
+
+    def estimate(self, observation: Observation, grounding: GroundingResult, instruction: str) -> PoseResult:
+        """See :meth:`PoseEstimator.estimate`. Raises :class:`InstructionError` for an empty
+        instruction, :class:`ValidationError` for a degenerate box or one outside the image and
+        :class:`PoseEstimationFailed` when the network's output is not a valid pose. With a
+        depth image the poses are refined from depth, turned to rest on the table plane and
+        fitted to the block's catalogue model; the assembly pose is snapped onto the catalogue
+        entry of the instruction's action (docs/lanpose.md)."""
+        import torch
+        from cell.plugins.pose.lanpose.geometry import symmetry_transforms
+
+        boxes, p = self._network(observation, grounding, instruction)
+        model = self.model
+        rois, K = p["_rois"], p["_K"]
+        pose = _pose
 
         Rs, ts = [p["R"][0], p["R"][1]], [p["t"][0], p["t"][1]]
         types, type_src = resolve_block_types(observation, grounding, [pose(Rs[i], ts[i], "RGB") for i in range(2)],
                                               p["type_prob"].numpy() if "type_prob" in p else None,
-                                              action=grounding.action if self.config.snap_action else None)
+                                              action=grounding.action)
         base_syms = None if types[1] is None else torch.from_numpy(
             np.ascontiguousarray(symmetry_transforms(types[1])[:, :3, :3])).float()[None]
         R_asm, t_asm = p["R_asm"][0], p["t_asm"][0]
         planes: list = [None, None]
         axes: list = [None, None]
-        if self.config.support == "plane" and observation.depth is not None:
+        if observation.depth is not None:
             from cell.plugins.pose.lanpose.support import align_to_plane, fit_plane, ring_points
             for i in range(2):
                 planes[i] = fit_plane(ring_points(observation.depth, observation.camera.intrinsics.K, boxes[i]))
                 if planes[i] is not None:
                     R_al, axes[i] = align_to_plane(Rs[i].double().numpy(), planes[i])
                     Rs[i] = torch.from_numpy(R_al)
-        if self.config.refine != "none" and observation.depth is not None:
+        if observation.depth is not None:
             from cell.plugins.pose.lanpose.refine import refine_pose
             for i in range(2):
                 r = refine_pose(Rs[i].double().numpy(), ts[i].double().numpy(), p["mask_prob"][i].numpy(),
                                 p["xyz"][i].numpy(), rois[i].double().numpy(), observation.camera.intrinsics.K,
-                                observation.depth, "translation" if axes[i] is not None else self.config.refine,
-                                symmetries=symmetry_transforms(types[i]) if types[i] else None)
+                                observation.depth, symmetries=symmetry_transforms(types[i]) if types[i] else None)
                 Rs[i], ts[i] = torch.from_numpy(r.R), torch.from_numpy(r.t)
         for i in range(2):  # rest on the support plane (needs the type for the half extent)
             if axes[i] is not None and types[i] is not None:
@@ -301,7 +333,7 @@ class LanPoseEstimator(PoseEstimator):
                 from cell.plugins.pose.lanpose.support import lift_to_plane
                 ts[i] = torch.from_numpy(lift_to_plane(ts[i].double().numpy(), get_block(types[i]).half_extents[axes[i]],
                                                        planes[i]))
-        if self.config.fit == "model" and observation.depth is not None:
+        if observation.depth is not None:
             for i in range(2):
                 if axes[i] is not None and types[i] is not None:
                     R_fit, t_fit = fit_model(observation, boxes[i], planes[i], types[i],
@@ -320,11 +352,11 @@ class LanPoseEstimator(PoseEstimator):
             if why is not None:  # a wish the blocks cannot fulfil is refused, never approximated
                 raise ImpossibleAssembly(f"the instruction asks for {grounding.action!r} with the {types[0]} as "
                                          f"target and the {types[1]} as base, which these blocks do not allow: {why}")
-        if self.config.snap == "catalog" and types[0] is not None and types[1] is not None:
+        if types[0] is not None and types[1] is not None:
             from cell.core.assembly.snap import snap_assembly
             up_cam = np.linalg.inv(observation.camera.T_world_cam)[:3, :3] @ np.array([0.0, 0.0, 1.0])
-            action = grounding.action if self.config.snap_action else None
-            if action is None and self.config.snap_action and "action_prob" in p:
+            action = grounding.action
+            if action is None and "action_prob" in p:
                 action = choose_action(p["action_prob"][0].tolist(), types[1], types[0])
             sn = snap_assembly(T_asm, T_base, types[1], types[0], up_cam, gate=self.config.snap_gate, action=action)
             log.debug("assembly snap", snapped=sn.snapped, action=sn.action, face=sn.face,

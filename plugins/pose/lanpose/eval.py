@@ -89,19 +89,26 @@ def summarise(rows: list[tuple[str, dict[str, Any]]]) -> dict[str, Any]:
 
 
 def evaluate(data_dir: Path, estimator: Any, *, grounder: Any = None, plots: Path | None = None,
-             max_images: int = 0, progress: bool = True, parse_action: bool = False) -> dict[str, Any]:
+             max_images: int = 0, progress: bool = True, read_action: bool = False,
+             network_only: bool = False) -> dict[str, Any]:
     """Table II on a datagen folder through the :class:`PoseEstimator` contract: ``estimator``
     (set up) gets each image with the ground-truth boxes (or ``grounder``'s) and the
-    instruction. ``parse_action``: the ground-truth-box grounding also carries the action the
-    rule-based phrase matcher reads from the instruction (as the mdetr grounder reports it).
+    instruction. ``read_action``: the ground-truth-box grounding also carries the action the
+    learned instruction reader reads from the instruction (as the mdetr grounder reports it).
+    ``network_only``: the estimator's network alone (:meth:`PoseEstimator.estimate_network`:
+    RGB, regressed poses, the paper's setting) instead of :meth:`PoseEstimator.estimate`.
     Returns {"object": …, "assembly": …, "images": n, "failures": n}; a failed estimate or
     grounding counts as wrong for every metric."""
     import cv2
     from cell.core.data import Camera, CameraIntrinsics, GroundedPhrase, GroundingResult, Observation
-    from cell.core.errors import CellError
+    from cell.core.errors import CellError, UsageError
     from cell.plugins.pose.lanpose.data import read_records
 
     recs = read_records(Path(data_dir), max_images)
+    reader = None
+    if read_action and grounder is None:
+        from cell.core.reader.reader import default_reader
+        reader = default_reader()
     obj_rows: list[tuple[str, dict[str, Any]]] = []
     asm_rows: list[tuple[str, dict[str, Any]]] = []
     examples: list[dict[str, Any]] = []
@@ -129,8 +136,10 @@ def evaluate(data_dir: Path, estimator: Any, *, grounder: Any = None, plots: Pat
                 g = GroundingResult(target=GroundedPhrase(roles["target"]["box_xyxy"], 1.0, roles["target"].get("phrase", "")),
                                     base=GroundedPhrase(roles["base"]["box_xyxy"], 1.0, roles["base"].get("phrase", "")),
                                     image_size=(rec.width, rec.height), instruction=rec.instruction,
-                                    action=_parsed_action(rec.instruction) if parse_action else None)
-            p = estimator.estimate(obs, g, rec.instruction)
+                                    action=reader.read(rec.instruction).action if reader is not None else None)
+            p = (estimator.estimate_network if network_only else estimator.estimate)(obs, g, rec.instruction)
+        except UsageError:  # e.g. no network-only mode: nothing to evaluate
+            raise
         except CellError as exc:
             log.debug("estimate failed", image=rec.index, error=str(exc))
             failures += 1
@@ -147,22 +156,13 @@ def evaluate(data_dir: Path, estimator: Any, *, grounder: Any = None, plots: Pat
                              "gt": [(tt, Tt), (bt, Tb), (tt, Ta)]})
     result = {"object": summarise(obj_rows), "assembly": summarise(asm_rows), "images": len(recs) - skipped,
               "failures": failures, "boxes": "grounding" if grounder is not None else "ground_truth",
-              "parsed_action": bool(parse_action and grounder is None)}
+              "read_action": bool(read_action and grounder is None), "network_only": bool(network_only)}
     if plots is not None:
         from cell.plugins.pose.lanpose.plots import accuracy_curves, overlays
         Path(plots).mkdir(parents=True, exist_ok=True)
         accuracy_curves(obj_rows, asm_rows, Path(plots))
         overlays(examples, Path(plots))
     return result
-
-
-def _parsed_action(instruction: str) -> str | None:
-    """The action the rule-based phrase matcher reads from ``instruction`` (None if it cannot)."""
-    from cell.core.language import match_action
-    try:
-        return match_action(instruction).action
-    except Exception:  # noqa: BLE001 - UnknownPhraseError and friends: the action is unknown
-        return None
 
 
 def _make_grounder(name: str):  # type: ignore[no-untyped-def]

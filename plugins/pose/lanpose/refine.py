@@ -5,14 +5,13 @@ the object coordinates X (block frame, metres) of the surface point seen there. 
 depth image the same cells back-project to camera-frame points P = z·K⁻¹(u, v, 1). The pairs
 (X_i, P_i) are 3-D–3-D correspondences, so the pose follows in closed form:
 
-* ``"translation"``: keep the network's rotation R and set t = median_i(P_i − R'·X_i), where R' is
-  the symmetric equivalent R·S_k of R whose fit leaves the least median residual (the
-  coordinates X are predicted in one canonical frame of a symmetric block, the rotation may be
-  any equivalent); without the block's symmetries (unknown type) t is the Kabsch fit's
-  translation;
-* ``"rigid"``: a trimmed Kabsch / Umeyama fit of (R, t) to the correspondences (iterated,
-  dropping pairs whose residual exceeds ``trim`` × the median residual), falling back to the
-  translation-only fit when the rigid fit is poorly conditioned.
+The network's rotation R is kept and t = median_i(P_i − R'·X_i), where R' is the symmetric
+equivalent R·S_k of R whose fit leaves the least median residual (the coordinates X are
+predicted in one canonical frame of a symmetric block, the rotation may be any equivalent).
+Without the block's symmetries (unknown type) t is the translation of a trimmed Kabsch /
+Umeyama fit of (R, t) to the correspondences (iterated, dropping pairs whose residual exceeds
+``trim`` × the median residual), or of the translation-only fit when that fit is poorly
+conditioned.
 
 Cells without a depth measurement (0) or with a mask probability below ``mask_threshold`` are
 ignored; with fewer than ``min_points`` left, or when the fit's median residual exceeds
@@ -28,8 +27,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from cell.plugins.pose.lanpose.config import XYZ_SCALE
-
-MODES = ("none", "translation", "rigid")
 
 
 @dataclass(frozen=True)
@@ -82,12 +79,12 @@ def kabsch(X: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]
 
 
 def refine_pose(R: np.ndarray, t: np.ndarray, mask_prob: np.ndarray, xyz_norm: np.ndarray, roi: np.ndarray,
-                K: np.ndarray, depth: np.ndarray, mode: str = "rigid", *, mask_threshold: float = 0.5,
+                K: np.ndarray, depth: np.ndarray, *, mask_threshold: float = 0.5,
                 min_points: int = 12, trim: float = 2.5, iterations: int = 3, min_cond: float = 0.02,
                 symmetries: np.ndarray | None = None, max_residual: float = 0.01) -> Refined:
     """Refine the network's pose (R 3×3, t (3,) m) with depth; see the module docstring.
     ``symmetries``: the block's K×4×4 symmetry transforms (identity first; None → none)."""
-    r = _refine(R, t, mask_prob, xyz_norm, roi, K, depth, mode, mask_threshold=mask_threshold, min_points=min_points,
+    r = _refine(R, t, mask_prob, xyz_norm, roi, K, depth, mask_threshold=mask_threshold, min_points=min_points,
                 trim=trim, iterations=iterations, min_cond=min_cond, symmetries=symmetries)
     if r.mode != "none" and not r.residual <= max_residual:
         return Refined(np.asarray(R, np.float64), np.asarray(t, np.float64), "none", r.n, r.residual)
@@ -95,23 +92,17 @@ def refine_pose(R: np.ndarray, t: np.ndarray, mask_prob: np.ndarray, xyz_norm: n
 
 
 def _refine(R: np.ndarray, t: np.ndarray, mask_prob: np.ndarray, xyz_norm: np.ndarray, roi: np.ndarray,
-            K: np.ndarray, depth: np.ndarray, mode: str, *, mask_threshold: float, min_points: int, trim: float,
+            K: np.ndarray, depth: np.ndarray, *, mask_threshold: float, min_points: int, trim: float,
             iterations: int, min_cond: float, symmetries: np.ndarray | None) -> Refined:
-    if mode not in MODES:
-        raise ValueError(f"refine mode must be one of {MODES}, got {mode!r}")
     R = np.asarray(R, np.float64)
     t = np.asarray(t, np.float64)
-    if mode == "none":
-        return Refined(R, t, "none", 0, float("nan"))
     X, P = correspondences(mask_prob, xyz_norm, roi, K, depth, mask_threshold)
     if len(X) < min_points:
         return Refined(R, t, "none", 0, float("nan"))
-    if mode == "rigid" or symmetries is None:  # the Kabsch fit is only needed here
+    if symmetries is None:  # the Kabsch fit is only needed here
         Rk, tk, ok = _trimmed_kabsch(X, P, min_points, trim, iterations, min_cond)
         if ok:
             r = np.linalg.norm(P - X @ Rk.T - tk, axis=1)
-            if mode == "rigid":
-                return Refined(Rk, tk, "rigid", len(X), float(np.median(r)))
             # unknown block type: the rotation may be another symmetric equivalent, so take the fit's translation
             return Refined(R, tk, "translation", len(X), float(np.median(r)))
     if symmetries is None or len(symmetries) < 2:
