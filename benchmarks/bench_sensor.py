@@ -64,7 +64,7 @@ def main() -> int:
     from cell.plugins.grounding.mdetr.data import load_examples, read_depth_of, read_resized
     from cell.plugins.pose.lanpose.data import read_records
     from cell.core.reader.reader import default_reader
-    from cell.plugins.pose.lanpose.eval import pose_correct
+    from cell.core.metrics import pose_correct
 
     session = open_session(plugins="mdetr,lanpose", needed=["grounding", "pose"])
     stages = {}

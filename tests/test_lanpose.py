@@ -13,7 +13,8 @@ from scipy.spatial.transform import Rotation
 from cell.core.blocks.vocabulary import BLOCK_TYPES
 from cell.plugins.pose.lanpose.config import ModelConfig
 from cell.plugins.pose.lanpose.data import allo_rotation
-from cell.plugins.pose.lanpose.eval import add_s_error, pose_correct, summarise, sym_rotation_error_deg
+from cell.core.metrics import add_s as add_s_error, pose_correct, rotation_error_deg as sym_rotation_error_deg
+from cell.plugins.pose.lanpose.eval import summarise
 from cell.plugins.pose.lanpose.geometry import padded_symmetry_rotations, surface_points, symmetry_transforms
 from cell.plugins.pose.lanpose.losses import geometry_loss, point_matching_loss
 from cell.plugins.pose.lanpose.model import LanPose, coord2d

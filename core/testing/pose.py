@@ -9,7 +9,8 @@ import pytest
 
 from cell.core.blocks.catalog import get_block
 from cell.core.data import GroundedPhrase, GroundingResult, PoseResult
-from cell.core.testing._util import add_s, fingerprint, median_seconds
+from cell.core.metrics import add_s
+from cell.core.testing._util import fingerprint, median_seconds
 from cell.core.testing.base import StageConformance, call_typed
 from cell.core.testing.grounding import METAMORPHIC_FLOOR
 from cell.core.testing.scenes import SceneCase
@@ -71,8 +72,9 @@ class PoseConformance(StageConformance):
             res = stage_obj.estimate(case.observation, case.grounding, case.task.instruction)
             for role, T_est, T_true in (("target", res.T_cam_target, case.poses.T_cam_target),
                                         ("base", res.T_cam_base, case.poses.T_cam_base)):
-                spec = get_block(case.target_type if role == "target" else case.base_type)
-                err = add_s(T_est, T_true, spec.mesh.vertices, spec.symmetry_transforms(36))
+                typ = case.target_type if role == "target" else case.base_type
+                spec = get_block(typ)
+                err = add_s(T_est[:3, :3], T_est[:3, 3], T_true[:3, :3], T_true[:3, 3], typ)
                 ok.append(err < min(self.max_add_s, PoseConformance.max_add_s) * spec.diameter)
         rate = float(np.mean(ok))
         # a declaration only raises the bar: the suite's values are the floor
@@ -113,8 +115,8 @@ class PoseConformance(StageConformance):
         return res
 
     def _close(self, case, T_a, T_b, role: str, tol: float = 0.1) -> bool:  # type: ignore[no-untyped-def]
-        spec = get_block(case.target_type if role == "target" else case.base_type)
-        return add_s(T_a, T_b, spec.mesh.vertices, spec.symmetry_transforms(36)) < tol * spec.diameter
+        typ = case.target_type if role == "target" else case.base_type
+        return add_s(T_a[:3, :3], T_a[:3, 3], T_b[:3, :3], T_b[:3, 3], typ) < tol * get_block(typ).diameter
 
     def _box_checks_apply(self, stage_obj) -> None:  # type: ignore[no-untyped-def]
         if getattr(stage_obj, "privileged", False):

@@ -1,10 +1,6 @@
-"""Pose metrics as the BOP toolkit and GDR-Net's evaluator define them (metres, degrees).
-
-* ADD: mean ‖T̂p − Tp‖ over model points; ADI / ADD-S: mean over GT-transformed points of the
-  distance to the nearest estimated-transformed point; ADD(-S): ADI for blocks with symmetries
-  (every block of this set has some), ADD otherwise; if ‖t̂ − t‖ ≥ diameter the error is ∞.
-  Correct when error < k·diameter, k ∈ {0.02, 0.05, 0.1}.
-* n°n cm: rotation error against the closest symmetric ground truth < n° and ‖t̂ − t‖ < n cm.
+"""Table II of a pose stage: ADD(-S) at 0.02d / 0.05d / 0.1d, 2°2cm and 5°5cm, with the metrics
+of :mod:`cell.core.metrics` (ADD(-S) as the BOP toolkit defines it, computed exactly on the
+block meshes; rotation errors exact for continuous symmetries).
 
 The evaluation of a dataset (Table II) runs the network on ground-truth boxes (or a grounding
 plugin's boxes): the object pose of the target and of the base block, and the assembly pose
@@ -19,63 +15,12 @@ from typing import Any
 import numpy as np
 import structlog
 
-from cell.core.blocks.catalog import get_block
 from cell.core.blocks.vocabulary import BLOCK_TYPES
-from cell.plugins.pose.lanpose.geometry import is_symmetric, surface_points, symmetry_transforms
+from cell.core.metrics import pose_correct
 
 log = structlog.get_logger(__name__)
 
 METRICS = ("add_0.02d", "add_0.05d", "add_0.1d", "deg2cm2", "deg5cm5")
-N_EVAL_POINTS = 500
-N_DENSE_POINTS = 6000
-
-
-def add_error(R: np.ndarray, t: np.ndarray, R_gt: np.ndarray, t_gt: np.ndarray, pts: np.ndarray) -> float:
-    """ADD (m)."""
-    return float(np.linalg.norm((pts @ R.T + t) - (pts @ R_gt.T + t_gt), axis=1).mean())
-
-
-def adi_error(R: np.ndarray, t: np.ndarray, R_gt: np.ndarray, t_gt: np.ndarray, pts: np.ndarray,
-              dense: np.ndarray | None = None) -> float:
-    """ADI / ADD-S (m): for each GT-transformed point of ``pts`` the distance to the nearest
-    estimated-transformed point of ``dense`` (default ``pts``; a denser surface sample keeps
-    the nearest-neighbour sampling error well below a millimetre)."""
-    e = (pts if dense is None else dense) @ R.T + t
-    g = pts @ R_gt.T + t_gt
-    d = (g * g).sum(1)[:, None] - 2 * g @ e.T + (e * e).sum(1)[None]
-    return float(np.sqrt(np.clip(d.min(1), 0, None)).mean())
-
-
-def add_s_error(R: np.ndarray, t: np.ndarray, R_gt: np.ndarray, t_gt: np.ndarray, block_type: str) -> float:
-    """ADD(-S) of a block type (m), ∞ when the translation error exceeds the diameter (BOP)."""
-    if np.linalg.norm(np.asarray(t) - np.asarray(t_gt)) >= get_block(block_type).diameter:
-        return float("inf")
-    pts = surface_points(block_type, N_EVAL_POINTS)
-    args = (np.asarray(R, float), np.asarray(t, float), np.asarray(R_gt, float), np.asarray(t_gt, float), pts)
-    if is_symmetric(block_type):
-        return adi_error(*args, dense=surface_points(block_type, N_DENSE_POINTS, 2))
-    return add_error(*args)
-
-
-def sym_rotation_error_deg(R: np.ndarray, R_gt: np.ndarray, block_type: str) -> float:
-    """Rotation error (°) against the closest symmetric equivalent R_gt·S."""
-    S = symmetry_transforms(block_type)[:, :3, :3]
-    cand = R_gt[None] @ S
-    tr = np.einsum("ij,kij->k", R, cand)
-    return float(np.degrees(np.arccos(np.clip((tr.max() - 1) / 2, -1, 1))))
-
-
-def pose_correct(R: np.ndarray, t: np.ndarray, R_gt: np.ndarray, t_gt: np.ndarray, block_type: str) -> dict[str, bool]:
-    """The five Table II criteria for one estimate."""
-    d = get_block(block_type).diameter
-    e = add_s_error(R, t, R_gt, t_gt, block_type)
-    re = sym_rotation_error_deg(R, R_gt, block_type)
-    te = float(np.linalg.norm(np.asarray(t) - np.asarray(t_gt)))
-    return {"add_0.02d": e < 0.02 * d, "add_0.05d": e < 0.05 * d, "add_0.1d": e < 0.1 * d,
-            "deg2cm2": re < 2 and te < 0.02, "deg5cm5": re < 5 and te < 0.05,
-            "_add": e, "_re": re, "_te": te}  # type: ignore[dict-item]
-
-
 def summarise(rows: list[tuple[str, dict[str, Any]]]) -> dict[str, Any]:
     """{"mean": metrics, "per_block": {type: metrics}} in percent; the mean is over block types
     present (as the paper's table)."""

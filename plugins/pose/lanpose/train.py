@@ -308,7 +308,7 @@ def quick_val(model: LanPose, batcher: Batcher, data_idx: np.ndarray, stage: int
     """Mean loss and ADD(-S)-0.1d (%) on held-out instances (stage 1) or images (stage 2), or
     the type accuracy (%, ``val_type_acc``) on held-out instances (stage 3); ``device``: where
     the model is (batches are moved there, results back to the CPU)."""
-    from cell.plugins.pose.lanpose.eval import add_s_error
+    from cell.core.metrics import add_s
     from cell.plugins.pose.lanpose.inference import decode_assembly, decode_direct
     from cell.core.blocks.catalog import get_block
     if len(data_idx) > 400:  # keep validation cheap on a shared CPU
@@ -354,7 +354,7 @@ def quick_val(model: LanPose, batcher: Batcher, data_idx: np.ndarray, stage: int
                 R, t, Rg, tg, types = (x.cpu() for x in (R, t, Rg, tg, types))
             for j in range(len(idx)):
                 ty = BLOCK_TYPES[int(types[j])]
-                e = add_s_error(R[j].numpy(), t[j].numpy(), Rg[j].numpy(), tg[j].numpy(), ty)
+                e = add_s(R[j].numpy(), t[j].numpy(), Rg[j].numpy(), tg[j].numpy(), ty)
                 ok.append(e < 0.1 * get_block(ty).diameter)
     model.train()
     score = 100.0 * float(np.mean(ok)) if ok else float("nan")
