@@ -1,6 +1,6 @@
 """Block colour from pixels: the learned classifier against nearest-nominal-hue rules.
 
-    python benchmarks/bench_colours.py --data data2/val,data2/val_d435i [--images 300] [--weights FILE]
+    python benchmarks/bench_colours.py --data data/val,data/val_d435i [--images 300] [--weights FILE]
 
 For every block with ≥ 30 visible pixels in the first N images of each folder, the majority
 colour of its visible-mask pixels is compared with the block's colour. Two classifiers side by

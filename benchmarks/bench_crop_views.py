@@ -6,7 +6,7 @@ Only images whose target and base boxes lie inside *every* crop are used, so eac
 both referents and the five variants differ only in where they appear. A grounder that reads
 the scene scores the same in all five; one that learned where the answer usually is does not.
 
-    python benchmarks/bench_crop_views.py --data data2/val [--limit 1000] [--no-depth]
+    python benchmarks/bench_crop_views.py --data data/val [--limit 1000] [--no-depth]
 """
 
 from __future__ import annotations

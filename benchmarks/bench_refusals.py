@@ -1,6 +1,6 @@
 """Why a grounder refuses, and whether it refuses what it should.
 
-    python benchmarks/bench_refusals.py --data data2/calib [--plugins mdetr] [--limit 300] [--out FILE]
+    python benchmarks/bench_refusals.py --data data/calib [--plugins mdetr] [--limit 300] [--out FILE]
 
 On every image of a ``cell datagen`` folder, through ``ground`` as a user meets the stage:
 

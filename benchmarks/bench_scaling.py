@@ -1,4 +1,4 @@
-"""Scaling checks of issue #11: Ray datagen is identical to local multiprocessing, and a
+"""Scaling checks: Ray datagen is identical to local multiprocessing, and a
 2-process DDP training run follows the 1-process one.
 
     python benchmarks/bench_scaling.py [--images 200] [--seed 7] [--workers 2] [--ddp]

@@ -1,4 +1,4 @@
-"""Scene sampling + physics settling + one 640×480 RGB-D capture, per seed (issue 3).
+"""Scene sampling + physics settling + one 640×480 RGB-D capture, per seed.
 
 Prints the median, min and max wall time over N seeds (robot loaded once, outside the timing).
 Usage: python benchmarks/bench_scene.py [--seeds 20]

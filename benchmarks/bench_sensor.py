@@ -1,6 +1,6 @@
 """Headline figures against the D435i noise scale.
 
-    python benchmarks/bench_sensor.py --data data2/val [--images 150] [--scales 0,0.5,1,2] [--out DIR]
+    python benchmarks/bench_sensor.py --data data/val [--images 150] [--scales 0,0.5,1,2] [--out DIR]
 
 The first N images of an *ideal* datagen folder are passed through the D435i sensor model
 (:mod:`cell.core.sensor`: depth from disparity with its noise, holes and registration error;

@@ -1,7 +1,7 @@
 """Table II side by side: the pose stage as shipped, its network alone, and the paper, on one
 dataset, in one run.
 
-    python benchmarks/bench_table2.py --data data2/val --out runs/table2 [--variants system,network-action,network]
+    python benchmarks/bench_table2.py --data data/val --out runs/table2 [--variants system,network-action,network]
 
 Each row is one ``cell eval pose --plugins lanpose`` run with ground-truth boxes (the paper's
 Table II protocol); its JSON is kept in ``--out``. Rows:

@@ -7,7 +7,7 @@ cost on true instructions? Side by side, with the type refusal (the product) and
 * ``absent_type``: the base phrase replaced by "the <its colour> <noun of a type no block in
   the image has>" (images whose base phrase names no colour are skipped); a refusal is right.
 
-    python benchmarks/bench_type_refusal.py --data data2/dev [--limit 500]
+    python benchmarks/bench_type_refusal.py --data data/dev [--limit 500]
 
 Uses the data's depth images (the type is measured from depth; without depth nothing changes).
 """

@@ -56,7 +56,7 @@ def test_a_type_not_in_view_is_refused_and_the_true_instruction_is_not(grounder)
     finally:
         gen.close()
     assert n >= 5
-    # without the type rule about 1 in 13 such instructions was refused (data2/dev: 15 of 202)
+    # without the type rule about 1 in 13 such instructions was refused (data/dev: 15 of 202)
     assert refused_absent >= n / 2, (refused_absent, n)
     # the shipped weights refuse 14 % of true instructions on val (model card): at most 2 of these 8
     assert grounded_true >= n - 2, (grounded_true, n)

@@ -38,7 +38,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--batch-size", type=int, default=16)
     t.add_argument("--lr", type=float, default=3e-4)
     t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--threads", type=int, default=1, help="torch threads (default 1: the machine is shared)")
+    t.add_argument("--threads", type=int, default=1, help="torch threads (default 1, leaving the other cores to data loading and evaluations)")
     t.add_argument("--val-every", type=int, default=500, help="steps between validations / checkpoints")
     t.add_argument("--val-images", type=int, default=200, help="validation images used periodically")
     t.add_argument("--limit", type=int, default=0, help="use only the first N training images")

@@ -40,7 +40,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--variants", type=int, default=3, help="dynamic zoom-in crops cached per block (default 3)")
     t.add_argument("--val-every", type=int, default=500, help="steps between validations and checkpoints")
     t.add_argument("--val-images", type=int, default=200, help="training images held out for validation")
-    t.add_argument("--threads", type=int, default=1, help="torch threads (default 1: the machine is shared)")
+    t.add_argument("--threads", type=int, default=1, help="torch threads (default 1, leaving the other cores to data loading and evaluations)")
     t.add_argument("--seed", type=int, default=0, help="training seed")
     t.add_argument("--max-images", type=int, default=0, help="use only the first N images (0 = all)")
     t.add_argument("--cache", type=Path, default=None, metavar="DIR", help="ROI cache folder (default: beside --out)")

@@ -29,13 +29,13 @@ ROLE_INDEX = {"target": 1, "base": 2}
 FAILED_CHECK_FACTOR = 1e-4
 """The confidence of a role decision is scaled by this for each named check its chosen candidate
 fails (:meth:`RoleDecision.confidence`). Small enough that such decisions (about half of them
-wrong) rank below every other: chosen on data2/dev among 0.1, 0.01, 1e-3, 1e-4, 1e-6 (
+wrong) rank below every other: chosen on data/dev among 0.1, 0.01, 1e-3, 1e-4, 1e-6 (
 AP50 0.98458 at 0.1 → 0.98511 at 1e-4, with :data:`UNMEASURED_FACTOR` 1e-3)."""
 UNMEASURED_FACTOR = 1e-3
 """The confidence of a role decision is scaled by this when depth could not measure the chosen
 box's block as a single block (:attr:`RoleDecision.measured`): its box may cover several (on
-data2/dev about 1 in 10 such boxes is wrong, against 1 in 300 of the measured ones). Chosen on
-data2/dev among 0.1, 0.01, 1e-3, 1e-4."""
+data/dev about 1 in 10 such boxes is wrong, against 1 in 300 of the measured ones). Chosen on
+data/dev among 0.1, 0.01, 1e-3, 1e-4."""
 
 
 @dataclass(frozen=True)
@@ -94,9 +94,9 @@ class RoleDecision:
         """How sure the decision is, in [0, 1]: the best candidate's role score minus that of
         the strongest remaining alternative (the ambiguity margin; the alternatives are only
         candidates that also satisfy the role's checks), times :data:`FAILED_CHECK_FACTOR` for
-        each check the chosen candidate fails (:meth:`failed_checks`; on data2/dev about half
+        each check the chosen candidate fails (:meth:`failed_checks`; on data/dev about half
         of such decisions were wrong, against 1 % overall), and by :data:`UNMEASURED_FACTOR` when
-        depth could not measure its block as one block (``measured`` False; on data2/dev 13 of
+        depth could not measure its block as one block (``measured`` False; on data/dev 13 of
         114 such boxes were wrong). Ranks the boxes for AP."""
         rival = max((a.score for a in self.alternatives), default=0.0)
         margin = min(max(self.best.score - rival, 0.0), 1.0)

@@ -246,7 +246,7 @@ class IiwaDriver(Driver):
         self._owns_emulator = False
         self.holding = False
         self.last_job = None
-        self.devices = None  # CellDevices: real gripper/camera + hand-eye (issue 9)
+        self.devices = None  # CellDevices: real gripper/camera + hand-eye
         self.sim = None  # SimClient of a separate emulator process's sim service (sim_port)
         self.sim_hello = None
 
