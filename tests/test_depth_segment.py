@@ -109,9 +109,29 @@ def test_rendered_scenes_boxes_match_the_visible_masks() -> None:
     assert np.mean(np.array(after) > 0.9) >= 0.9 and np.mean(after) > np.mean(before) + 0.1
 
 
-def test_measured_sizes_fit_each_blocks_own_type() -> None:
+def test_stray_pixels_do_not_widen_the_footprint() -> None:
+    """A 40 × 40 mm top 40 mm above the table with 1 % stray points up to 3 cm beside it (flying
+    pixels of a real depth camera) measures 40 × 40 mm, not 70."""
+    from cell.core.depth.measure import measure_region
+    from cell.core.depth.plane import Plane
+    from cell.core.depth.segment import BlockRegion
+
+    rng = np.random.default_rng(0)
+    top = np.c_[rng.uniform(-0.02, 0.02, (2000, 2)), np.full(2000, 0.46)]
+    stray = np.c_[rng.uniform(0.02, 0.05, (20, 1)), rng.uniform(-0.02, 0.02, (20, 1)), np.full(20, 0.47)]
+    P = np.vstack([top, stray])
+    plane = Plane(np.array([0.0, 0.0, -1.0]), -0.5, 1000)  # the table z = 0.5 m, normal toward the camera
+    heights = P @ plane.n - plane.d
+    size = measure_region(BlockRegion(P, heights, plane))
+    assert size is not None and size.long < 0.041 and size.short < 0.041
+    assert size.height == pytest.approx(0.04, abs=0.002)
+
+
+@pytest.mark.parametrize("sensor", ["ideal", "d435i"])
+def test_measured_sizes_fit_each_blocks_own_type(sensor: str) -> None:
     """On renders, a fully visible block measures as its own type (height, footprint, roundness)
-    and as few of the others."""
+    and as few of the others; also through the D435i sensor model (noise, holes, flying
+    pixels)."""
     from cell.core.blocks.catalog import all_blocks
     from cell.core.blocks.identify import size_fits_type
     from cell.core.datagen.config import DatagenConfig
@@ -120,7 +140,7 @@ def test_measured_sizes_fit_each_blocks_own_type() -> None:
     from cell.core.depth.segment import segment_block
 
     types = [b.type for b in all_blocks()]
-    gen = ImageGenerator(DatagenConfig())
+    gen = ImageGenerator(DatagenConfig(sensor=sensor))
     own, others = [], []
     try:
         for i in range(6):
@@ -137,7 +157,7 @@ def test_measured_sizes_fit_each_blocks_own_type() -> None:
     finally:
         gen.close()
     assert len(own) >= 8
-    assert np.mean([v is True for v in own]) >= 0.9
+    assert np.mean([v is True for v in own]) >= (0.9 if sensor == "ideal" else 0.75), own
     assert np.mean([v is True for v in others]) <= 0.2
 
 

@@ -22,6 +22,29 @@ from cell.core.depth.plane import plane_basis
 from cell.core.depth.segment import BlockRegion
 
 
+FOOTPRINT_TRIM = 0.02
+"""Fraction of the pixels cut off each end of both axes of the footprint rectangle before it is
+measured. A real depth camera's stray pixels (flying pixels at the block's edges, noise just
+over the table) otherwise widen the rectangle by centimetres: on 196 target and base boxes of
+D435i-model renders the named type fitted 46 times untrimmed and 169 times trimmed; on ideal
+renders of the same scenes 180 of 200 either way."""
+
+
+def _trimmed(uv: np.ndarray, *arrays: np.ndarray, q: float = FOOTPRINT_TRIM) -> tuple[np.ndarray, ...]:
+    """``uv`` (n×2, m) and the per-point ``arrays`` without the points beyond the ``q`` and
+    1 − ``q`` quantiles along either axis of the minimum-area rectangle around ``uv``."""
+    import cv2
+
+    (cx, cy), _, ang = cv2.minAreaRect(uv)
+    a = np.deg2rad(ang)
+    d = uv - np.array([cx, cy], np.float32)
+    x = d @ np.array([np.cos(a), np.sin(a)])
+    y = d @ np.array([-np.sin(a), np.cos(a)])
+    (x0, x1), (y0, y1) = np.quantile(x, [q, 1 - q]), np.quantile(y, [q, 1 - q])
+    keep = (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
+    return (uv[keep], *(v[keep] for v in arrays))
+
+
 @dataclass(frozen=True)
 class BlockSize:
     """Measured height above the table, footprint sides (long ≥ short) and fill, metres."""
@@ -48,6 +71,7 @@ def measure_region(region: BlockRegion, cell: float = 0.002, corner: float = 0.0
     e1, e2 = plane_basis(n)
     F = P - np.outer(h, n)  # each point dropped onto the table along the normal
     uv = np.stack([F @ e1, F @ e2], axis=1).astype(np.float32)
+    uv, h = _trimmed(uv, h)
     rect = cv2.minAreaRect(uv)
     (_, _), (w, l), _ = rect
     long, short = float(max(w, l)), float(min(w, l))
