@@ -70,7 +70,6 @@ def main() -> None:
             stream = guard_1ms.resample(tr, 0.001)
             ext = np.vstack([stream[:1], stream, stream[-1:]])
             v = np.diff(ext, axis=0) / 0.001
-            acc = np.diff(v, axis=0) / 0.001
             vmax_ratio = max(vmax_ratio, float(np.max(np.abs(v) / L.velocity)))
             amax_ratio = max(amax_ratio, float(np.max(np.abs(tr.qdd) / L.acceleration)))
             viol += int(np.any(np.abs(v) > L.velocity) or np.any(np.abs(tr.qdd) > L.acceleration)

@@ -85,7 +85,7 @@ def _aabb(spec_type: str, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 @pytest.mark.parametrize("combo", COMBOS, ids=["-".join(c) for c in COMBOS])
 def test_relative_transform_geometry(combo: tuple[str, str, str]) -> None:
     base, target, action = combo
-    hb, ht = get_block(base).half_extents, get_block(target).half_extents
+    hb = get_block(base).half_extents
     faces = FACES if action in SIDE_ACTIONS else (None,)
     for face in faces:
         T = T_base_assembly(base, target, action, face)

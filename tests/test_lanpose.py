@@ -13,7 +13,7 @@ from scipy.spatial.transform import Rotation
 from cell.core.blocks.vocabulary import BLOCK_TYPES
 from cell.plugins.pose.lanpose.config import ModelConfig
 from cell.plugins.pose.lanpose.data import allo_rotation
-from cell.core.metrics import add_s as add_s_error, pose_correct, rotation_error_deg as sym_rotation_error_deg
+from cell.core.metrics import add_s, pose_correct, rotation_error_deg
 from cell.plugins.pose.lanpose.eval import summarise
 from cell.plugins.pose.lanpose.geometry import padded_symmetry_rotations, surface_points, symmetry_transforms
 from cell.plugins.pose.lanpose.losses import geometry_loss, point_matching_loss
@@ -128,9 +128,9 @@ def test_metrics_bop_semantics() -> None:
     R = Rotation.random(random_state=4).as_matrix()
     t = np.array([0.02, 0.01, 0.45])
     S = symmetry_transforms("cylinder")[5][:3, :3]
-    assert add_s_error(R @ S, t, R, t, "cylinder") < 1e-3
-    assert sym_rotation_error_deg(R @ S, R, "cylinder") < 1e-3
-    assert add_s_error(R, t + [0.1, 0, 0], R, t, "cube") == float("inf")  # ‖Δt‖ ≥ diameter
+    assert add_s(R @ S, t, R, t, "cylinder") < 1e-3
+    assert rotation_error_deg(R @ S, R, "cylinder") < 1e-3
+    assert add_s(R, t + [0.1, 0, 0], R, t, "cube") == float("inf")  # ‖Δt‖ ≥ diameter
     c = pose_correct(R, t + [0.0, 0.0, 0.004], R, t, "hole_block")  # 4 mm: < 0.05d, > 0.02d
     assert c["add_0.1d"] and c["add_0.05d"] and not c["add_0.02d"] and c["deg2cm2"] and c["deg5cm5"]
     s = summarise([("cube", c), ("cube", {**c, "add_0.1d": False}), ("peg", c)])

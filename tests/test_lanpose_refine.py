@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from cell.core.geometry import rot_axis_angle, rotation_distance
+from cell.core.geometry import rotation_distance
 from cell.plugins.pose.lanpose.data import allo_rotation, geo_targets, read_records
 from cell.plugins.pose.lanpose.geometry import symmetry_transforms
 from cell.plugins.pose.lanpose.refine import refine_pose

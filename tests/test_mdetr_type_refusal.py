@@ -4,7 +4,6 @@ socket) is refused (NothingGrounded, or AmbiguousReference where two blocks rema
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from cell.core.blocks.vocabulary import BLOCK_TYPES, TYPE_NOUNS

@@ -2,7 +2,6 @@
 multiprocessing, even when a worker process is killed mid-run (the task is retried)."""
 
 import filecmp
-import os
 from pathlib import Path
 
 import pytest

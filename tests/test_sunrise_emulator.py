@@ -211,7 +211,7 @@ def test_cli_status_and_move_against_the_emulator(capsys, restore_logging):
 
     from cell.core.cli.main import main
     from cell.plugins.hardware.iiwa.emulator import SunriseEmulator
-    from iiwa_fixtures import RT_PRIORITY, TEST_QUALITY
+    from iiwa_fixtures import RT_PRIORITY
     port = free_udp_port()
     from cell.plugins.hardware.iiwa.emulator.quality import SIMULATION
     # this test is about the CLI, not quality handling: scheduler stalls on a busy machine must

@@ -8,7 +8,6 @@ import inspect
 from typing import Any
 
 from cell.core.cli.output import emit_json, emit_table, err, say
-from cell.core.data import STAGES
 from cell.core.discovery import CellPlugins, installed_plugins
 from cell.core.errors import CellError
 from cell.core.hookspecs import PROJECT

@@ -5,7 +5,6 @@ other modules created them first."""
 from __future__ import annotations
 
 import argparse
-import json
 import shlex
 import sys
 from pathlib import Path

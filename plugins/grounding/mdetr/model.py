@@ -133,7 +133,6 @@ class MDETR(nn.Module):
         img = feat.flatten(2).transpose(1, 2)
         pos_img = self.position(h, w, images.device)[None].expand(B, -1, -1)
         txt = self.resizer(text_features)
-        L = txt.shape[1]
         src = torch.cat([img, txt], dim=1)
         pos = torch.cat([pos_img, torch.zeros_like(txt)], dim=1)
         pad = torch.cat([torch.zeros(B, h * w, dtype=torch.bool, device=images.device), ~text_mask], dim=1)

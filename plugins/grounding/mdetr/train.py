@@ -20,10 +20,8 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
 import sys
 import time
-from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -261,7 +259,6 @@ def train(cfg: TrainConfig, dist: Any = None) -> dict[str, Any]:
     if val_data is not None:
         rng = np.random.default_rng(12345)
         val_idx = sorted(rng.choice(len(val_data), size=min(cfg.val_images, len(val_data)), replace=False).tolist())
-    meta = {"model_config": mcfg.to_dict(), "train_config": {k: v for k, v in asdict(cfg).items() if k != "model"}}
 
     def progress() -> float:
         return max(step / total_steps, elapsed / max_s if max_s > 0 else 0.0)

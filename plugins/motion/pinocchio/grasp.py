@@ -22,7 +22,7 @@ from cell.core.data import Grasp
 from cell.core.errors import IKInfeasible, NoGraspFound
 from cell.core.geometry import invert, make_transform
 from cell.core.robot import gripper as g
-from cell.plugins.motion.pinocchio.collision import Box, CollisionChecker, block_boxes
+from cell.plugins.motion.pinocchio.collision import CollisionChecker, block_boxes
 from cell.plugins.motion.pinocchio.config import PinocchioConfig
 from cell.plugins.motion.pinocchio.ik import IKSolver
 from cell.plugins.motion.pinocchio.model import RobotModel

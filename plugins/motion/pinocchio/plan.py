@@ -19,7 +19,6 @@ import structlog
 from cell.core.data import GripperCommand, JointTrajectory, MotionPlan, MotionRequest, PlanStep
 from cell.core.errors import IKInfeasible, SafetyViolation, TrajectoryInfeasible
 from cell.core.geometry import invert
-from cell.core.robot import description as desc
 from cell.core.robot import gripper as g
 from cell.core.safety.guard import SafetyGuard
 from cell.plugins.motion.pinocchio.collision import Box, CollisionChecker, block_boxes

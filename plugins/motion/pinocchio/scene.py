@@ -16,9 +16,9 @@ import structlog
 from cell.core.assembly.catalog import SIDE_ACTIONS, why_invalid
 from cell.core.blocks.catalog import BlockSpec, get_block
 from cell.core.blocks.vocabulary import BLOCK_TYPES
-from cell.core.data import GraspRequest, Observation
+from cell.core.data import GraspRequest
 from cell.core.errors import NoGraspFound
-from cell.core.blocks.identify import UP, canonical_pose, measure_type, type_from_phrase
+from cell.core.blocks.identify import canonical_pose, measure_type, type_from_phrase
 from cell.plugins.motion.pinocchio.collision import Plane
 
 log = structlog.get_logger(__name__)

@@ -29,7 +29,7 @@ def write_model_card(weights: Path, *, summary: dict[str, Any], data: str, seed:
             for b, v in table[part]["per_block"].items():
                 lines.append(f"| {b} | " + " | ".join(f"{v[m]:.2f}" for m in METRICS) + " |")
             lines.append("| **mean** | " + " | ".join(f"{table[part]['mean'][m]:.2f}" for m in METRICS) + " |")
-            lines.append(f"| paper mean | " + " | ".join(str(PAPER_TABLE_II[part].get(m, "–")) for m in METRICS) + " |")
+            lines.append("| paper mean | " + " | ".join(str(PAPER_TABLE_II[part].get(m, "–")) for m in METRICS) + " |")
             lines.append("")
     if extra:
         lines += [extra, ""]

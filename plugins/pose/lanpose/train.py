@@ -32,7 +32,6 @@ from cell.core.blocks.vocabulary import BLOCK_TYPES
 from cell.core.data.actions import ACTIONS
 from cell.core.weights import source_commit
 from cell.plugins.pose.lanpose.config import ModelConfig, TrainConfig
-from cell.plugins.pose.lanpose.data import build_cache, cache_path, load_cache
 from cell.plugins.pose.lanpose.geometry import padded_symmetry_rotations, surface_points
 from cell.plugins.pose.lanpose.losses import action_loss, geometry_loss, pose_loss, relative_loss, type_loss
 from cell.plugins.pose.lanpose.model import LanPose

@@ -8,7 +8,6 @@ import numpy as np
 
 from cell.core.data import GroundedPhrase, GroundingResult, PoseResult
 from cell.core.hookspecs import hookimpl
-from cell.core.stages import Grounder, PoseEstimator
 
 from toy_cell.stages import ToyGrounder, ToyPose
 

@@ -12,7 +12,6 @@ from cell.core.data import (
 )
 from cell.core.errors import NothingGrounded, SafetyViolation
 from cell.core.geometry import invert, make_transform
-from cell.core.hookspecs import hookimpl
 from cell.core.oracle import SimOracle, Task
 from cell.core.stages import Driver, GraspPlanner, Grounder, MotionPlanner, PoseEstimator
 
