@@ -91,6 +91,22 @@ def test_site_roundtrip() -> None:
     assert np.allclose(dt[0].numpy(), d, atol=1e-5)
 
 
+def test_site_sees_the_same_scene_at_half_resolution_at_the_same_distance() -> None:
+    """A resized image with consistent intrinsics: the object looks half as big (the ROI is half
+    the side) and so is the focal length in pixels; the targets, which are what the network
+    predicts from the ROI's content, are the same, and so is the recovered translation."""
+    t = np.array([0.05, -0.03, 0.45])
+    roi = np.array([300.0, 200, 90, 60, 50])
+    K2 = K.copy()
+    K2[:2] /= 2.0
+    roi2 = roi / 2.0
+    d, d2 = site_targets(t, K, roi, 64), site_targets(t, K2, roi2, 64)
+    np.testing.assert_allclose(d, d2, atol=1e-6)
+    back = site_to_translation(torch.tensor(d)[None], torch.tensor(K2, dtype=torch.float32)[None],
+                               torch.tensor(roi2, dtype=torch.float32)[None], 64)
+    np.testing.assert_allclose(back[0].numpy(), t, atol=1e-6)
+
+
 def test_geometry_loss_zero_when_perfect() -> None:
     G = 8
     m = (torch.rand(2, G, G) > 0.5).float()

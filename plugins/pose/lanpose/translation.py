@@ -2,8 +2,13 @@
 
 ROI: centre (c_x, c_y) px, side s px (square), box size (w, h) px; zoom ratio r = res / s where
 res is the network's input side. Targets: δx = (o_x − c_x)/w, δy = (o_y − c_y)/h with o the
-projection of the object centre, δz = t_z / r (metres · px / px). Recovery inverts these with the
-intrinsics K (3×3, px).
+projection of the object centre, δz = t_z / r · f_ref / f (metres · px / px), with f the focal
+length of the image's intrinsics (√(f_x·f_y), px) and f_ref = :data:`FOCAL_REF`. Recovery inverts
+these with the intrinsics K (3×3, px).
+
+The focal term is not in GDR-Net, whose datasets each have one camera: an object's apparent size
+is proportional to f / t_z, so without it the same scene seen at half the resolution (half the
+focal length in pixels) would be estimated twice as far away.
 """
 
 from __future__ import annotations
@@ -11,13 +16,18 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+FOCAL_REF = 610.0
+"""px: the focal length δz is normalised to (the datagen camera's, a D435i colour stream at
+640 × 480, which the shipped weights were trained on; for such images the factor is 1)."""
+
 
 def site_targets(t: np.ndarray, K: np.ndarray, roi: np.ndarray, res: int) -> np.ndarray:
     """(δx, δy, δz) for translation ``t`` (3,) m in the camera frame. ``roi`` = (c_x, c_y, s, w, h) px."""
     cx, cy, s, w, h = (float(v) for v in roi)
     o = K @ t
     ox, oy = o[0] / o[2], o[1] / o[2]
-    return np.array([(ox - cx) / w, (oy - cy) / h, t[2] * s / res], dtype=np.float32)
+    f = float(np.sqrt(K[0, 0] * K[1, 1]))
+    return np.array([(ox - cx) / w, (oy - cy) / h, t[2] * s / res * FOCAL_REF / f], dtype=np.float32)
 
 
 def site_to_translation(delta: torch.Tensor, K: torch.Tensor, roi: torch.Tensor, res: int) -> torch.Tensor:
@@ -25,7 +35,7 @@ def site_to_translation(delta: torch.Tensor, K: torch.Tensor, roi: torch.Tensor,
     cx, cy, s, w, h = roi.unbind(-1)
     ox = delta[:, 0] * w + cx
     oy = delta[:, 1] * h + cy
-    tz = delta[:, 2] * res / s
+    tz = delta[:, 2] * res / s * torch.sqrt(K[:, 0, 0] * K[:, 1, 1]) / FOCAL_REF
     tx = (ox - K[:, 0, 2]) * tz / K[:, 0, 0]
     ty = (oy - K[:, 1, 2]) * tz / K[:, 1, 1]
     return torch.stack([tx, ty, tz], dim=-1)
@@ -57,4 +67,5 @@ def site_targets_torch(t: torch.Tensor, K: torch.Tensor, roi: torch.Tensor, res:
     o = (K @ t[:, :, None])[:, :, 0]
     ox, oy = o[:, 0] / o[:, 2], o[:, 1] / o[:, 2]
     cx, cy, s, w, h = roi.unbind(-1)
-    return torch.stack([(ox - cx) / w, (oy - cy) / h, t[:, 2] * s / res], -1)
+    f = torch.sqrt(K[:, 0, 0] * K[:, 1, 1])
+    return torch.stack([(ox - cx) / w, (oy - cy) / h, t[:, 2] * s / res * FOCAL_REF / f], -1)
