@@ -9,6 +9,9 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
 
 from cell.core.data import GroundingResult, PoseResult, Verification
 
@@ -50,6 +53,23 @@ class SimOracle(ABC):
     @abstractmethod
     def verify(self) -> Verification:
         """Measure the episode after release and settling."""
+
+    def choose_target_type(self, block_type: str | None) -> bool:
+        """Make the target of the scenes the next :meth:`reset` builds a ``block_type`` block
+        (None: the scene's own choice), as Table III's per-type episodes need. Returns whether
+        the oracle can do so. Default: it cannot (False)."""
+        return False
+
+    def place_calibration_board(self, spec: Any) -> np.ndarray | None:
+        """Put a calibration board (``spec``: :class:`cell.core.calibration.charuco.CharucoBoardSpec`)
+        where the camera looks, as a person would before a hand-eye calibration; returns its
+        true ``T_world_board`` (4×4, m). Default: None (a person places it)."""
+        return None
+
+    def true_T_flange_cam(self) -> np.ndarray | None:
+        """The true hand-eye transform (4×4, m), for reporting calibration errors. Default: None
+        (unknown)."""
+        return None
 
     def identify(self, grounding: GroundingResult) -> dict[str, int | None]:
         """Scene ids of the blocks the grounding's boxes cover best (``target_id``,

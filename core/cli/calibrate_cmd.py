@@ -64,11 +64,12 @@ def cmd_hand_eye(args: argparse.Namespace) -> int:
     od.setup()
     try:
         oracle = od.oracle()
-        if oracle is not None and hasattr(oracle, "place_calibration_board"):
+        if oracle is not None:
             oracle.place_calibration_board(spec)
         rep = calibrate_hand_eye(od.driver, opts)
-        if oracle is not None and hasattr(oracle, "true_T_flange_cam"):
-            rep.set_truth(oracle.true_T_flange_cam())
+        truth = oracle.true_T_flange_cam() if oracle is not None else None
+        if truth is not None:
+            rep.set_truth(truth)
     finally:
         od.driver.close()
     written = None

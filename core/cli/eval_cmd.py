@@ -9,6 +9,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import structlog
+
 from cell.core.blocks.vocabulary import BLOCK_TYPES
 from cell.core.cli.common import plugin_options
 from cell.core.cli.output import err, say
@@ -17,6 +19,8 @@ from cell.core.data import EpisodeResult
 from cell.core.errors import CellError, UsageError
 from cell.core.orchestrator import Orchestrator
 from cell.core.session import open_session
+
+log = structlog.get_logger(__name__)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -257,8 +261,8 @@ def run_one_episode(plugins: str | None, index: int, seed: int, *, stages: list[
         orch.setup(seed=seed)
     try:
         ttype = BLOCK_TYPES[index % len(BLOCK_TYPES)]
-        if orch.p.oracle is not None and hasattr(orch.p.oracle, "target_type"):
-            orch.p.oracle.target_type = ttype  # type: ignore[attr-defined]
+        if orch.p.oracle is not None and not orch.p.oracle.choose_target_type(ttype):
+            log.warning("the oracle cannot choose the target type; the scene's own is used", wanted=ttype)
         if recorder is not None:
             recorder.path = recorder.path.with_name(f"episode_{seed + index:05d}.mp4")
         t0 = time.perf_counter()

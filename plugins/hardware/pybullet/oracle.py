@@ -38,6 +38,11 @@ class PyBulletOracle(SimOracle):
             raise VerificationError("the pybullet driver is not set up")
         return self.driver.world
 
+    def choose_target_type(self, block_type: str | None) -> bool:
+        """See :meth:`SimOracle.choose_target_type`: the world samples its scenes around it."""
+        self.target_type = block_type
+        return True
+
     def reset(self, seed: int) -> Task:
         """Build scene ``seed`` (the arm goes to the scene's look pose) and return its task."""
         st = self.world.reset(seed, target_type=self.target_type, split=self.driver.config.split)
@@ -118,7 +123,7 @@ class PyBulletOracle(SimOracle):
         return out
 
     # --- hand-eye calibration in simulation (set-up and truth; see core/calibration) ---------
-    def place_calibration_board(self, spec, height: float = 0.10) -> np.ndarray:  # type: ignore[no-untyped-def]
+    def place_calibration_board(self, spec, height: float = 0.10) -> np.ndarray:  # type: ignore[no-untyped-def, override]
         """Put a ChArUco board (``spec``: :class:`cell.core.calibration.charuco.CharucoBoardSpec`)
         flat on a stand ``height`` m high where the camera currently looks, as a person would
         before a calibration; returns its true ``T_world_board``."""
