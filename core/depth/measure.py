@@ -35,13 +35,19 @@ def _trimmed(uv: np.ndarray, *arrays: np.ndarray, q: float = FOOTPRINT_TRIM) -> 
     1 − ``q`` quantiles along either axis of the minimum-area rectangle around ``uv``."""
     import cv2
 
+    n = len(uv)
+    k = int(q * n)
+    if k < 1:
+        return (uv, *arrays)
     (cx, cy), _, ang = cv2.minAreaRect(uv)
     a = np.deg2rad(ang)
-    d = uv - np.array([cx, cy], np.float32)
-    x = d @ np.array([np.cos(a), np.sin(a)])
-    y = d @ np.array([-np.sin(a), np.cos(a)])
-    (x0, x1), (y0, y1) = np.quantile(x, [q, 1 - q]), np.quantile(y, [q, 1 - q])
-    keep = (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
+    rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]], np.float32)
+    xy = (uv - np.array([cx, cy], np.float32)) @ rot  # the rectangle's axes
+    keep = np.ones(n, bool)
+    for j in (0, 1):
+        v = xy[:, j]
+        lo, hi = np.partition(v, (k, n - 1 - k))[[k, n - 1 - k]]
+        keep &= (v >= lo) & (v <= hi)
     return (uv[keep], *(v[keep] for v in arrays))
 
 
