@@ -255,9 +255,11 @@ class LanPoseEstimator(PoseEstimator):
         self.model = None
         self.encoder = None
 
-    def _network(self, observation: Observation, grounding: GroundingResult, instruction: str) -> tuple[list, dict]:
-        """(the two boxes xyxy px, the network's outputs :func:`~.inference.predict`) for one
-        observation; raises the input errors :meth:`estimate` documents."""
+    def _network(self, observation: Observation, grounding: GroundingResult, instruction: str
+                 ) -> tuple[list, Any, Any, dict]:
+        """(the two boxes xyxy px, their ROIs 2×5, the intrinsics 2×3×3 tensor, the network's
+        outputs :func:`~.inference.predict`) for one observation; raises the input errors
+        :meth:`estimate` documents."""
         import torch
         from cell.plugins.pose.lanpose.inference import predict, prepare_rois
         if not isinstance(instruction, str) or not instruction.strip():
@@ -271,9 +273,7 @@ class LanPoseEstimator(PoseEstimator):
         K = torch.from_numpy(observation.camera.intrinsics.K).float()[None].expand(2, 3, 3)
         size = torch.tensor([[W, H]], dtype=torch.float32).expand(2, 2)
         tf = self.encoder.encode([instruction])
-        p = predict(model, x, rois, K, size, tf.features, tf.mask, base_index=1)
-        p["_rois"], p["_K"] = rois, K
-        return boxes, p
+        return boxes, rois, K, predict(model, x, rois, K, size, tf.features, tf.mask, base_index=1)
 
     def estimate_network(self, observation: Observation, grounding: GroundingResult, instruction: str) -> PoseResult:
         """The network alone, the paper's setting: the direct branch's target and base poses and
@@ -282,7 +282,7 @@ class LanPoseEstimator(PoseEstimator):
         fit, no catalogue. Block types are not resolved (None)."""
         from dataclasses import replace as _replace
 
-        _, p = self._network(_replace(observation, depth=None) if observation.depth is not None else observation,
+        _, _, _, p = self._network(_replace(observation, depth=None) if observation.depth is not None else observation,
                              grounding, instruction)
         scores = [float(np.clip(v, 0.0, 1.0)) for v in p["mask_mean"].tolist()]
         return PoseResult(T_cam_target=_pose(p["R"][0], p["t"][0], "target"), T_cam_base=_pose(p["R"][1], p["t"][1], "base"),
@@ -299,9 +299,8 @@ class LanPoseEstimator(PoseEstimator):
         import torch
         from cell.plugins.pose.lanpose.geometry import symmetry_transforms
 
-        boxes, p = self._network(observation, grounding, instruction)
+        boxes, rois, K, p = self._network(observation, grounding, instruction)
         model = self.model
-        rois, K = p["_rois"], p["_K"]
         pose = _pose
 
         Rs, ts = [p["R"][0], p["R"][1]], [p["t"][0], p["t"][1]]

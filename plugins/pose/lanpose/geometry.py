@@ -15,21 +15,12 @@ N_SYM = 72
 """Discretisation steps of a continuous symmetry (5°)."""
 
 
-@lru_cache(maxsize=None)
 def surface_points(block_type: str, n: int = 500, seed: int = 0) -> np.ndarray:
-    """n×3 points sampled uniformly (area-weighted) on the block's mesh surface, metres."""
-    mesh = get_block(block_type).mesh
-    tri = mesh.vertices[mesh.faces]  # M×3×3
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    rng = np.random.default_rng(seed)
-    idx = rng.choice(len(tri), size=n, p=area / area.sum())
-    a, b = rng.random((2, n, 1))
-    flip = (a + b) > 1
-    a, b = np.where(flip, 1 - a, a), np.where(flip, 1 - b, b)
-    t = tri[idx]
-    pts = t[:, 0] + a * (t[:, 1] - t[:, 0]) + b * (t[:, 2] - t[:, 0])
-    pts.setflags(write=False)
-    return pts
+    """n×3 points sampled uniformly (area-weighted) on the block's mesh surface, metres: the
+    sampling the metrics use (:func:`cell.core.metrics.eval_points`)."""
+    from cell.core.metrics import eval_points
+
+    return eval_points(block_type, n, seed)
 
 
 @lru_cache(maxsize=None)
