@@ -38,7 +38,7 @@ def main() -> int:
     from cell.core.errors import GroundingError
     from cell.core.logs import configure_logging
     from cell.plugins.grounding.mdetr.config import MdetrConfig
-    from cell.plugins.grounding.mdetr.data import load_examples, read_depth_of, read_resized
+    from cell.core.datasets.examples import load_examples, read_depth_of, read_resized
     from cell.plugins.grounding.mdetr.grounder import MdetrGrounder
 
     configure_logging(level="warning")

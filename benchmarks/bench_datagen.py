@@ -27,8 +27,8 @@ def _profile(n: int) -> dict[str, float]:
     import numpy as np
     import pybullet as p
 
-    from cell.core.datagen.config import DatagenConfig
-    from cell.core.datagen.generator import ImageGenerator, write_sample
+    from cell.plugins.hardware.pybullet.datagen.config import DatagenConfig
+    from cell.plugins.hardware.pybullet.datagen.generator import ImageGenerator, write_sample
     gen = ImageGenerator(DatagenConfig())
     acc = {"render": 0.0, "reset_without_render": 0.0, "annotate_and_randomise": 0.0, "write_files": 0.0}
     orig = p.getCameraImage
@@ -82,8 +82,8 @@ def main() -> int:
     ap.add_argument("--shard-size", type=int, default=15)
     ap.add_argument("--profile-images", type=int, default=20)
     args = ap.parse_args()
-    from cell.core.datagen.config import DatagenConfig
-    from cell.core.datagen.generator import generate_dataset
+    from cell.plugins.hardware.pybullet.datagen.config import DatagenConfig
+    from cell.plugins.hardware.pybullet.datagen.generator import generate_dataset
     cfg = DatagenConfig(shard_size=args.shard_size)
     res: dict[str, object] = {"images": args.images, "cpu_count": os.cpu_count(),
                               "resolution": f"{cfg.width}x{cfg.height}"}

@@ -35,8 +35,8 @@ def main() -> int:
     from cell.plugins.grounding.mdetr.config import MdetrConfig
     from cell.plugins.grounding.mdetr.grounder import MdetrGrounder
 
-    from cell.core.datagen.config import DatagenConfig
-    from cell.core.datagen.generator import ImageGenerator
+    from cell.plugins.hardware.pybullet.datagen.config import DatagenConfig
+    from cell.plugins.hardware.pybullet.datagen.generator import ImageGenerator
     from cell.core.logs import configure_logging
 
     configure_logging(level="warning")

@@ -92,7 +92,7 @@ def main() -> int:
     from cell.core.errors import AmbiguousReference, GroundingError, NothingGrounded
     from cell.core.session import open_session
     from cell.core.stages import StageContext
-    from cell.plugins.grounding.mdetr.data import absent_variant, load_examples, read_depth_of, read_resized
+    from cell.core.datasets.examples import absent_variant, load_examples, read_depth_of, read_resized
 
     session = open_session(plugins=args.plugins, sets=args.sets, needed=["grounding"])
     entry = session.entries["grounding"]

@@ -42,8 +42,8 @@ def _compare(a: Path, b: Path) -> dict[str, object]:
 
 
 def datagen_identity(images: int, seed: int, workers: int, shard_size: int, tmp: Path) -> dict[str, object]:
-    from cell.core.datagen.config import DatagenConfig
-    from cell.core.datagen.generator import generate_dataset
+    from cell.plugins.hardware.pybullet.datagen.config import DatagenConfig
+    from cell.plugins.hardware.pybullet.datagen.generator import generate_dataset
 
     cfg = DatagenConfig(shard_size=shard_size)
     res: dict[str, object] = {"images": images, "seed": seed, "workers": workers, "shard_size": shard_size,
@@ -69,8 +69,8 @@ def _losses(path: Path, kind: str) -> list[float]:
 
 
 def ddp_compare(tmp: Path, seed: int) -> dict[str, object]:
-    from cell.core.datagen.config import DatagenConfig
-    from cell.core.datagen.generator import generate_dataset
+    from cell.plugins.hardware.pybullet.datagen.config import DatagenConfig
+    from cell.plugins.hardware.pybullet.datagen.generator import generate_dataset
 
     data = tmp / "ddp_data"
     generate_dataset(data, images=16, split="train", seed=seed, workers=2, config=DatagenConfig(shard_size=8),

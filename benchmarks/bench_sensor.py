@@ -61,8 +61,8 @@ def main() -> int:
     from cell.core.errors import CellError
     from cell.core.session import open_session
     from cell.core.stages import StageContext
-    from cell.plugins.grounding.mdetr.data import load_examples, read_depth_of, read_resized
-    from cell.plugins.pose.lanpose.data import read_records
+    from cell.core.datasets.examples import load_examples, read_depth_of, read_resized
+    from cell.core.datasets.records import read_records
     from cell.core.reader.reader import default_reader
     from cell.core.metrics import pose_correct
 

@@ -43,7 +43,7 @@ def main() -> int:
     from cell.plugins.grounding.mdetr import grounder as G
     from cell.plugins.grounding.mdetr.attributes import phrase_color
     from cell.plugins.grounding.mdetr.config import MdetrConfig
-    from cell.plugins.grounding.mdetr.data import load_examples, read_depth_of, read_resized
+    from cell.core.datasets.examples import load_examples, read_depth_of, read_resized
 
     configure_logging(level="warning")
     g = G.MdetrGrounder(MdetrConfig())

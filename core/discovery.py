@@ -9,6 +9,8 @@ installed provider" resolution read those declarations from metadata only.
 
 from __future__ import annotations
 
+import functools
+
 import importlib.metadata as md
 from dataclasses import dataclass, field
 from typing import Any, Iterable
@@ -19,6 +21,7 @@ import structlog
 from cell.core import hookspecs
 from cell.core.data import STAGES
 from cell.core.errors import PluginError, PluginImportError, UnknownPluginError
+from cell.core.extras import missing_dependency_hint
 from cell.core.registry import StageRegistry
 
 log = structlog.get_logger("cell.discovery")
@@ -100,6 +103,12 @@ class CellPlugins:
         self.registry = StageRegistry()
         self.loaded: dict[str, Any] = {}
         self.infos: dict[str, PluginInfo] = {}
+        self._installed: dict[str, PluginInfo] | None = None
+
+    def _installed_plugins(self) -> dict[str, PluginInfo]:
+        if self._installed is None:  # one metadata scan per manager, not one per plugin
+            self._installed = installed_plugins()
+        return self._installed
 
     @property
     def hook(self) -> Any:
@@ -122,7 +131,8 @@ class CellPlugins:
                 obj = ep.load()
             except Exception as exc:  # noqa: BLE001 - any import-time failure is reported, not raised raw
                 raise PluginImportError(
-                    f"plugin {name!r} failed to import: {type(exc).__name__}: {exc} (distribution {dist or 'unknown'})",
+                    f"plugin {name!r} failed to import: {type(exc).__name__}: {exc} (distribution {dist or 'unknown'})"
+                    f"{missing_dependency_hint(exc) if dist == 'cell-assembly' else ''}",
                     plugin=name) from exc
             self.register(name, obj, distribution=dist, version=version, value=ep.value)
 
@@ -138,7 +148,8 @@ class CellPlugins:
                 self.pm.unregister(obj)
             raise PluginError(f"plugin {name!r} has invalid hook implementations: {exc}", plugin=name) from exc
         self.loaded[name] = obj
-        info = installed_plugins().get(name)
+        self._guard_observers(name)
+        info = self._installed_plugins().get(name)
         self.infos[name] = info or PluginInfo(name, value, distribution, version)
         for impl in self.pm.hook.cell_register_stages.get_hookimpls():
             if impl.plugin_name != name:
@@ -161,15 +172,42 @@ class CellPlugins:
         have = {e.stage for e in self.registry.by_plugin(name)}
         return [s for s in STAGES if s in have]
 
+    def _guard_observers(self, name: str) -> None:
+        """Wrap the plain (non-wrapper) implementations of plugin ``name`` for the broadcast
+        hooks, so that one that raises is logged and the call goes on to the others; wrappers
+        (``@hookimpl(wrapper=True)``) are left as they are and run around the call."""
+        for hook_name in BROADCAST_HOOKS:
+            for impl in getattr(self.pm.hook, hook_name).get_hookimpls():
+                if impl.plugin_name != name or impl.hookwrapper or getattr(impl, "wrapper", False):
+                    continue
+                impl.function = _logged_on_error(impl.function, hook_name, name)
+
     def safe_call(self, hook_name: str, **kwargs: Any) -> None:
-        """Broadcast an event hook; an observer that raises is logged, never propagated."""
-        caller = getattr(self.pm.hook, hook_name)
-        for impl in reversed(caller.get_hookimpls()):
-            try:
-                impl.function(**{k: kwargs[k] for k in impl.argnames})
-            except Exception as exc:  # noqa: BLE001 - observers must not break an episode
-                log.warning("hook implementation raised", hook=hook_name, plugin=impl.plugin_name,
-                            error=f"{type(exc).__name__}: {exc}")
+        """Broadcast an event hook through pluggy (wrappers run); an implementation that raises
+        is logged, never propagated."""
+        try:
+            getattr(self.pm.hook, hook_name)(**kwargs)
+        except Exception as exc:  # noqa: BLE001 - a raising wrapper: observers must not break an episode
+            log.warning("hook wrapper raised", hook=hook_name, error=f"{type(exc).__name__}: {exc}")
+
+
+BROADCAST_HOOKS: tuple[str, ...] = (
+    "cell_add_config_sections", "cell_add_commands", "cell_configure", "cell_before_episode",
+    "cell_after_episode", "cell_before_stage", "cell_after_stage", "cell_on_stage_error")
+"""Hooks called as events (:meth:`CellPlugins.safe_call`): every implementation runs, and one
+that raises does not stop the others."""
+
+
+def _logged_on_error(fn: Any, hook_name: str, plugin: str) -> Any:
+    @functools.wraps(fn)
+    def call(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except Exception as exc:  # noqa: BLE001 - observers must not break an episode
+            log.warning("hook implementation raised", hook=hook_name, plugin=plugin,
+                        error=f"{type(exc).__name__}: {exc}")
+            return None
+    return call
 
 
 def parse_plugin_list(text: str | None) -> list[str]:

@@ -18,10 +18,13 @@ hookimpl = pluggy.HookimplMarker(PROJECT)
 
 if TYPE_CHECKING:
     import argparse
+    from pathlib import Path
 
+    from cell.core.cli.common import CommandGroups
     from cell.core.config import ConfigSections
     from cell.core.data import EpisodeResult
     from cell.core.oracle import SimOracle
+    from cell.core.orchestrator import Pipeline
     from cell.core.registry import StageRegistry
     from cell.core.stages import Driver, StageContext
 
@@ -51,14 +54,31 @@ def cell_add_config_sections(sections: "ConfigSections") -> None:
 
 
 @hookspec
-def cell_add_commands(subparsers: "argparse._SubParsersAction") -> None:
+def cell_add_commands(subparsers: "argparse._SubParsersAction", groups: "CommandGroups") -> None:
     """Add subcommands to the ``cell`` command line.
 
-    ``subparsers`` is the argparse sub-parser collection of the top-level parser. Add a parser
-    with ``subparsers.add_parser(verb, help=...)`` and set ``func`` through
+    ``subparsers`` is the argparse sub-parser collection of the top-level parser: add a verb
+    with ``subparsers.add_parser(verb, help=...)``. ``groups(verb)`` is the sub-verb
+    collection of a verb several plugins share (``train``, ``eval``): add ``cell train NAME``
+    with ``groups("train").add_parser(NAME, help=...)``. Set ``func`` through
     ``parser.set_defaults(func=callable)``; the callable receives the parsed
-    ``argparse.Namespace`` and returns the process exit status (int). Only plugins loaded for
-    the invocation (``--plugins`` / ``CELL_PLUGINS`` / config) contribute commands.
+    ``argparse.Namespace`` and returns the process exit status (int).
+
+    Declare every command in the distribution's entry points, group ``cell.commands``
+    (``verb = "plugin"`` or ``"train.NAME" = "plugin"``): ``cell --help`` then lists it and
+    ``cell VERB …`` loads the plugin without ``--plugins``; otherwise only plugins loaded for
+    the invocation (``--plugins`` / ``CELL_PLUGINS``) contribute commands.
+    """
+
+
+@hookspec(firstresult=True)
+def cell_make_recorder(path: "Path", pipeline: "Pipeline") -> Any:
+    """Return an episode video recorder writing ``path`` (MP4) for ``pipeline``, attached to
+    it (``cell run --record``, ``cell eval episodes --record-dir``), or None.
+
+    The recorder is an observer of the lifecycle hooks; a simulation plugin may add views only
+    it can render (a third-person camera, frames during execution). The first non-None result
+    is used; with none, the command refuses ``--record``.
     """
 
 

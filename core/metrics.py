@@ -17,13 +17,19 @@ The definitions follow the BOP toolkit's ``pose_error.py`` and the LanPose / GDR
   under both poses, ∠(R̂·a, R·a). Discrete symmetries are enumerated.
 * :func:`pose_correct`: the five Table II criteria (ADD(-S) < 0.02 / 0.05 / 0.1 d, 2°2cm, 5°5cm).
 * :func:`box_iou`: intersection over union of two xyxy boxes (re-exported from the data types).
+* :func:`table_one`: the paper's Table I for grounding: COCO AP / AP50 / AP75 (pycocotools) over
+  the target and base boxes, each image contributing the one box per role the system would
+  hand on, scored with its confidence; precision@1 per role (IoU ≥ 0.5).
 
 Poses are given as rotation (3×3) and translation (3,) in one frame (the camera's, in Table II).
 """
 
 from __future__ import annotations
 
+import contextlib
+import io
 from functools import lru_cache
+from typing import Sequence
 
 import numpy as np
 
@@ -33,8 +39,8 @@ from cell.core.data.grounding import box_iou  # noqa: F401 - one place for the m
 N_EVAL_POINTS = 500
 """Model points (area-uniform on the mesh surface, fixed seed) the ADD / ADI average runs over."""
 
-__all__ = ["N_EVAL_POINTS", "add", "adi", "add_s", "box_iou", "eval_points", "point_to_mesh",
-           "pose_correct", "rotation_error_deg"]
+__all__ = ["N_EVAL_POINTS", "ROLES", "add", "adi", "add_s", "box_iou", "eval_points", "point_to_mesh",
+           "pose_correct", "rotation_error_deg", "table_one"]
 
 
 @lru_cache(maxsize=None)
@@ -143,3 +149,49 @@ def pose_correct(R: np.ndarray, t: np.ndarray, R_gt: np.ndarray, t_gt: np.ndarra
     return {"add_0.02d": e < 0.02 * d, "add_0.05d": e < 0.05 * d, "add_0.1d": e < 0.1 * d,
             "deg2cm2": re < 2 and te < 0.02, "deg5cm5": re < 5 and te < 0.05,
             "_add": e, "_re": re, "_te": te}  # type: ignore[dict-item]
+
+
+ROLES = ("target", "base")
+CATEGORY = {"target": 1, "base": 2}
+
+
+def table_one(gts: Sequence[dict[str, np.ndarray]], preds: Sequence[dict[str, tuple[np.ndarray, float] | None]],
+              sizes: Sequence[tuple[int, int]]) -> dict[str, float]:
+    """Metrics from per-image ground truth (role → xyxy px) and predictions (role → (xyxy px,
+    score) or None when the system grounded nothing). Keys ``AP``, ``AP50``, ``AP75``,
+    ``p_at_1_target``, ``p_at_1_base`` (0..1) and ``n_images``."""
+    from pycocotools.coco import COCO
+    from pycocotools.cocoeval import COCOeval
+
+    images, anns, dets = [], [], []
+    hits = {r: 0 for r in ROLES}
+    for i, (g, p, (w, h)) in enumerate(zip(gts, preds, sizes)):
+        images.append({"id": i, "width": int(w), "height": int(h)})
+        for r in ROLES:
+            b = np.asarray(g[r], float)
+            anns.append({"id": len(anns) + 1, "image_id": i, "category_id": CATEGORY[r], "iscrowd": 0,
+                         "bbox": [b[0], b[1], b[2] - b[0], b[3] - b[1]], "area": float((b[2] - b[0]) * (b[3] - b[1]))})
+            if p is not None and p.get(r) is not None:
+                pb, sc = p[r]
+                pb = np.asarray(pb, float)
+                dets.append({"image_id": i, "category_id": CATEGORY[r], "score": float(sc),
+                             "bbox": [pb[0], pb[1], pb[2] - pb[0], pb[3] - pb[1]]})
+                if box_iou(pb, b) >= 0.5:
+                    hits[r] += 1
+    n = len(images)
+    out = {"p_at_1_target": hits["target"] / max(n, 1), "p_at_1_base": hits["base"] / max(n, 1), "n_images": n}
+    if not dets:
+        out.update(AP=0.0, AP50=0.0, AP75=0.0)
+        return out
+    gt = COCO()
+    gt.dataset = {"images": images, "annotations": anns,
+                  "categories": [{"id": 1, "name": "target"}, {"id": 2, "name": "base"}]}
+    with contextlib.redirect_stdout(io.StringIO()):
+        gt.createIndex()
+        dt = gt.loadRes(dets)
+        ev = COCOeval(gt, dt, "bbox")
+        ev.evaluate()
+        ev.accumulate()
+        ev.summarize()
+    out.update(AP=max(float(ev.stats[0]), 0.0), AP50=max(float(ev.stats[1]), 0.0), AP75=max(float(ev.stats[2]), 0.0))
+    return out

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from cell.core.data import GroundingResult, PoseResult, Verification
+from cell.core.language import SceneBlock
 
 
 @dataclass(frozen=True)
@@ -70,6 +71,17 @@ class SimOracle(ABC):
         """The true hand-eye transform (4×4, m), for reporting calibration errors. Default: None
         (unknown)."""
         return None
+
+    def visible_boxes(self) -> dict[int, np.ndarray]:
+        """Block id → visible-pixel box (xyxy px) in the last capture, for the blocks in view.
+        Default: :class:`NotImplementedError` (the conformance scenes need it)."""
+        raise NotImplementedError(f"{type(self).__name__} does not report visible boxes")
+
+    def scene_blocks(self, T_world_cam: np.ndarray) -> tuple[SceneBlock, ...]:
+        """Every block of the current scene: id, type, colour and centre in the frame of a camera
+        at ``T_world_cam`` (4×4, m). Default: :class:`NotImplementedError` (the conformance scenes
+        need it)."""
+        raise NotImplementedError(f"{type(self).__name__} does not list its blocks")
 
     def identify(self, grounding: GroundingResult) -> dict[str, int | None]:
         """Scene ids of the blocks the grounding's boxes cover best (``target_id``,

@@ -31,7 +31,8 @@ from cell.core.data import (
     Verification,
 )
 from cell.core.discovery import CellPlugins
-from cell.core.errors import CellError, ContractViolation, ImplausibleResult, InstructionError, NothingGrounded, UsageError, \
+from cell.core.extras import missing_dependency_hint
+from cell.core.errors import CellError, ContractViolation, PluginImportError, ImplausibleResult, InstructionError, NothingGrounded, UsageError, \
     ValidationError
 from cell.core.oracle import SimOracle
 from cell.core.plausibility import grounding_problem, pose_problem
@@ -87,6 +88,11 @@ class Orchestrator:
                 obj.setup(ctx)
             except CellError as exc:
                 self._setup_error = (stage, exc)
+                return
+            except ModuleNotFoundError as exc:  # an optional dependency is not installed
+                self._setup_error = (stage, PluginImportError(
+                    f"plugin {self.p.plugin_names[stage]!r} ({stage}) needs a module that is not installed: "
+                    f"{exc}{missing_dependency_hint(exc)}", plugin=self.p.plugin_names[stage], stage=stage))
                 return
             except Exception as exc:  # noqa: BLE001
                 self._setup_error = (stage, ContractViolation(

@@ -21,9 +21,9 @@ import pytest
 from cell.core.cli.main import main
 from cell.core.datagen import bop
 from cell.core.datagen.check import check_dataset
-from cell.core.datagen.config import DatagenConfig
+from cell.plugins.hardware.pybullet.datagen.config import DatagenConfig
 from cell.core.datagen.errors import DatagenError
-from cell.core.datagen.generator import generate_dataset, image_seed
+from cell.plugins.hardware.pybullet.datagen.generator import generate_dataset, image_seed
 
 N, SHARD = 8, 4
 
@@ -174,7 +174,7 @@ def test_mismatching_rerun_refused(ds: Path, tmp_path: Path) -> None:
 
 
 def test_no_space_and_no_permission_are_clear(tmp_path: Path, monkeypatch) -> None:
-    from cell.core.datagen import generator
+    from cell.plugins.hardware.pybullet.datagen import generator
 
     def full(*a, **k):
         raise OSError(errno.ENOSPC, "No space left on device")

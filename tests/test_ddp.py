@@ -86,8 +86,8 @@ def _mdetr_curve(out: Path) -> np.ndarray:
 def runs(tmp_path_factory) -> dict[str, Path]:
     """Both trainers, 1 process (seeds 0 and 1) and 2 processes (seed 0); the 1-process runs go
     two at a time (the machine has 2 cores)."""
-    from cell.core.datagen.config import DatagenConfig
-    from cell.core.datagen.generator import generate_dataset
+    from cell.plugins.hardware.pybullet.datagen.config import DatagenConfig
+    from cell.plugins.hardware.pybullet.datagen.generator import generate_dataset
     from cell.plugins.grounding.mdetr.toydata import write_toy_dataset
 
     root = tmp_path_factory.mktemp("ddp")

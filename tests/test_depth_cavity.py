@@ -62,8 +62,8 @@ def test_the_opening_decides_between_hole_block_slot_block_and_cube() -> None:
 def test_rendered_hole_and_slot_blocks_show_their_own_opening() -> None:
     """On renders, hole blocks wholly in the picture read "hole" and slot blocks "slot" nearly
     always, never the other (a block the image border cuts may have its opening outside it)."""
-    from cell.core.datagen.config import DatagenConfig
-    from cell.core.datagen.generator import ImageGenerator
+    from cell.plugins.hardware.pybullet.datagen.config import DatagenConfig
+    from cell.plugins.hardware.pybullet.datagen.generator import ImageGenerator
     from cell.core.depth.measure import measure_region
     from cell.core.depth.segment import segment_block
 

@@ -34,8 +34,8 @@ def test_surface_samples_lie_on_the_block_surface() -> None:
 
 @pytest.fixture(scope="module")
 def renders() -> list:
-    from cell.core.datagen.config import DatagenConfig
-    from cell.core.datagen.generator import ImageGenerator
+    from cell.plugins.hardware.pybullet.datagen.config import DatagenConfig
+    from cell.plugins.hardware.pybullet.datagen.generator import ImageGenerator
 
     gen = ImageGenerator(DatagenConfig())
     try:

@@ -85,8 +85,8 @@ def test_nothing_is_refined_without_a_block_or_a_plane() -> None:
 def test_rendered_scenes_boxes_match_the_visible_masks() -> None:
     """On PyBullet renders (the datagen's, with occluders and backgrounds), jittered visible boxes
     refine to IoU > 0.9 with the truth for nearly every block."""
-    from cell.core.datagen.config import DatagenConfig
-    from cell.core.datagen.generator import ImageGenerator
+    from cell.plugins.hardware.pybullet.datagen.config import DatagenConfig
+    from cell.plugins.hardware.pybullet.datagen.generator import ImageGenerator
 
     gen = ImageGenerator(DatagenConfig())
     rng = np.random.default_rng(3)
@@ -134,8 +134,8 @@ def test_measured_sizes_fit_each_blocks_own_type(sensor: str) -> None:
     pixels)."""
     from cell.core.blocks.catalog import all_blocks
     from cell.core.blocks.identify import size_fits_type
-    from cell.core.datagen.config import DatagenConfig
-    from cell.core.datagen.generator import ImageGenerator
+    from cell.plugins.hardware.pybullet.datagen.config import DatagenConfig
+    from cell.plugins.hardware.pybullet.datagen.generator import ImageGenerator
     from cell.core.depth.measure import measure_region
     from cell.core.depth.segment import segment_block
 

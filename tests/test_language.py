@@ -541,10 +541,10 @@ def test_explicit_novel_template_id():
 
 
 def test_language_split_novel_in_datagen_config_and_clis(tmp_path, monkeypatch):
-    from cell.core.cli import datagen_cmd
+    from cell.plugins.hardware.pybullet import datagen_cmd
     from cell.core.cli.main import build_parser, main
-    from cell.core.datagen import generator
-    from cell.core.datagen.config import DatagenConfig
+    from cell.plugins.hardware.pybullet.datagen import generator
+    from cell.plugins.hardware.pybullet.datagen.config import DatagenConfig
 
     assert DatagenConfig(language_split="novel").language_split == "novel"
     assert DatagenConfig.from_dict(DatagenConfig(language_split="novel").to_dict()).language_split == "novel"
@@ -553,7 +553,10 @@ def test_language_split_novel_in_datagen_config_and_clis(tmp_path, monkeypatch):
             DatagenConfig(language_split=bad)
         assert info.value.field == "language_split" and "'novel'" in str(info.value)
     assert datagen_cmd.LANGUAGE_SPLITS == SPLITS
-    parser = build_parser()
+    from cell.core.discovery import CellPlugins
+    sim = CellPlugins()
+    sim.load(["pybullet"])  # `cell datagen` and `cell scene` are the pybullet plugin's commands
+    parser = build_parser(sim)
     assert parser.parse_args(["datagen", "--out", "x", "--language-split", "novel"]).language_split == "novel"
     assert parser.parse_args(["scene", "--seed", "1", "--out", "x", "--split", "novel"]).split == "novel"
 

@@ -14,7 +14,7 @@ from cell.core.blocks.vocabulary import BLOCK_TYPES
 from cell.plugins.pose.lanpose.config import ModelConfig
 from cell.plugins.pose.lanpose.data import allo_rotation
 from cell.core.metrics import add_s, pose_correct, rotation_error_deg
-from cell.plugins.pose.lanpose.eval import summarise
+from cell.core.evaluation.pose import summarise
 from cell.plugins.pose.lanpose.geometry import padded_symmetry_rotations, surface_points, symmetry_transforms
 from cell.plugins.pose.lanpose.losses import geometry_loss, point_matching_loss
 from cell.plugins.pose.lanpose.model import LanPose, coord2d

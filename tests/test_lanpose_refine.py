@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from cell.core.geometry import rotation_distance
-from cell.plugins.pose.lanpose.data import allo_rotation, geo_targets, read_records
+from cell.core.datasets.records import read_records
+from cell.plugins.pose.lanpose.data import allo_rotation, geo_targets
 from cell.plugins.pose.lanpose.geometry import symmetry_transforms
 from cell.plugins.pose.lanpose.refine import refine_pose
 from cell.plugins.pose.lanpose.translation import roi_from_box
@@ -20,8 +21,8 @@ from cell.plugins.pose.lanpose.translation import roi_from_box
 @pytest.fixture(scope="module")
 def instances(tmp_path_factory) -> list[dict]:
     """(mask, xyz, roi, K, depth, T, type) of the well-visible blocks of 3 rendered images."""
-    from cell.core.datagen.config import DatagenConfig
-    from cell.core.datagen.generator import generate_dataset
+    from cell.plugins.hardware.pybullet.datagen.config import DatagenConfig
+    from cell.plugins.hardware.pybullet.datagen.generator import generate_dataset
     root = tmp_path_factory.mktemp("refine_data")
     generate_dataset(root, images=3, split="val", seed=5, config=DatagenConfig(shard_size=3), progress=False)
     out = []

@@ -20,8 +20,8 @@ TINY = ModelConfig(width=16, pnp_dim=32, lang_dim=32)
 
 @pytest.fixture(scope="module")
 def tiny_data(tmp_path_factory) -> Path:
-    from cell.core.datagen.config import DatagenConfig
-    from cell.core.datagen.generator import generate_dataset
+    from cell.plugins.hardware.pybullet.datagen.config import DatagenConfig
+    from cell.plugins.hardware.pybullet.datagen.generator import generate_dataset
     root = tmp_path_factory.mktemp("lanpose_data")
     generate_dataset(root, images=8, split="train", seed=11, config=DatagenConfig(shard_size=4), progress=False)
     return root

@@ -90,7 +90,8 @@ def test_roles_pick_target_and_base_from_token_mass() -> None:
 
 def test_tiny_model_trains_on_tiny_dataset(tmp_path) -> None:
     from cell.core.text.encoder import TextEncoder
-    from cell.plugins.grounding.mdetr.data import GroundingData, load_examples
+    from cell.plugins.grounding.mdetr.data import GroundingData
+    from cell.core.datasets.examples import load_examples
     from cell.plugins.grounding.mdetr.model import MDETR
     from cell.plugins.grounding.mdetr.toydata import write_toy_dataset
 
@@ -117,7 +118,7 @@ def test_training_data_from_several_folders_keeps_every_image(tmp_path) -> None:
     """``--data A,B``: both folders' images are loaded, their ids (each counting from 0) kept
     apart, so GroundingData (which skips ids it has) holds all of them."""
     from cell.core.errors import UsageError
-    from cell.plugins.grounding.mdetr.data import ID_STRIDE, load_examples, load_examples_from
+    from cell.core.datasets.examples import ID_STRIDE, load_examples, load_examples_from
     from cell.plugins.grounding.mdetr.toydata import write_toy_dataset
 
     write_toy_dataset(tmp_path / "a", n=5, seed=0, size=(64, 48))
@@ -140,7 +141,8 @@ def test_not_in_view_calibration_reads_the_decoded_phrases(tmp_path) -> None:
     more true captions than allowed."""
     from cell.core.text.encoder import TextEncoder
     from cell.plugins.grounding.mdetr.calibrate import best_threshold, collect_scores
-    from cell.plugins.grounding.mdetr.data import GroundingData, load_examples
+    from cell.plugins.grounding.mdetr.data import GroundingData
+    from cell.core.datasets.examples import load_examples
     from cell.plugins.grounding.mdetr.model import MDETR
     from cell.plugins.grounding.mdetr.toydata import write_toy_dataset
 
@@ -208,7 +210,7 @@ def test_published_efficientnet_is_detected() -> None:
 
 
 def test_table_one_with_pycocotools() -> None:
-    from cell.plugins.grounding.mdetr.eval import table_one
+    from cell.core.metrics import table_one
 
     gts = [{"target": np.array([10, 10, 50, 50.0]), "base": np.array([60, 60, 120, 100.0])} for _ in range(4)]
     sizes = [(160, 120)] * 4
@@ -223,7 +225,8 @@ def test_table_one_with_pycocotools() -> None:
 
 
 def test_absent_variant_replaces_one_phrase_with_an_absent_colour() -> None:
-    from cell.plugins.grounding.mdetr.data import GroundingExample, absent_variant, make_target
+    from cell.plugins.grounding.mdetr.data import make_target
+    from cell.core.datasets.examples import GroundingExample, absent_variant
 
     cap = "Pick up the drum, then stack it on the white object!"
     ex = GroundingExample(1, None, 640, 480, cap, "stack", None,  # type: ignore[arg-type]

@@ -162,8 +162,8 @@ def test_depth_tightens_the_grounded_boxes() -> None:
     """With the observation's depth the shipped grounder's boxes fit the visible blocks closer
     (datagen renders: their visible boxes are the truth)."""
     from cell.core.data.grounding import box_iou
-    from cell.core.datagen.config import DatagenConfig
-    from cell.core.datagen.generator import ImageGenerator
+    from cell.plugins.hardware.pybullet.datagen.config import DatagenConfig
+    from cell.plugins.hardware.pybullet.datagen.generator import ImageGenerator
 
     g = _grounder(DEFAULT_WEIGHTS, ambiguity_ratio=2.0, min_score=0.0)
     gen = ImageGenerator(DatagenConfig())

@@ -22,8 +22,8 @@ def grounder():  # type: ignore[no-untyped-def]
 
 
 def test_a_type_not_in_view_is_refused_and_the_true_instruction_is_not(grounder):  # type: ignore[no-untyped-def]
-    from cell.core.datagen.config import DatagenConfig
-    from cell.core.datagen.generator import ImageGenerator
+    from cell.plugins.hardware.pybullet.datagen.config import DatagenConfig
+    from cell.plugins.hardware.pybullet.datagen.generator import ImageGenerator
     gen = ImageGenerator(DatagenConfig())
     refused_absent, grounded_true, n = 0, 0, 0
     try:

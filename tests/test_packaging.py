@@ -17,13 +17,41 @@ pytestmark = pytest.mark.slow
 
 
 def _venv(path: Path) -> Path:
-    venv.EnvBuilder(system_site_packages=True, with_pip=False).create(path)
-    return path / "bin" / "python"
+    """A fresh venv that sees the packages of the environment running the tests (numpy, torch,
+    setuptools …: a venv of the user's, or the base interpreter's), after its own: their folders
+    are appended to its path by a ``.pth`` file, so their own ``.pth`` files (an editable cell of
+    the outer environment) are not run and only the cell installed into the venv is found."""
+    venv.EnvBuilder(system_site_packages=False, with_pip=False).create(path)
+    py = path / "bin" / "python"
+    own = subprocess.run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                         capture_output=True, text=True, check=True).stdout.strip()
+    outer = [p for p in sys.path if p and Path(p).is_dir() and Path(p).name in ("site-packages", "dist-packages")]
+    (Path(own) / "_outer_environment.pth").write_text("\n".join(outer) + "\n")
+    return py
+
+
+def _build_flags() -> list[str]:
+    """``--no-build-isolation`` where the environment running the tests has the build backend
+    pyproject.toml asks for (setuptools ≥ 68, and ``wheel`` for a setuptools before 70.1);
+    otherwise pip builds in isolation, fetching the backend from the package index."""
+    try:
+        import setuptools
+    except ImportError:
+        return []
+    major, minor = (int(v) for v in setuptools.__version__.split(".")[:2])
+    if major < 68:
+        return []
+    if (major, minor) < (70, 1):
+        try:
+            import wheel  # noqa: F401
+        except ImportError:
+            return []
+    return ["--no-build-isolation"]
 
 
 def _pip(py: Path, *args: str, cwd: Path) -> None:
-    # the venv sees the system packages (numpy, torch …); only cell itself is installed into it
-    cmd = [sys.executable, "-m", "pip", "--python", str(py), "install", "--no-deps", "--no-build-isolation", "-q", *args]
+    # only cell itself is installed into the venv
+    cmd = [sys.executable, "-m", "pip", "--python", str(py), "install", "--no-deps", *_build_flags(), "-q", *args]
     r = subprocess.run(cmd, capture_output=True, text=True, cwd=cwd, timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
 
@@ -62,7 +90,7 @@ def test_editable_install_in_fresh_venv(tmp_path):
 
 def test_third_party_plugin_from_its_own_folder(tmp_path):
     target = tmp_path / "site"
-    r = subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "--no-build-isolation", "-q",
+    r = subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", *_build_flags(), "-q",
                         "--target", str(target), str(HELLO)], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     env = dict(os.environ, PYTHONPATH=str(target))

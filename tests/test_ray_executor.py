@@ -8,8 +8,8 @@ import pytest
 
 ray = pytest.importorskip("ray")
 
-from cell.core.datagen.config import DatagenConfig  # noqa: E402
-from cell.core.datagen.generator import generate_dataset  # noqa: E402
+from cell.plugins.hardware.pybullet.datagen.config import DatagenConfig  # noqa: E402
+from cell.plugins.hardware.pybullet.datagen.generator import generate_dataset  # noqa: E402
 from cell.core.distributed.ray_exec import KILL_ONCE_ENV  # noqa: E402
 
 

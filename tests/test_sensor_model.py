@@ -130,6 +130,6 @@ def test_the_driver_and_datagen_offer_the_sensor(tmp_path) -> None:  # type: ign
         d.close()
     with pytest.raises(ConfigError, match="sensor"):
         PyBulletDriver(PyBulletConfig(sensor="kinect")).setup()
-    from cell.core.datagen.config import DatagenConfig
+    from cell.plugins.hardware.pybullet.datagen.config import DatagenConfig
     with pytest.raises(ValidationError, match="sensor"):
         DatagenConfig(sensor="kinect")

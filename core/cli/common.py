@@ -32,3 +32,19 @@ def verb_subparsers(sub: argparse._SubParsersAction, name: str, help_text: str) 
         if isinstance(action, argparse._SubParsersAction):
             return action
     return parser.add_subparsers(dest=f"{name}_verb", metavar="VERB")
+
+
+SHARED_VERBS: dict[str, str] = {"train": "train a learned stage", "eval": "evaluate a stage or whole episodes"}
+"""Top-level verbs to which several modules and plugins add sub-verbs, with their help."""
+
+
+class CommandGroups:
+    """Handed to :func:`~cell.core.hookspecs.cell_add_commands` as ``groups``:
+    ``groups("train")`` is the sub-verb collection of ``cell train`` (created if needed), so a
+    plugin adds ``cell train NAME`` with ``groups("train").add_parser(NAME, …)``."""
+
+    def __init__(self, subparsers: argparse._SubParsersAction) -> None:
+        self.subparsers = subparsers
+
+    def __call__(self, verb: str, help_text: str | None = None) -> argparse._SubParsersAction:
+        return verb_subparsers(self.subparsers, verb, help_text or SHARED_VERBS.get(verb, f"{verb} commands"))

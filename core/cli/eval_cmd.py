@@ -6,6 +6,8 @@ from __future__ import annotations
 import argparse
 import json
 import time
+
+import numpy as np
 from pathlib import Path
 from typing import Any
 
@@ -57,14 +59,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _task_types(orch: Orchestrator) -> tuple[str | None, str | None]:
-    """(target type, base type) of the current simulated task, if the oracle exposes its scene."""
+    """(target type, base type) of the current simulated task, where the oracle lists its blocks
+    (:meth:`SimOracle.scene_blocks`)."""
     o = orch.p.oracle
-    try:
-        world = o.world  # type: ignore[union-attr]
-        t = o.task  # type: ignore[union-attr]
-        return world.scene.block_specs[t.target_id].type, world.scene.block_specs[t.base_id].type
-    except Exception:  # noqa: BLE001 - a simulator without scene access
+    if o is None:
         return None, None
+    try:
+        t = o.task
+        types = {b.id: b.type for b in o.scene_blocks(np.eye(4))}
+    except NotImplementedError:
+        return None, None
+    return types.get(t.target_id), types.get(t.base_id)
 
 
 def episode_row(res: EpisodeResult, target_type: str | None, base_type: str | None) -> dict[str, Any]:
@@ -137,8 +142,8 @@ def table_lines(summary: dict[str, Any]) -> list[str]:
 def _recorder(orch: Orchestrator, record_dir: Path | str | None):  # type: ignore[no-untyped-def]
     if record_dir is None:
         return None
-    from cell.plugins.hardware.pybullet.record import EpisodeRecorder
-    return EpisodeRecorder(Path(record_dir) / "episode.mp4").attach(orch.p)
+    from cell.core.cli.run_cmd import attach_recorder
+    return attach_recorder(orch.p, Path(record_dir) / "episode.mp4")
 
 
 def run_episodes(plugins: str | None, n: int, seed: int, *, stages: list[str] | None = None, sets: list[str] | None = None,

@@ -7,8 +7,11 @@ import os
 import sys
 from typing import Sequence
 
+import structlog
+
 from cell import __version__
 from cell.core.cli import plugins_cmd, run_cmd
+from cell.core.cli.common import CommandGroups
 from cell.core.cli.output import err
 from cell.core.discovery import CellPlugins, parse_plugin_list, plugin_commands
 from cell.core.errors import (
@@ -18,6 +21,8 @@ from cell.core.errors import (
     UsageError,
 )
 from cell.core.logs import configure_logging
+
+log = structlog.get_logger(__name__)
 
 
 def _prescan_plugins(argv: Sequence[str]) -> list[str]:
@@ -33,8 +38,10 @@ _VALUED = {"--plugins", "--log-level"}
 """Top-level options that take a value (skipped when looking for the verb)."""
 
 
-def _verb(argv: Sequence[str]) -> str | None:
-    """The first positional word of ``argv`` (the command verb), or None."""
+def _words(argv: Sequence[str], n: int = 2) -> list[str]:
+    """The first ``n`` positional words of ``argv`` (the verb and its sub-verb), as far as
+    there are any."""
+    words: list[str] = []
     skip = False
     for a in argv:
         if skip:
@@ -44,8 +51,27 @@ def _verb(argv: Sequence[str]) -> str | None:
             skip = True
             continue
         if not a.startswith("-"):
-            return a
-    return None
+            words.append(a)
+            if len(words) == n:
+                break
+    return words
+
+
+def _command_owners(argv: Sequence[str]) -> tuple[list[str], list[str]]:
+    """Plugins to load for the command in ``argv``, from the installed plugins' declared
+    commands (entry points ``cell.commands``: ``verb`` or ``verb.subverb`` → plugin): the
+    owner of the command itself (required), and, where only a shared verb is given
+    (``cell train --help``), every plugin with a sub-verb of it (loaded if they can be)."""
+    commands = plugin_commands()
+    words = _words(argv)
+    if not words:
+        return [], []
+    if len(words) > 1 and f"{words[0]}.{words[1]}" in commands:
+        return [commands[f"{words[0]}.{words[1]}"]], []
+    if words[0] in commands:
+        return [commands[words[0]]], []
+    group = sorted({p for k, p in commands.items() if k.startswith(words[0] + ".")})
+    return [], group
 
 
 class _Parser(argparse.ArgumentParser):
@@ -73,8 +99,9 @@ def build_parser(extra_plugins: CellPlugins | None = None) -> argparse.ArgumentP
     from cell.core.cli import builtin_commands
     builtin_commands.add_parsers(sub)
     if extra_plugins is not None:
-        extra_plugins.safe_call("cell_add_commands", subparsers=sub)
-    for verb, plugin in sorted(plugin_commands().items()):  # verbs of plugins not loaded: listed in --help
+        extra_plugins.safe_call("cell_add_commands", subparsers=sub, groups=CommandGroups(sub))
+    for key, plugin in sorted(plugin_commands().items()):  # verbs of plugins not loaded: listed in --help
+        verb = key.split(".", 1)[0]
         if verb not in sub.choices:
             sub.add_parser(verb, help=f"commands of the {plugin} plugin (cell {verb} --help)")
     return parser
@@ -86,10 +113,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     configure_logging(json_lines="--log-json" in argv)
     extra = None
     names = _prescan_plugins(argv)
-    owner = plugin_commands().get(_verb(argv) or "")
-    if owner is not None and owner not in names:  # a plugin's verb loads that plugin
-        names = [*names, owner]
-    if names:
+    owners, group = _command_owners(argv)
+    names = [*names, *(o for o in owners if o not in names)]  # a plugin's command loads that plugin
+    if names or group:
         extra = CellPlugins()
         try:
             extra.load(names)
@@ -97,6 +123,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             configure_logging()
             err(str(exc))
             return 2
+        for name in group:  # the sub-verbs of a shared verb, for its help: a broken plugin is reported
+            try:
+                extra.load([name])
+            except CellError as exc:
+                log.warning("plugin commands not available", plugin=name, error=str(exc))
     parser = build_parser(extra)
     args = parser.parse_args(argv)
     configure_logging(json_lines=args.log_json, level=args.log_level_v or args.log_level)

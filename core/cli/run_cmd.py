@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from pathlib import Path
+from typing import Any
 
 from cell.core.cli.common import plugin_options
 from cell.core.cli.output import check_out_dir, emit_json, say, write_result_dir
 from cell.core.data import EpisodeResult, StageRecord
-from cell.core.errors import PluginError
-from cell.core.orchestrator import Orchestrator
-from cell.core.session import open_session
+from cell.core.errors import PluginError, UsageError
+from cell.core.orchestrator import Orchestrator, Pipeline
+from cell.core.session import Session, open_session
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -23,11 +25,32 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", metavar="DIR", type=Path, help="write result.json and the resolved config.json here")
     p.add_argument("--force", action="store_true", help="replace the result an existing --out folder holds")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
-    p.add_argument("--gui", action="store_true", help="open the simulator window (same as --set pybullet.gui=true)")
+    p.add_argument("--gui", action="store_true",
+                   help="open the simulator window (a driver with a `gui` setting; same as --set DRIVER.gui=true)")
     p.add_argument("--record", metavar="FILE.mp4", type=Path,
-                   help="write a video: eye-in-hand and third-person views side by side, instruction and stage "
-                        "overlaid (third-person and frames during execution need the pybullet driver)")
+                   help="write a video of the episode with the instruction and stage overlaid (needs a loaded plugin "
+                        "that records episodes; the pybullet plugin's adds a third-person view and frames during "
+                        "execution)")
     p.set_defaults(func=cmd_run)
+
+
+def with_gui(session: Session) -> None:
+    """Turn on the simulator window of the session's driver (its config's ``gui`` field);
+    :class:`UsageError` for a driver without one."""
+    entry = session.entries.get("driver")
+    cfg = session.stage_configs.get("driver")
+    if entry is None or cfg is None or "gui" not in {f.name for f in dataclasses.fields(cfg)}:
+        raise UsageError(f"--gui: the driver {entry.plugin if entry else '(none)'!r} has no simulator window")
+    session.stage_configs["driver"] = dataclasses.replace(cfg, gui=True)
+
+
+def attach_recorder(pipeline: Pipeline, path: Path) -> Any:
+    """The episode recorder a loaded plugin provides (hook ``cell_make_recorder``), attached
+    to ``pipeline``; :class:`UsageError` when no loaded plugin records episodes."""
+    rec = pipeline.hooks.hook.cell_make_recorder(path=Path(path), pipeline=pipeline) if pipeline.hooks else None
+    if rec is None:
+        raise UsageError("--record: no loaded plugin records episodes (the pybullet plugin does; add it to --plugins)")
+    return rec
 
 
 def summary_lines(res: EpisodeResult) -> list[str]:
@@ -48,9 +71,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     """Run one episode and report it."""
     if args.out:
         check_out_dir(args.out, holds="result.json", force=args.force)
-    sets = list(args.sets) + (["pybullet.gui=true"] if args.gui else [])
     session = open_session(plugins=args.plugins or getattr(args, "global_plugins", None), stages=args.stage,
-                           sets=sets, config_path=args.config)
+                           sets=args.sets, config_path=args.config)
+    if args.gui:
+        with_gui(session)
     try:
         pipeline = session.pipeline()
     except PluginError as exc:
@@ -62,8 +86,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     else:
         orch = Orchestrator(pipeline)
         if args.record:
-            from cell.plugins.hardware.pybullet.record import EpisodeRecorder
-            EpisodeRecorder(args.record).attach(pipeline)
+            attach_recorder(pipeline, args.record)
         try:
             orch.setup(seed=args.seed)
             res = orch.run_episode(seed=args.seed, instruction=args.instruction,

@@ -1,6 +1,8 @@
 """Rendered scenes with known ground truth for the conformance suites.
 
-:class:`ConformanceScenes` owns a simulated cell (the ``pybullet`` driver and its oracle). Each
+:class:`ConformanceScenes` owns a simulated cell: the driver stage of an installed simulation
+plugin (default :data:`SIMULATOR`), loaded through the plugin registry, and the oracle its
+plugin provides (hook ``cell_make_oracle``). Each
 :class:`SceneCase` is one seeded scene: the captured observation, the task and the ground-truth
 grounding and poses. Stages that need the oracle (privileged plugins) get it in their context;
 :meth:`ConformanceScenes.activate` rebuilds a scene so the oracle's live state matches it.
@@ -13,7 +15,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cell.core.data import GroundingResult, Observation, PoseResult
-from cell.core.geometry import invert
 from cell.core.language import SceneBlock
 from cell.core.oracle import SimOracle, Task
 
@@ -47,11 +48,17 @@ class SceneCase:
         return out
 
 
+SIMULATOR = "pybullet"
+"""The simulation plugin the conformance scenes are rendered with by default: any installed
+plugin whose driver stage has an oracle (``cell_make_oracle``) listing its blocks and boxes."""
+
+
 class ConformanceScenes:
     """A simulated cell serving scenes by seed (built lazily, cached)."""
 
-    def __init__(self, seeds: tuple[int, ...] = (101, 102, 103)) -> None:
+    def __init__(self, seeds: tuple[int, ...] = (101, 102, 103), simulator: str = SIMULATOR) -> None:
         self.seeds = tuple(seeds)
+        self.simulator = simulator
         self._driver = None
         self._oracle: SimOracle | None = None
         self._cases: dict[int, SceneCase] = {}
@@ -59,11 +66,23 @@ class ConformanceScenes:
 
     def _ensure(self) -> None:
         if self._driver is None:
-            from cell.plugins.hardware.pybullet.driver import PyBulletConfig, PyBulletDriver
-            from cell.plugins.hardware.pybullet.oracle import PyBulletOracle
-            self._driver = PyBulletDriver(PyBulletConfig())
-            self._driver.setup()
-            self._oracle = PyBulletOracle(self._driver)
+            from cell.core.discovery import CellPlugins
+            from cell.core.errors import PluginError
+
+            plugins = CellPlugins()
+            plugins.load([self.simulator])
+            drivers = [e for e in plugins.registry.by_plugin(self.simulator) if e.stage == "driver"]
+            if not drivers:
+                raise PluginError(f"simulation plugin {self.simulator!r} provides no driver stage",
+                                  plugin=self.simulator, stage="driver")
+            driver = drivers[0].create()
+            driver.setup()
+            oracle = plugins.hook.cell_make_oracle(driver=driver)
+            if oracle is None:
+                driver.close()
+                raise PluginError(f"simulation plugin {self.simulator!r} provides no oracle for its driver",
+                                  plugin=self.simulator, stage="driver")
+            self._driver, self._oracle = driver, oracle
 
     @property
     def oracle(self) -> SimOracle:
@@ -85,15 +104,11 @@ class ConformanceScenes:
             task = self._oracle.reset(seed)
             obs = self._driver.capture()
             if seed not in self._cases:
-                world = self._driver.world
-                spec = world.scene.spec
-                T_cam_world = invert(obs.camera.T_world_cam)
-                blocks = tuple(SceneBlock(b.id, b.type, b.color,
-                                          (T_cam_world @ world.scene.T_world_block(world.client, b.id))[:3, 3])
-                               for b in spec.blocks)
+                blocks = self._oracle.scene_blocks(obs.camera.T_world_cam)
+                types = {b.id: b.type for b in blocks}
                 self._cases[seed] = SceneCase(seed, obs, task, self._oracle.true_grounding((obs.width, obs.height)),
-                                              self._oracle.true_poses(), spec.block(task.target_id).type,
-                                              spec.block(task.base_id).type, blocks,
+                                              self._oracle.true_poses(), types[task.target_id],
+                                              types[task.base_id], blocks,
                                               {k: np.asarray(v, float) for k, v in self._oracle.visible_boxes().items()})
             self._active = seed
         return self._cases[seed]

@@ -3,7 +3,7 @@
     python -m cell.plugins.grounding.mdetr.calibrate --weights FILE --data DIR [--images 300]
 
 For the first N images, the score of the replaced role in each absent-referent caption
-(:func:`~cell.plugins.grounding.mdetr.data.absent_variant`) and the lower role score of each
+(:func:`~cell.core.datasets.examples.absent_variant`) and the lower role score of each
 original caption are collected (the phrases decoded over the captions' mentions, as the grounder
 reads them); the threshold is written into the weights' metadata as ``min_score`` (the grounder's default): by default the
 threshold refusing the most absent referents while refusing at most 2 % of the true captions.
@@ -82,7 +82,8 @@ def main() -> int:
 
     from cell.core.text.encoder import TextEncoder, TextEncoderConfig
     from cell.plugins.grounding.mdetr.checkpoint import load_weights, read_metadata
-    from cell.plugins.grounding.mdetr.data import GroundingData, load_examples
+    from cell.plugins.grounding.mdetr.data import GroundingData
+    from cell.core.datasets.examples import load_examples
 
     torch.set_num_threads(args.threads)
     model, cfg, meta = load_weights(args.weights)

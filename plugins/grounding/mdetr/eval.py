@@ -1,5 +1,6 @@
-"""The paper's Table I for a grounding model: COCO AP, AP50, AP75 (pycocotools) over the target
-and base boxes, plus precision@1 per role.
+"""The paper's Table I for the mdetr network during training: its predictions scored with
+:func:`cell.core.metrics.table_one` (COCO AP, AP50, AP75 over the target and base boxes, plus
+precision@1 per role).
 
 Protocol (docs/mdetr.md): each (image, instruction) contributes two ground-truth boxes, the
 target (category 1) and the base (category 2), visible boxes from the datagen annotations. The
@@ -13,62 +14,14 @@ images whose chosen box has IoU ≥ 0.5 with the ground truth of that role.
 
 from __future__ import annotations
 
-import contextlib
-import io
 from typing import Any, Sequence
 
 import numpy as np
 import structlog
 
-from cell.core.data.grounding import box_iou
+from cell.core.metrics import ROLES, table_one
 
 log = structlog.get_logger(__name__)
-
-ROLES = ("target", "base")
-CATEGORY = {"target": 1, "base": 2}
-
-
-def table_one(gts: Sequence[dict[str, np.ndarray]], preds: Sequence[dict[str, tuple[np.ndarray, float] | None]],
-              sizes: Sequence[tuple[int, int]]) -> dict[str, float]:
-    """Metrics from per-image ground truth (role → xyxy px) and predictions (role → (xyxy px,
-    score) or None when the system grounded nothing). Keys ``AP``, ``AP50``, ``AP75``,
-    ``p_at_1_target``, ``p_at_1_base`` (0..1) and ``n_images``."""
-    from pycocotools.coco import COCO
-    from pycocotools.cocoeval import COCOeval
-
-    images, anns, dets = [], [], []
-    hits = {r: 0 for r in ROLES}
-    for i, (g, p, (w, h)) in enumerate(zip(gts, preds, sizes)):
-        images.append({"id": i, "width": int(w), "height": int(h)})
-        for r in ROLES:
-            b = np.asarray(g[r], float)
-            anns.append({"id": len(anns) + 1, "image_id": i, "category_id": CATEGORY[r], "iscrowd": 0,
-                         "bbox": [b[0], b[1], b[2] - b[0], b[3] - b[1]], "area": float((b[2] - b[0]) * (b[3] - b[1]))})
-            if p is not None and p.get(r) is not None:
-                pb, sc = p[r]
-                pb = np.asarray(pb, float)
-                dets.append({"image_id": i, "category_id": CATEGORY[r], "score": float(sc),
-                             "bbox": [pb[0], pb[1], pb[2] - pb[0], pb[3] - pb[1]]})
-                if box_iou(pb, b) >= 0.5:
-                    hits[r] += 1
-    n = len(images)
-    out = {"p_at_1_target": hits["target"] / max(n, 1), "p_at_1_base": hits["base"] / max(n, 1), "n_images": n}
-    if not dets:
-        out.update(AP=0.0, AP50=0.0, AP75=0.0)
-        return out
-    gt = COCO()
-    gt.dataset = {"images": images, "annotations": anns,
-                  "categories": [{"id": 1, "name": "target"}, {"id": 2, "name": "base"}]}
-    with contextlib.redirect_stdout(io.StringIO()):
-        gt.createIndex()
-        dt = gt.loadRes(dets)
-        ev = COCOeval(gt, dt, "bbox")
-        ev.evaluate()
-        ev.accumulate()
-        ev.summarize()
-    out.update(AP=max(float(ev.stats[0]), 0.0), AP50=max(float(ev.stats[1]), 0.0), AP75=max(float(ev.stats[2]), 0.0))
-    return out
-
 
 def predict_model(model: Any, data: Any, indices: Sequence[int] | None = None, batch_size: int = 32
                   ) -> list[dict[str, tuple[np.ndarray, float]]]:
@@ -107,7 +60,7 @@ def evaluate_model(model: Any, data: Any, indices: Sequence[int] | None = None) 
 def refusal_rates(model: Any, data: Any, indices: Sequence[int] | None = None, min_score: float = 0.3,
                   batch_size: int = 32) -> dict[str, float]:
     """How the ``min_score`` rule behaves: ``absent_refused`` — fraction of absent-referent captions
-    (:func:`~cell.plugins.grounding.mdetr.data.absent_variant`) whose replaced role scores below
+    (:func:`~cell.core.datasets.examples.absent_variant`) whose replaced role scores below
     ``min_score`` (→ NothingGrounded, correct); ``present_refused`` — fraction of the original
     captions where a role scores below it (a false refusal)."""
     from cell.plugins.grounding.mdetr.calibrate import collect_scores

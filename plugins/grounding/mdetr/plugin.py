@@ -24,3 +24,10 @@ def cell_register_stages(registry):  # type: ignore[no-untyped-def]
     from cell.plugins.grounding.mdetr.grounder import MdetrGrounder
 
     registry.add("grounding", "mdetr", MdetrGrounder, MdetrConfig)
+
+
+@hookimpl
+def cell_add_commands(groups):  # type: ignore[no-untyped-def]
+    """``cell train grounding`` and ``cell train colours``."""
+    from cell.plugins.grounding.mdetr import commands
+    commands.add_commands(groups)

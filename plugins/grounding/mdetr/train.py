@@ -36,7 +36,7 @@ log = structlog.get_logger(__name__)
 
 def _data_seed(spec: str) -> Any:
     """The split seeds of the data folder(s) (comma-separated: a list, one per folder)."""
-    from cell.plugins.grounding.mdetr.data import data_roots
+    from cell.core.datasets.examples import data_roots
 
     seeds = []
     for root in data_roots(spec):
@@ -171,7 +171,8 @@ def train(cfg: TrainConfig, dist: Any = None) -> dict[str, Any]:
 
     from cell.core.text.encoder import TextEncoder, TextEncoderConfig
     from cell.plugins.grounding.mdetr.checkpoint import save_weights
-    from cell.plugins.grounding.mdetr.data import GroundingData, load_examples, load_examples_from
+    from cell.plugins.grounding.mdetr.data import GroundingData
+    from cell.core.datasets.examples import load_examples, load_examples_from
     from cell.plugins.grounding.mdetr.eval import evaluate_model
     from cell.plugins.grounding.mdetr.losses import SetCriterion
     from cell.plugins.grounding.mdetr.model import MDETR, count_parameters

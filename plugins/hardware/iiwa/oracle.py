@@ -15,7 +15,10 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Callable
 
+import numpy as np
+
 from cell.core.data import GroundingResult, PoseResult, Verification
+from cell.core.language import SceneBlock
 from cell.core.oracle import SimOracle, Task
 from cell.plugins.hardware.iiwa.emulator.plant import PyBulletPlant
 
@@ -57,6 +60,12 @@ class EmulatedCellOracle(SimOracle):
 
     def identify(self, grounding: GroundingResult) -> dict[str, int | None]:
         return self.plant.call(lambda p: self._inner.identify(grounding))
+
+    def visible_boxes(self) -> dict[int, np.ndarray]:
+        return self.plant.call(lambda p: self._inner.visible_boxes())
+
+    def scene_blocks(self, T_world_cam: np.ndarray) -> tuple[SceneBlock, ...]:
+        return self.plant.call(lambda p: self._inner.scene_blocks(T_world_cam))
 
 
 class RemoteCellOracle(SimOracle):

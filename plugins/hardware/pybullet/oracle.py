@@ -9,6 +9,7 @@ from cell.core.data import GroundedPhrase, GroundingResult, PoseResult, Verifica
 from cell.core.data.grounding import box_iou
 from cell.core.errors import VerificationError
 from cell.core.geometry import invert, rotation_distance
+from cell.core.language import SceneBlock
 from cell.core.oracle import SimOracle, Task
 from cell.plugins.hardware.pybullet.driver import PyBulletDriver
 
@@ -67,6 +68,13 @@ class PyBulletOracle(SimOracle):
             if box is not None:
                 out[bid] = box
         return out
+
+    def scene_blocks(self, T_world_cam: np.ndarray) -> tuple[SceneBlock, ...]:
+        """See :meth:`SimOracle.scene_blocks`: the scene's blocks at their simulated poses."""
+        w = self.world
+        T_cam_world = invert(np.asarray(T_world_cam, float))
+        return tuple(SceneBlock(b.id, b.type, b.color, (T_cam_world @ w.scene.T_world_block(w.client, b.id))[:3, 3])
+                     for b in w.scene.spec.blocks)
 
     def true_grounding(self, observation_size: tuple[int, int]) -> GroundingResult:
         """Visible-pixel boxes of target and base in the last capture, with the task's spans."""

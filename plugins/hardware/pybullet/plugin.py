@@ -1,4 +1,5 @@
-"""Entry point of the ``pybullet`` plugin: registers the driver and provides its oracle."""
+"""Entry point of the ``pybullet`` plugin: registers the driver, provides its oracle and its
+episode recorder, and adds ``cell scene`` and ``cell datagen``."""
 
 from __future__ import annotations
 
@@ -19,3 +20,19 @@ def cell_make_oracle(driver):  # type: ignore[no-untyped-def]
         from cell.plugins.hardware.pybullet.oracle import PyBulletOracle
         return PyBulletOracle(driver)
     return None
+
+
+@hookimpl
+def cell_make_recorder(path, pipeline):  # type: ignore[no-untyped-def]
+    """The episode video recorder: eye-in-hand and third-person views (the latter, and frames
+    during execution, for a :class:`PyBulletDriver`; other drivers get the captured images)."""
+    from cell.plugins.hardware.pybullet.record import EpisodeRecorder
+    return EpisodeRecorder(path).attach(pipeline)
+
+
+@hookimpl
+def cell_add_commands(subparsers):  # type: ignore[no-untyped-def]
+    """``cell scene`` and ``cell datagen`` (with ``check`` and ``show``)."""
+    from cell.plugins.hardware.pybullet import datagen_cmd, scene_cmd
+    scene_cmd.add_parser(subparsers)
+    datagen_cmd.add_parser(subparsers)

@@ -22,7 +22,7 @@ def write_model_card(weights: Path, *, summary: dict[str, Any], data: str, seed:
              f"- size: {weights.stat().st_size / 1e6:.2f} MB" if weights.exists() else "- size: ?", "",
              "## Training summary", "", "```json", json.dumps(summary, indent=1), "```", ""]
     if table is not None:
-        from cell.plugins.pose.lanpose.eval import METRICS
+        from cell.core.evaluation.pose import METRICS
         lines += ["## Table II (measured)", ""]
         for part in ("object", "assembly"):
             lines += [f"### {part} pose", "", "| block | " + " | ".join(METRICS) + " |", "|---" * (len(METRICS) + 1) + "|"]

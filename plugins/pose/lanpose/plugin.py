@@ -18,3 +18,10 @@ def cell_register_stages(registry):  # type: ignore[no-untyped-def]
     from cell.plugins.pose.lanpose.config import LanPoseConfig
     from cell.plugins.pose.lanpose.estimator import LanPoseEstimator
     registry.add("pose", "lanpose", LanPoseEstimator, LanPoseConfig)
+
+
+@hookimpl
+def cell_add_commands(groups):  # type: ignore[no-untyped-def]
+    """``cell train pose``."""
+    from cell.plugins.pose.lanpose import commands
+    commands.add_commands(groups)

@@ -79,7 +79,8 @@ def prepare_data(root: Path, cache_dir: Path, mcfg: ModelConfig, tcfg: TrainConf
     """Build (or reuse) the per-scene ROI caches and instruction encodings of a dataset folder
     (incremental: a grown dataset only processes its new scene folders)."""
     from safetensors.torch import load_file, save_file
-    from cell.plugins.pose.lanpose.data import concat_caches, find_split_dirs, scene_cache
+    from cell.core.datasets.records import find_split_dirs
+    from cell.plugins.pose.lanpose.data import concat_caches, scene_cache
     import hashlib
     params = dict(res=mcfg.input_res, G=mcfg.geo_res, n_regions=mcfg.n_regions, variants=variants,
                   zoom=tcfg.zoom, min_visib_fract=tcfg.min_visib_fract, plain_first=plain_first)
@@ -419,7 +420,7 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
                  "train_inst": np.nonzero(is_tr)[0], "val_inst": np.nonzero((~is_tr) & (d.A["variant"] == 0))[0]}
         return d, Batcher(d, mcfg, tcfg.pm_points), split
 
-    from cell.plugins.pose.lanpose.data import find_split_dirs
+    from cell.core.datasets.records import find_split_dirs
     if info.distributed and not main:
         ddp.barrier(info)  # rank 0 builds the ROI / text caches, the others then read them
     data, batcher, split = load()

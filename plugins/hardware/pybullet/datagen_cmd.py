@@ -66,8 +66,8 @@ def cmd_datagen(args: argparse.Namespace) -> int:
     """Generate (or resume) a split."""
     import dataclasses
 
-    from cell.core.datagen.config import DatagenConfig
-    from cell.core.datagen.generator import generate_dataset
+    from cell.plugins.hardware.pybullet.datagen.config import DatagenConfig
+    from cell.plugins.hardware.pybullet.datagen.generator import generate_dataset
     if args.out is None:
         raise UsageError("datagen needs --out DIR (or a sub-verb: check, show)")
     cfg = DatagenConfig()

@@ -47,7 +47,7 @@ def evaluate(data_dir: Path, estimator: Any, *, grounder: Any = None, plots: Pat
     import cv2
     from cell.core.data import Camera, CameraIntrinsics, GroundedPhrase, GroundingResult, Observation
     from cell.core.errors import CellError, UsageError
-    from cell.plugins.pose.lanpose.data import read_records
+    from cell.core.datasets.records import read_records
 
     recs = read_records(Path(data_dir), max_images)
     reader = None
@@ -103,14 +103,14 @@ def evaluate(data_dir: Path, estimator: Any, *, grounder: Any = None, plots: Pat
               "failures": failures, "boxes": "grounding" if grounder is not None else "ground_truth",
               "read_action": bool(read_action and grounder is None), "network_only": bool(network_only)}
     if plots is not None:
-        from cell.plugins.pose.lanpose.plots import accuracy_curves, overlays
+        from cell.core.evaluation.plots import accuracy_curves, overlays
         Path(plots).mkdir(parents=True, exist_ok=True)
         accuracy_curves(obj_rows, asm_rows, Path(plots))
         overlays(examples, Path(plots))
     return result
 
 
-def _make_grounder(name: str):  # type: ignore[no-untyped-def]
+def make_grounder(name: str):  # type: ignore[no-untyped-def]
     """Instantiate and set up the grounding stage of plugin ``name`` (through the plugin
     registry). Privileged oracle plugins need a simulator and are refused here."""
     from cell.core.discovery import CellPlugins

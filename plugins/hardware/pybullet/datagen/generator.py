@@ -27,9 +27,9 @@ import structlog
 
 from cell.core.datagen import bop, coco
 from cell.core.datagen.annotate import InstanceGT, instance_gt
-from cell.core.datagen.config import DatagenConfig
+from cell.plugins.hardware.pybullet.datagen.config import DatagenConfig
 from cell.core.datagen.errors import DatagenError, describe_os_error
-from cell.core.datagen.randomize import (add_occluders, composite_background, photometric, sample_lighting,
+from cell.plugins.hardware.pybullet.datagen.randomize import (add_occluders, composite_background, photometric, sample_lighting,
                                          tint_region)
 from cell.core.geometry import invert
 

@@ -14,7 +14,7 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-from cell.core.datagen.config import (BackgroundConfig, LightConfig, OcclusionConfig,
+from cell.plugins.hardware.pybullet.datagen.config import (BackgroundConfig, LightConfig, OcclusionConfig,
                                       PhotometricConfig)
 
 BACKGROUND_SEG = -1
