@@ -34,3 +34,35 @@ def test_event_hooks_return_nothing():
     for name, fn in _specs():
         if name.startswith(("cell_before", "cell_after", "cell_on")):
             assert inspect.signature(fn).return_annotation in (None, "None")
+
+
+def test_event_hooks_run_wrappers_and_survive_a_raising_observer() -> None:
+    from cell.core.discovery import CellPlugins
+    from cell.core.hookspecs import hookimpl
+
+    calls: list[str] = []
+
+    class Wrapper:
+        @hookimpl(wrapper=True)
+        def cell_before_stage(self, step):  # type: ignore[no-untyped-def]
+            calls.append(f"wrap-in {step}")
+            out = yield
+            calls.append(f"wrap-out {step}")
+            return out
+
+    class Raising:
+        @hookimpl
+        def cell_before_stage(self, step):  # type: ignore[no-untyped-def]
+            raise RuntimeError("observer bug")
+
+    class Plain:
+        @hookimpl
+        def cell_before_stage(self, step, plugin):  # type: ignore[no-untyped-def]
+            calls.append(f"plain {step} {plugin}")
+
+    cp = CellPlugins()
+    cp.register("plain", Plain())
+    cp.register("raising", Raising())
+    cp.register("wrapper", Wrapper())
+    cp.safe_call("cell_before_stage", step="ground", plugin="mdetr", inputs={}, context=None)
+    assert calls == ["wrap-in ground", "plain ground mdetr", "wrap-out ground"]
