@@ -24,7 +24,7 @@ from cell._version import __version__
 
 _STAGES = ("Stage", "Grounder", "PoseEstimator", "GraspPlanner", "MotionPlanner", "Driver", "StageContext",
            "EmptyConfig")
-_DATA = ("ACTIONS", "ROLES", "STAGES", "Camera", "CameraIntrinsics", "EpisodeResult", "Grasp", "GraspRequest",
+_DATA = ("ACTIONS", "ROLES", "STAGES", "Camera", "CameraIntrinsics", "EpisodeResult", "EpisodeStart", "Grasp", "GraspRequest",
          "GripperCommand", "GroundedPhrase", "GroundingResult", "JointLimits", "JointState", "JointTrajectory",
          "MotionPlan", "MotionRequest", "Observation", "PlanStep", "PoseResult", "StageRecord", "Verification")
 _ERRORS = ("CellError", "ValidationError", "ConfigError", "WeightsError", "UsageError", "PluginError",

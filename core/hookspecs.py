@@ -22,7 +22,7 @@ if TYPE_CHECKING:
 
     from cell.core.cli.common import CommandGroups
     from cell.core.config import ConfigSections
-    from cell.core.data import EpisodeResult
+    from cell.core.data import EpisodeResult, EpisodeStart
     from cell.core.oracle import SimOracle
     from cell.core.orchestrator import Pipeline
     from cell.core.registry import StageRegistry
@@ -103,18 +103,19 @@ def cell_make_oracle(driver: "Driver") -> "SimOracle | None":
 
 
 @hookspec
-def cell_before_episode(episode: dict[str, Any]) -> None:
+def cell_before_episode(episode: "EpisodeStart") -> None:
     """Called before an episode starts.
 
-    ``episode`` holds ``seed`` (int or None), ``instruction`` (str), ``plugins`` (stage →
-    plugin name) and ``out_dir`` (str or None). Implementations observe; they must not raise
-    (an exception is logged and ignored) and have no return value.
+    ``episode`` (:class:`cell.core.data.EpisodeStart`) holds ``seed`` (int or None),
+    ``instruction`` (str), ``plugins`` (stage → plugin name) and ``out_dir`` (str or None).
+    Implementations observe; they must not raise (an exception is logged and ignored) and have
+    no return value.
     """
 
 
 @hookspec
-def cell_after_episode(episode: dict[str, Any], result: "EpisodeResult") -> None:
-    """Called after an episode ends, successful or not, with the same ``episode`` mapping as
+def cell_after_episode(episode: "EpisodeStart", result: "EpisodeResult") -> None:
+    """Called after an episode ends, successful or not, with the same ``episode`` as
     :func:`cell_before_episode` and ``result``, the :class:`cell.core.data.EpisodeResult`. Recorders write
     their files here. Must not raise; no return value."""
 

@@ -20,6 +20,7 @@ import structlog
 
 from cell.core.data import (
     EpisodeResult,
+    EpisodeStart,
     Grasp,
     GraspRequest,
     GroundingResult,
@@ -184,7 +185,7 @@ class Orchestrator:
             raise UsageError("no instruction given and the driver provides no simulated task; use --instruction")
         for ctx in p.contexts.values():
             ctx.seed = seed
-        episode = {"seed": seed, "instruction": text, "plugins": dict(p.plugin_names), "out_dir": out_dir}
+        episode = EpisodeStart(seed=seed, instruction=text, plugins=dict(p.plugin_names), out_dir=out_dir)
         self._emit("cell_before_episode", episode=episode)
         log.info("episode start", seed=seed, instruction=text)
         result: EpisodeResult

@@ -31,6 +31,18 @@ class Verification:
 
 
 @dataclass(frozen=True)
+class EpisodeStart:
+    """What the lifecycle hooks ``cell_before_episode`` and ``cell_after_episode`` are told of an
+    episode: its ``seed`` (None when not seeded), the ``instruction`` text, the stage → plugin
+    mapping ``plugins`` and the ``out_dir`` its results are written to (None: not written)."""
+
+    seed: int | None
+    instruction: str
+    plugins: dict[str, str]
+    out_dir: str | None = None
+
+
+@dataclass(frozen=True)
 class StageRecord:
     """Timing of one orchestrator step: the ``plugin`` that ran it and wall ``seconds``."""
 

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 import structlog
 
+from cell.core.data import EpisodeStart
 from cell.core.hookspecs import hookimpl
 
 log = structlog.get_logger(__name__)
@@ -177,14 +178,14 @@ class EpisodeRecorder:
 
     # -- hooks -------------------------------------------------------------------------------
     @hookimpl
-    def cell_before_episode(self, episode: dict[str, Any]) -> None:
+    def cell_before_episode(self, episode: EpisodeStart) -> None:
         """Open the video file and aim the third-person camera."""
         import cv2
 
         if self.driver is not None and hasattr(self.driver, "config"):
             K = self._intrinsics()
             self._size = (K.width, K.height)
-        self._instruction = str(episode.get("instruction") or "")
+        self._instruction = episode.instruction
         self._stage = "start"
         self._eye = None
         self._last_t = -np.inf
@@ -225,7 +226,7 @@ class EpisodeRecorder:
             self._snapshot(f"{step} FAILED: {type(error).__name__}", self.hold)
 
     @hookimpl
-    def cell_after_episode(self, episode: dict[str, Any], result: Any) -> None:
+    def cell_after_episode(self, episode: EpisodeStart, result: Any) -> None:
         """A result card, then close the file."""
         if self._writer is None:
             return

@@ -44,7 +44,7 @@ class RecorderPlugin:
 
     @hookimpl
     def cell_before_episode(self, episode):
-        self.events.append(("before_episode", episode["seed"]))
+        self.events.append(("before_episode", episode.seed))
 
     @hookimpl
     def cell_after_episode(self, episode, result):
