@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, Generic, TypeVar
 
 import numpy as np
 
@@ -62,17 +62,29 @@ class StageContext:
         return np.random.default_rng(self.seed)
 
 
-class Stage(ABC):
-    """Base of all stage implementations."""
+ConfigT = TypeVar("ConfigT")
+"""The config dataclass of a stage implementation (``class MyGrounder(Grounder[MyConfig])``)."""
+
+
+class Stage(ABC, Generic[ConfigT]):
+    """Base of all stage implementations, generic in its config dataclass ``ConfigT`` (the type
+    of :attr:`config`; :attr:`config_cls` is that class)."""
+
+    config: ConfigT
 
     stage: ClassVar[str] = ""
     config_cls: ClassVar[type] = EmptyConfig
+    conformance: ClassVar[dict[str, Any]] = {}
+    """What this implementation promises to its conformance suite: suite attributes (e.g.
+    ``{"min_iou": 0.7, "max_refusals": 0}``) that raise the suite's bars; a lower bar than the
+    suite's own is ignored. ``cell plugins check NAME --conformance`` and the pytest suites read
+    it."""
     privileged: ClassVar[bool] = False
     """True for a stage that answers from the simulator's truth (``context.oracle``) rather
     than from its inputs; it runs only in simulation, and the conformance checks that vary an
     input the truth already answers (the words, the boxes) do not apply to it."""
 
-    def __init__(self, config: Any | None = None) -> None:
+    def __init__(self, config: ConfigT | None = None) -> None:
         if config is None:
             config = self.config_cls()
         if dataclasses.is_dataclass(self.config_cls) and not isinstance(config, self.config_cls):
@@ -117,7 +129,7 @@ class Stage(ABC):
         self.close()
 
 
-class Grounder(Stage):
+class Grounder(Stage[ConfigT]):
     """Grounding: find the target and the base block an instruction refers to."""
 
     stage = "grounding"
@@ -139,7 +151,7 @@ class Grounder(Stage):
         raise UsageError(f"the grounding plugin {type(self).__name__} has no network-only mode")
 
 
-class PoseEstimator(Stage):
+class PoseEstimator(Stage[ConfigT]):
     """Pose: 6D poses of target and base and the assembly pose, in the camera frame."""
 
     stage = "pose"
@@ -159,7 +171,7 @@ class PoseEstimator(Stage):
         raise UsageError(f"the pose plugin {type(self).__name__} has no network-only mode")
 
 
-class GraspPlanner(Stage):
+class GraspPlanner(Stage[ConfigT]):
     """Grasp: choose how to hold the target block."""
 
     stage = "grasp"
@@ -169,7 +181,7 @@ class GraspPlanner(Stage):
         """Return the best grasp of the target (world frame). Raise :class:`NoGraspFound`."""
 
 
-class MotionPlanner(Stage):
+class MotionPlanner(Stage[ConfigT]):
     """Motion: a time-parameterised plan from the current joints through grasp to assembly."""
 
     stage = "motion"
@@ -180,7 +192,7 @@ class MotionPlanner(Stage):
         :class:`IKInfeasible` or :class:`TrajectoryInfeasible`. Nothing moves while planning."""
 
 
-class Driver(Stage):
+class Driver(Stage[ConfigT]):
     """Driver: the cell's hardware (arm, gripper, camera), real or simulated.
 
     Nothing simulator-only is exposed here; ground truth goes through a separate

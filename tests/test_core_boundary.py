@@ -76,3 +76,14 @@ def test_gui_without_a_simulator_window_is_a_usage_error(capsys: pytest.CaptureF
     rc = main(["run", "--plugins", "oracle-grounding,oracle-pose,pinocchio,iiwa", "--gui"])
     assert rc == 2
     assert "--gui" in capsys.readouterr().err
+
+
+def test_conformance_declarations_are_read_from_the_stage_class() -> None:
+    from cell.core.testing.runner import overrides_for, stage_factory_for
+    from cell.plugins.hardware.iiwa.driver import IiwaDriver
+
+    assert overrides_for("lanpose", "pose") == {"max_add_s": 0.1, "min_pass_rate": 0.8}
+    assert overrides_for("iiwa", "driver") == {"tracking_tolerance": 3e-3}
+    drv = stage_factory_for("iiwa", "driver")()
+    assert isinstance(drv, IiwaDriver) and drv.config.port == 0 and drv.config.emulate == "pybullet"
+    assert overrides_for("pybullet", "driver") == {}

@@ -42,15 +42,17 @@ class TestIiwaEmulatedDriverConformance(DriverConformance):
 
 
 from cell.core.testing import PoseConformance  # noqa: E402
-from cell.plugins.pose.lanpose.plugin import CELL_CONFORMANCE as _LANPOSE  # noqa: E402
+from cell.plugins.pose.lanpose.estimator import LanPoseEstimator  # noqa: E402
+
+_LANPOSE = LanPoseEstimator.conformance
 
 
 class TestLanPoseShippedConformance(PoseConformance):
-    """lanpose with its shipped weights and the expectations its plugin module declares."""
+    """lanpose with its shipped weights and the expectations its stage class declares."""
 
-    max_add_s = _LANPOSE["pose"]["max_add_s"]
-    min_pass_rate = _LANPOSE["pose"]["min_pass_rate"]
-    expected_failures = _LANPOSE["pose"].get("expected_failures", {})
+    max_add_s = _LANPOSE["max_add_s"]
+    min_pass_rate = _LANPOSE["min_pass_rate"]
+    expected_failures = _LANPOSE.get("expected_failures", {})
 
     @pytest.fixture
     def stage_factory(self):

@@ -1,9 +1,9 @@
 """Running the conformance suites of an installed plugin (``cell plugins check --conformance``).
 
-A plugin may tune its suites with a module-level ``CELL_CONFORMANCE`` mapping: stage →
-{suite attribute: value}, e.g. ``{"grounding": {"min_iou": 0.7, "expected_failures": {...}}}``;
-the key ``config`` holds config values for the instance under test (e.g. a driver pointed at
-its loopback emulator).
+A stage implementation tunes its suite with its class attribute
+:attr:`~cell.core.stages.Stage.conformance`: {suite attribute: value}, e.g. ``{"min_iou": 0.7,
+"expected_failures": {...}}``; the key ``config`` holds config values for the instance under
+test (e.g. a driver pointed at its loopback emulator).
 """
 
 from __future__ import annotations
@@ -60,12 +60,15 @@ def stage_factory_for(plugin: str, stage: str) -> Callable[[], Stage]:
 
 
 def _declared(cp: CellPlugins, plugin: str, stage: str) -> dict[str, Any]:
-    decl = getattr(cp.loaded[plugin], "CELL_CONFORMANCE", {}) or {}
-    return dict(decl.get(stage, {}))
+    for e in cp.registry:
+        if e.stage == stage and e.plugin == plugin:
+            return dict(getattr(e.factory, "conformance", {}) or {})
+    return {}
 
 
 def overrides_for(plugin: str, stage: str) -> dict[str, Any]:
-    """The plugin's ``CELL_CONFORMANCE[stage]`` suite attributes (``config`` excluded)."""
+    """The suite attributes ``plugin``'s ``stage`` class declares in its ``conformance``
+    (``config`` excluded)."""
     d = _declared(_load(plugin), plugin, stage)
     d.pop("config", None)
     return d

@@ -26,7 +26,7 @@ scores and decisions are unchanged.
 from __future__ import annotations
 
 import time
-from typing import Any
+from typing import Any, ClassVar
 
 import cv2
 import numpy as np
@@ -48,10 +48,13 @@ class ImageRefused(GroundingError):
     """The image cannot be grounded as given (grayscale, or another aspect ratio)."""
 
 
-class MdetrGrounder(Grounder):
+class MdetrGrounder(Grounder[MdetrConfig]):
     """MDETR grounding (see the module docstring and docs/mdetr.md)."""
 
     config_cls = MdetrConfig
+    conformance: ClassVar[dict[str, Any]] = {"min_iou": 0.5, "max_refusals": 0, "max_init_seconds": 2.0}
+    """What the shipped weights promise to ``cell plugins check mdetr --conformance`` (run with
+    the configuration the plugin ships)."""
 
     def _setup(self, context: StageContext) -> None:
         import torch

@@ -8,15 +8,6 @@ from __future__ import annotations
 from cell.core.hookspecs import hookimpl
 
 
-CELL_CONFORMANCE = {"grounding": {
-    # run with the configuration the plugin ships (no "config" override)
-    "min_iou": 0.5,
-    "max_refusals": 0,
-    "max_init_seconds": 2.0,
-}}
-"""What the shipped weights promise to ``cell plugins check mdetr --conformance``."""
-
-
 @hookimpl
 def cell_register_stages(registry):  # type: ignore[no-untyped-def]
     """Register ``mdetr`` as a grounding stage."""

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 import structlog
@@ -230,10 +230,17 @@ class IiwaConfig:
         return CameraConfig(self.camera)
 
 
-class IiwaDriver(Driver):
+class IiwaDriver(Driver[IiwaConfig]):
     """KUKA LBR iiwa 14 R820 over FRI 1.15 (+ gripper + camera as configured)."""
 
     config_cls = IiwaConfig
+    conformance: ClassVar[dict[str, Any]] = {
+        # the suite runs against the in-process Sunrise emulator with the PyBullet plant on loopback
+        "config": {"port": 0, "emulate": "pybullet", "emulator_quality": "simulation", "receive_timeout": 1.0,
+                   "realtime_priority": 20},
+        "tracking_tolerance": 3e-3,
+    }
+    """Settings for ``cell plugins check iiwa --conformance`` (never a real robot)."""
     simulated = False
 
     def __init__(self, config: IiwaConfig | None = None) -> None:

@@ -10,15 +10,6 @@ from cell.core.hookspecs import hookimpl
 from cell.plugins.hardware.iiwa.driver import IiwaConfig, IiwaDriver
 
 
-CELL_CONFORMANCE = {"driver": {
-    # the suite runs against the in-process Sunrise emulator with the PyBullet plant on loopback
-    "config": {"port": 0, "emulate": "pybullet", "emulator_quality": "simulation", "receive_timeout": 1.0,
-               "realtime_priority": 20},
-    "tracking_tolerance": 3e-3,
-}}
-"""Settings for ``cell plugins check iiwa --conformance`` (never a real robot)."""
-
-
 @hookimpl
 def cell_register_stages(registry):  # type: ignore[no-untyped-def]
     """Register the FRI arm (+ gripper + camera) as the ``driver`` stage ``iiwa``."""

@@ -108,7 +108,7 @@ class PyBulletConfig:
                            gradient_deg=(0.0, self.max_gradient_deg))
 
 
-class PyBulletDriver(Driver):
+class PyBulletDriver(Driver[PyBulletConfig]):
     """Simulated KUKA LBR iiwa 14 R820 + Robotiq 2F-140 + eye-in-hand D435i."""
 
     config_cls = PyBulletConfig

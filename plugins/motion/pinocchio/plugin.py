@@ -31,7 +31,7 @@ class _Planning:
         self.motion = MotionBuilder(self.robot, self.ik, cfg)
 
 
-class PinocchioGraspPlanner(GraspPlanner):
+class PinocchioGraspPlanner(GraspPlanner[PinocchioConfig]):
     """Parallel-jaw grasps from block geometry, checked by IK at grasp and place
     (see :mod:`cell.plugins.motion.pinocchio.grasp`)."""
 
@@ -48,7 +48,7 @@ class PinocchioGraspPlanner(GraspPlanner):
         return self.planning.grasps.plan(scene)[0].grasp
 
 
-class PinocchioMotionPlanner(MotionPlanner):
+class PinocchioMotionPlanner(MotionPlanner[PinocchioConfig]):
     """The pick-and-place motion with TOPP-RA timing (see
     :mod:`cell.plugins.motion.pinocchio.plan`)."""
 

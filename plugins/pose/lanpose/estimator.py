@@ -228,11 +228,14 @@ def _pose(R: Any, t: Any, what: str) -> np.ndarray:
     return T
 
 
-class LanPoseEstimator(PoseEstimator):
+class LanPoseEstimator(PoseEstimator[LanPoseConfig]):
     """Target pose from the direct branch on the target ROI; base pose and assembly pose from
     both branches on the base ROI + instruction (OpenCV camera frame, metres)."""
 
     config_cls: ClassVar[type] = LanPoseConfig
+    conformance: ClassVar[dict[str, Any]] = {"max_add_s": 0.1, "min_pass_rate": 0.8}
+    """What the shipped weights promise to ``cell plugins check lanpose --conformance`` (on val,
+    93 % of object poses are within 0.1 d: weights/MODEL_CARD.md)."""
 
     def _setup(self, context: StageContext) -> None:
         import torch

@@ -5,13 +5,6 @@ from __future__ import annotations
 from cell.core.hookspecs import hookimpl
 
 
-CELL_CONFORMANCE = {"pose": {
-    "max_add_s": 0.1,
-    "min_pass_rate": 0.8,  # measured on val: 93 % of object poses within 0.1 d (weights/MODEL_CARD.md)
-}}
-"""What the shipped weights promise to ``cell plugins check lanpose --conformance``."""
-
-
 @hookimpl
 def cell_register_stages(registry):  # type: ignore[no-untyped-def]
     """Register ("pose", "lanpose")."""
