@@ -11,7 +11,7 @@ Sunrise emulator's PyBullet plant, wherever that emulator runs:
 * ``emulate = "kinematic" | "pybullet"`` starts it on loopback *inside the driver* (the
   Sunrise app is emulated too: it starts the overlay when the session is ready and again after
   a simulation reset); the devices and the oracle are the plant's objects.
-* ``sim_port = S`` uses a *separate* ``cell --plugins iiwa emulate sunrise --plant pybullet``
+* ``sim_port = S`` uses a *separate* ``cell emulate sunrise --plant pybullet``
   process (its ``--port`` = our ``port``): the camera and the oracle come from its sim service
   on 127.0.0.1:S (:mod:`cell.plugins.hardware.iiwa.simservice`), the gripper is its simulated
   Robotiq over Modbus TCP at the address the service announces, driven by the real

@@ -386,7 +386,7 @@ class SimClient:
                 self._sock = socket.create_connection((self.host, self.port), timeout=min(self.timeout, 10.0))
             except OSError as exc:
                 raise NotConnected(f"no sim service at {self.host}:{self.port} ({exc}): start "
-                                   f"`cell --plugins iiwa emulate sunrise --plant pybullet --sim-port {self.port}` "
+                                   f"`cell emulate sunrise --plant pybullet --sim-port {self.port}` "
                                    f"and use the port it announces") from None
             self._sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             self._sock.settimeout(self.timeout)
