@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -168,6 +167,7 @@ def train(cfg: TrainConfig, dist: Any = None) -> dict[str, Any]:
     import torch
 
     from cell.core.distributed import ddp
+    from cell.core.training import Budget, LoopState, Schedule, TrainLoop
 
     from cell.core.text.encoder import TextEncoder, TextEncoderConfig
     from cell.plugins.grounding.mdetr.checkpoint import save_weights
@@ -237,7 +237,6 @@ def train(cfg: TrainConfig, dist: Any = None) -> dict[str, Any]:
     N = len(train_data)
     steps_per_epoch = max(N // cfg.batch_size, 1)
     total_steps = max(int(cfg.epochs * steps_per_epoch), 1)
-    max_s = cfg.max_minutes * 60.0
     step, elapsed, best, best_step = 0, 0.0, -1.0, None
     state = _state_path(out)
     csv_path = out.with_name(out.stem + ".curves.csv")
@@ -260,13 +259,6 @@ def train(cfg: TrainConfig, dist: Any = None) -> dict[str, Any]:
     if val_data is not None:
         rng = np.random.default_rng(12345)
         val_idx = sorted(rng.choice(len(val_data), size=min(cfg.val_images, len(val_data)), replace=False).tolist())
-
-    def progress() -> float:
-        return max(step / total_steps, elapsed / max_s if max_s > 0 else 0.0)
-
-    def lr_at() -> float:
-        warm = min(1.0, (step + 1) / max(cfg.warmup_steps, 1))
-        return cfg.lr * warm * max(0.02, 0.5 * (1 + math.cos(math.pi * min(progress(), 1.0))))
 
     def validate() -> float:
         nonlocal best, best_step, val_idx
@@ -299,64 +291,67 @@ def train(cfg: TrainConfig, dist: Any = None) -> dict[str, Any]:
 
     log.info("training", params=count_parameters(model), steps_per_epoch=steps_per_epoch, total_steps=total_steps,
              max_minutes=cfg.max_minutes)
+    loop = TrainLoop(opt=opt, params=list(model.parameters()), budget=Budget(steps=total_steps, minutes=cfg.max_minutes),
+                     schedule=Schedule(cfg.lr, cfg.warmup_steps, anneal_from=0.0, floor=0.02), amp=amp,
+                     clip=cfg.clip_max_norm, every=cfg.val_every, log_every=cfg.log_every, dist=proc,
+                     desc="mdetr", progress_bar=False)
     acc: dict[str, list[float]] = {}
-    t_last = time.time()
-    while progress() < 1.0:
-        epoch = step // steps_per_epoch
+
+    def step_fn(k: int) -> tuple[Any, dict[str, float]]:
+        epoch = k // steps_per_epoch
         perm = np.random.default_rng([cfg.seed, epoch]).permutation(N)
-        k = step % steps_per_epoch
-        idx = perm[k * cfg.batch_size:(k + 1) * cfg.batch_size].tolist()
-        neg = (np.random.default_rng([cfg.seed, step, 1]).random(len(idx)) < cfg.p_negative).tolist()
+        j = k % steps_per_epoch
+        idx = perm[j * cfg.batch_size:(j + 1) * cfg.batch_size].tolist()
+        neg = (np.random.default_rng([cfg.seed, k, 1]).random(len(idx)) < cfg.p_negative).tolist()
         if proc.distributed:  # this rank's slice of the global batch
             idx, neg = idx[lo:hi], neg[lo:hi]
         images, feats, mask, targets = train_data.batch(idx, neg)
         if dev.type != "cpu":
             images, feats, mask, targets = ddp.to_device((images, feats, mask, targets), dev)
-        for g in opt.param_groups:
-            g["lr"] = lr_at()
         with amp.autocast():
             outputs = net(model.normalize_images(images), feats, mask)
         if amp.on:
             outputs = ddp.to_float(outputs)
         loss, logs = crit(outputs, targets)
-        opt.zero_grad(set_to_none=True)
-        amp.step(loss, opt, list(model.parameters()), cfg.clip_max_norm)
-        step += 1
-        now = time.time()
-        elapsed += now - t_last
-        t_last = now
-        if proc.distributed:  # the schedule and the budget run on rank 0's clock
-            elapsed = ddp.broadcast_floats([elapsed], proc)[0]
         for kk, v in logs.items():
             acc.setdefault(kk, []).append(v)
-        if step % cfg.log_every == 0:
-            keys = sorted(acc)
-            means = ddp.all_reduce_means([float(np.mean(acc[kk])) for kk in keys], proc)  # global-batch mean
-            row = {kk: f"{m:.4f}" for kk, m in zip(keys, means)}
-            if not main:
-                acc = {}
-                continue
-            writer.writerow({"kind": "train", "step": step, "epoch": f"{step / steps_per_epoch:.3f}",
-                             "elapsed_s": f"{elapsed:.0f}", "lr": f"{lr_at():.2e}", **row})
-            fcsv.flush()
-            log.info("train", step=step, epoch=round(step / steps_per_epoch, 2), progress=round(progress(), 3),
-                     elapsed_min=round(elapsed / 60, 1), lr=f"{lr_at():.2e}", **{kk: float(v) for kk, v in row.items()})
-            acc = {}
-        if step % cfg.val_every == 0 and main:
-            if cfg.follow:
-                try:
-                    added = train_data.extend(load_examples_from(cfg.data, limit=cfg.limit_images))
-                except Exception as exc:  # noqa: BLE001 - a shard being written
-                    added = 0
-                    log.warning("rescan failed", error=str(exc))
-                if added:
-                    N = len(train_data)
-                    steps_per_epoch = max(N // cfg.batch_size, 1)
-                    log.info("training data grew", added=added, images=N)
-            validate()
-            _save_state(state, model, opt, step, elapsed, best)
-            _plot(csv_path, png_path)
-            t_last = time.time()
+        return loss, {}
+
+    def on_log(st: LoopState) -> None:
+        nonlocal acc
+        keys = sorted(acc)
+        means = ddp.all_reduce_means([float(np.mean(acc[kk])) for kk in keys], proc)  # global-batch mean
+        acc = {}
+        if not main:
+            return
+        row = {kk: f"{m:.4f}" for kk, m in zip(keys, means)}
+        writer.writerow({"kind": "train", "step": st.step, "epoch": f"{st.step / steps_per_epoch:.3f}",
+                         "elapsed_s": f"{st.elapsed_s:.0f}", "lr": f"{st.lr:.2e}", **row})
+        fcsv.flush()
+        log.info("train", step=st.step, epoch=round(st.step / steps_per_epoch, 2),
+                 elapsed_min=round(st.elapsed_s / 60, 1), lr=f"{st.lr:.2e}", **{kk: float(v) for kk, v in row.items()})
+
+    def on_every(st: LoopState) -> None:
+        nonlocal step, elapsed, N, steps_per_epoch
+        step, elapsed = st.step, st.elapsed_s
+        if not main or st.done:  # the last validation follows the loop
+            return
+        if cfg.follow:
+            try:
+                added = train_data.extend(load_examples_from(cfg.data, limit=cfg.limit_images))
+            except Exception as exc:  # noqa: BLE001 - a shard being written
+                added = 0
+                log.warning("rescan failed", error=str(exc))
+            if added:
+                N = len(train_data)
+                steps_per_epoch = max(N // cfg.batch_size, 1)
+                log.info("training data grew", added=added, images=N)
+        validate()
+        _save_state(state, model, opt, step, elapsed, best)
+        _plot(csv_path, png_path)
+
+    end = loop.run(step_fn, on_every=on_every, on_log=on_log, start_step=step, start_elapsed=elapsed)
+    step, elapsed = end.step, end.elapsed_s
     if not main:
         return {"weights": str(out), "steps": step, "elapsed_min": elapsed / 60, "metrics": None, "rank": proc.rank}
     validate()

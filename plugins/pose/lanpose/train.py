@@ -17,7 +17,6 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
-import math
 import sys
 import time
 from dataclasses import dataclass
@@ -29,6 +28,7 @@ import structlog
 import torch
 
 from cell.core.blocks.vocabulary import BLOCK_TYPES
+from cell.core.training import Budget, LoopState, Schedule, TrainLoop
 from cell.core.data.actions import ACTIONS
 from cell.core.weights import source_commit
 from cell.plugins.pose.lanpose.config import ModelConfig, TrainConfig
@@ -118,16 +118,6 @@ def prepare_data(root: Path, cache_dir: Path, mcfg: ModelConfig, tcfg: TrainConf
     mask = torch.cat([torch.nn.functional.pad(t["mask"], (0, L - t["mask"].shape[1])) for t in texts])
     log.info("lanpose data", scenes=len(parts), images=n)
     return TrainData(concat_caches(parts), text, mask, torch.from_numpy(np.concatenate(actions)))
-
-
-def lr_at(step: int, total: int, cfg: TrainConfig) -> float:
-    """Warm-up (linear), flat, then cosine to 0 from ``anneal_from`` of ``total``."""
-    if step < cfg.warmup:
-        return cfg.lr * (step + 1) / cfg.warmup
-    a = cfg.anneal_from * total
-    if step < a:
-        return cfg.lr
-    return cfg.lr * 0.5 * (1 + math.cos(math.pi * min(1.0, (step - a) / max(1.0, total - a))))
 
 
 class Batcher:
@@ -462,6 +452,9 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
             continue
         budget_min = {1: tcfg.stage1_minutes, 2: tcfg.stage2_minutes, 3: tcfg.stage3_minutes}[stage]
         steps_fixed = {1: tcfg.stage1_steps, 2: tcfg.stage2_steps, 3: tcfg.stage3_steps}[stage]
+        if steps_fixed <= 0 and budget_min <= 0:
+            log.info("stage skipped: no budget", stage=stage)
+            continue
         if stage == 2:
             _freeze_direct(model)
             params = list(model.language.parameters())
@@ -476,8 +469,7 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
             # stage 1 leaves the language branch unused, stage 2 freezes the direct branch
             net = ddp.wrap_model(StageLosses(model, stage, amp.autocast if amp.on else None), info,
                                  find_unused_parameters=True)
-        step = 0
-        elapsed = 0.0
+        step, elapsed = 0, 0.0
         if resume and state["stage"] == stage and state["step"] > 0 and (ck / "opt.safetensors").exists():
             saved_stage = json.loads((ck / "opt.json").read_text()).get("stage", stage)
             if int(saved_stage) != stage:
@@ -486,31 +478,21 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
             load_optimizer(opt, ck / "opt.safetensors")
             step, elapsed = int(state["step"]), float(state["elapsed"])
             rng = np.random.default_rng(tcfg.seed + 1000 * stage + step)
-        # budget: a fixed step count, or wall time (the cosine schedule's length is re-estimated
-        # from the measured speed every 50 steps)
-        budget_s = budget_min * 60.0
-        total = steps_fixed if steps_fixed > 0 else int(state.get(f"total{stage}", 0)) or 10 ** 6
-        bar = None
-        if progress and main:
-            from tqdm import tqdm
-            bar = tqdm(total=total, initial=step, desc=f"lanpose stage {stage}", unit="step", mininterval=10,
-                       file=sys.stderr)
-        run_loss, run_n = 0.0, 0
-        t0 = time.time() - elapsed
-        t_seg, step0 = time.time(), step
-        def done() -> bool:
-            return step >= total if steps_fixed > 0 else (time.time() - t0) >= budget_s
+        # budget: a fixed step count, or training time (validations excluded)
+        loop = TrainLoop(opt=opt, params=params, budget=Budget(steps=steps_fixed) if steps_fixed > 0 else
+                         Budget(minutes=budget_min), schedule=Schedule(tcfg.lr, tcfg.warmup, tcfg.anneal_from),
+                         amp=amp, clip=5.0, every=tcfg.val_every, dist=info, desc=f"lanpose stage {stage}",
+                         progress_bar=progress)
+        run = {"loss": 0.0, "n": 0}
 
-        def stop() -> bool:  # a wall-time budget is rank 0's decision
-            d = done()
-            if info.distributed and steps_fixed <= 0:
-                d = ddp.broadcast_floats([float(d)], info)[0] > 0.5
-            return d
-
-        while not stop():
-            lr = lr_at(step, total, tcfg)
-            for g in opt.param_groups:
-                g["lr"] = lr
+        def step_fn(k: int) -> tuple[Any, dict[str, float]]:
+            nonlocal data, batcher, split, n_scenes
+            if tcfg.refresh_every > 0 and k > 0 and k % tcfg.refresh_every == 0:
+                n_now = len(find_split_dirs(Path(data_dir)))
+                if n_now > n_scenes:
+                    data, batcher, split = load()
+                    log.info("dataset grew", scenes=n_now, images=len(data.A["img_K"]))
+                    n_scenes = n_now
             if net is None:
                 if stage in (1, 3):
                     b = batcher.instances(rng.choice(split["train_inst"], tcfg.batch))
@@ -523,66 +505,45 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
                 if stage in (1, 3):
                     b = batcher.instances(rng.choice(split["train_inst"], tcfg.batch)[lo:hi])
                     if stage == 3:
-                        b.update({k: v[lo:hi] for k, v in batcher.texts(rng.choice(split["train_imgs"], tcfg.batch)).items()})
+                        b.update({k2: v[lo:hi] for k2, v in batcher.texts(rng.choice(split["train_imgs"], tcfg.batch)).items()})
                 else:
                     b = batcher.images(rng.choice(split["train_imgs"], tcfg.batch), rng)
-                    b = {k: v[lo:hi] for k, v in b.items()}
+                    b = {k2: v[lo:hi] for k2, v in b.items()}
                 L = net(ddp.to_device(b, dev) if dev.type != "cpu" else b)
             loss = sum(L.values())
-            opt.zero_grad(set_to_none=True)
-            amp.step(loss, opt, params, 5.0)
-            step += 1
-            run_loss += loss.item()
-            run_n += 1
-            if bar is not None:
-                bar.update(1)
-                if step % 20 == 0:
-                    bar.set_postfix({k: f"{v.item():.3f}" for k, v in L.items()})
-            if steps_fixed <= 0 and step % 50 == 0:
-                rate = (step - step0) / max(1e-6, time.time() - t_seg)
-                total = max(step + 1, step + int(rate * (budget_s - (time.time() - t0))))
-                if info.distributed:
-                    total = int(ddp.broadcast_floats([total], info)[0])
-                state[f"total{stage}"] = total
-                if bar is not None:
-                    bar.total = total
-            if tcfg.refresh_every > 0 and step % tcfg.refresh_every == 0:
-                n_now = len(find_split_dirs(Path(data_dir)))
-                if n_now > n_scenes:
-                    data, batcher, split = load()
-                    log.info("dataset grew", scenes=n_now, images=len(data.A["img_K"]))
-                    n_scenes = n_now
-            last = stop()
-            if step % tcfg.val_every == 0 or last:
-                train_loss = ddp.all_reduce_mean(run_loss / max(1, run_n), info)  # the global batch's loss
-                if not main:  # rank 0 validates and writes; mirror quick_val's model.train()
-                    model.train()
-                    run_loss, run_n = 0.0, 0
-                    continue
-                v = quick_val(model, batcher, split["val_imgs"] if stage == 2 else split["val_inst"], stage,
-                              device=dev, val_imgs=split["val_imgs"])
-                elapsed = time.time() - t0
-                wr.writerow([stage, step, f"{lr:.3g}", f"{train_loss:.5f}", f"{v['val_loss']:.5f}",
-                             f"{v.get('val_add_0.1d', float('nan')):.2f}", f"{elapsed:.0f}",
-                             f"{v['val_type_acc']:.2f}" if "val_type_acc" in v else "",
-                             f"{v['val_action_acc']:.2f}" if "val_action_acc" in v else ""])
-                fcsv.flush()
-                run_loss, run_n = 0.0, 0
-                summary["history"][f"stage{stage}"] = {"step": step, **v}
-                log.info("validation", stage=stage, step=step, **{k: round(x, 4) for k, x in v.items()})
-                state.update({"stage": stage, "step": step, "elapsed": elapsed, "history": summary["history"]})
-                save_weights(model, ck / "model.safetensors", mcfg)
-                save_optimizer(opt, ck / "opt.safetensors", {"stage": stage, "step": step})
-                (ck / "state.json").write_text(json.dumps(state))
-                try:
-                    _plot_curves(csv_path, out.with_suffix(".png"))
-                except Exception as exc:  # plotting must never kill a long run
-                    log.warning("plot failed", error=str(exc))
-        if bar is not None:
-            bar.close()
-        del net
+            run["loss"] += float(loss.item())
+            run["n"] += 1
+            return loss, {k2: float(v.item()) for k2, v in L.items()}
+
+        def on_every(st: LoopState) -> None:
+            train_loss = ddp.all_reduce_mean(run["loss"] / max(1, run["n"]), info)  # the global batch's loss
+            run["loss"], run["n"] = 0.0, 0
+            if not main:  # rank 0 validates and writes; mirror quick_val's model.train()
+                model.train()
+                return
+            v = quick_val(model, batcher, split["val_imgs"] if stage == 2 else split["val_inst"], stage,
+                          device=dev, val_imgs=split["val_imgs"])
+            wr.writerow([stage, st.step, f"{st.lr:.3g}", f"{train_loss:.5f}", f"{v['val_loss']:.5f}",
+                         f"{v.get('val_add_0.1d', float('nan')):.2f}", f"{st.elapsed_s:.0f}",
+                         f"{v['val_type_acc']:.2f}" if "val_type_acc" in v else "",
+                         f"{v['val_action_acc']:.2f}" if "val_action_acc" in v else ""])
+            fcsv.flush()
+            summary["history"][f"stage{stage}"] = {"step": st.step, **v}
+            log.info("validation", stage=stage, step=st.step, **{k2: round(x, 4) for k2, x in v.items()})
+            state.update({"stage": stage, "step": st.step, "elapsed": st.elapsed_s, "history": summary["history"]})
+            save_weights(model, ck / "model.safetensors", mcfg)
+            save_optimizer(opt, ck / "opt.safetensors", {"stage": stage, "step": st.step})
+            (ck / "state.json").write_text(json.dumps(state))
+            try:
+                _plot_curves(csv_path, out.with_suffix(".png"))
+            except Exception as exc:  # plotting must never kill a long run
+                log.warning("plot failed", error=str(exc))
+
+        end = loop.run(step_fn, on_every=on_every, start_step=step, start_elapsed=elapsed)
+        step = end.step
+        net = None  # noqa: F841 - frees the stage's wrapper before the next stage
         summary[f"stage{stage}_steps"] = step
-        summary[f"stage{stage}_minutes"] = round((time.time() - t0) / 60, 1)
+        summary[f"stage{stage}_minutes"] = round(end.elapsed_s / 60, 1)  # training time, validations excluded
         state.update({"stage": stage + 1, "step": 0, "elapsed": 0.0})
         if main:
             (ck / "state.json").write_text(json.dumps(state))
