@@ -90,7 +90,7 @@ def _entry_point(name: str) -> md.EntryPoint:
     for ep in md.entry_points(group=PLUGIN_GROUP):
         if ep.name == name:
             return ep
-    raise UnknownPluginError(name, installed_plugins().keys())
+    raise UnknownPluginError(name, list(installed_plugins()))
 
 
 class CellPlugins:

@@ -7,6 +7,7 @@ A transform named ``T_a_b`` maps points expressed in frame ``b`` into frame ``a`
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cell.core.errors import ValidationError
 
@@ -41,7 +42,7 @@ def check_transform(T: object, name: str = "T", *, tol: float = ROTATION_TOL) ->
     return A
 
 
-def make_transform(R: np.ndarray | None = None, t: np.ndarray | None = None) -> np.ndarray:
+def make_transform(R: ArrayLike | None = None, t: ArrayLike | None = None) -> np.ndarray:
     """Build a 4×4 transform from a 3×3 rotation ``R`` and a translation ``t`` (metres)."""
     T = np.eye(4)
     if R is not None:

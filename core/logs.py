@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import logging
 import sys
+from typing import TextIO, cast
 
 import structlog
 
@@ -47,6 +48,6 @@ def configure_logging(*, json_lines: bool = False, level: str = "warning") -> No
     structlog.configure(
         processors=processors,
         wrapper_class=structlog.make_filtering_bound_logger(lvl),
-        logger_factory=structlog.PrintLoggerFactory(file=_StderrNow()),
+        logger_factory=structlog.PrintLoggerFactory(file=cast(TextIO, _StderrNow())),
         cache_logger_on_first_use=False,
     )

@@ -29,7 +29,7 @@ from __future__ import annotations
 import contextlib
 import io
 from functools import lru_cache
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -163,7 +163,9 @@ def table_one(gts: Sequence[dict[str, np.ndarray]], preds: Sequence[dict[str, tu
     from pycocotools.coco import COCO
     from pycocotools.cocoeval import COCOeval
 
-    images, anns, dets = [], [], []
+    images: list[dict[str, Any]] = []
+    anns: list[dict[str, Any]] = []
+    dets: list[dict[str, Any]] = []
     hits = {r: 0 for r in ROLES}
     for i, (g, p, (w, h)) in enumerate(zip(gts, preds, sizes)):
         images.append({"id": i, "width": int(w), "height": int(h)})
@@ -171,9 +173,9 @@ def table_one(gts: Sequence[dict[str, np.ndarray]], preds: Sequence[dict[str, tu
             b = np.asarray(g[r], float)
             anns.append({"id": len(anns) + 1, "image_id": i, "category_id": CATEGORY[r], "iscrowd": 0,
                          "bbox": [b[0], b[1], b[2] - b[0], b[3] - b[1]], "area": float((b[2] - b[0]) * (b[3] - b[1]))})
-            if p is not None and p.get(r) is not None:
-                pb, sc = p[r]
-                pb = np.asarray(pb, float)
+            pr = p.get(r) if p is not None else None
+            if pr is not None:
+                pb, sc = np.asarray(pr[0], float), pr[1]
                 dets.append({"image_id": i, "category_id": CATEGORY[r], "score": float(sc),
                              "bbox": [pb[0], pb[1], pb[2] - pb[0], pb[3] - pb[1]]})
                 if box_iou(pb, b) >= 0.5:

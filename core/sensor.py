@@ -97,7 +97,7 @@ def _smooth_field(shape: tuple[int, int], length_px: float, rng: np.random.Gener
     """Zero-mean, unit-RMS random field with correlation length ``length_px``."""
     h, w = shape
     f = max(int(length_px // 4), 1)
-    small = rng.standard_normal((h // f + 3, w // f + 3)).astype(np.float32)
+    small: np.ndarray = rng.standard_normal((h // f + 3, w // f + 3)).astype(np.float32)
     small = cv2.GaussianBlur(small, (0, 0), sigmaX=max(length_px / f / 2.0, 0.5))
     field = cv2.resize(small, (w + 2 * f, h + 2 * f), interpolation=cv2.INTER_CUBIC)[f:f + h, f:f + w]
     field -= field.mean()
@@ -196,7 +196,7 @@ def d435i_depth(depth: np.ndarray, rng: np.random.Generator, intrinsics: tuple[f
     if model.registration_px > 0 and s > 0:
         dx, dy = (int(v) for v in np.round(rng.normal(0.0, model.registration_px * s, 2)))
         if dx or dy:
-            M = np.float32([[1, 0, dx], [0, 1, dy]])
+            M = np.array([[1, 0, dx], [0, 1, dy]], np.float32)
             zn = cv2.warpAffine(zn.astype(np.float32), M, (w, h), flags=cv2.INTER_NEAREST,
                                 borderMode=cv2.BORDER_CONSTANT, borderValue=0)
     return zn.astype(np.float32)
@@ -232,13 +232,14 @@ def d435i_color(rgb: np.ndarray, rng: np.random.Generator, model: D435iColor = D
     img *= (1.0 - model.vignetting * r2 / 2.0)[..., None]
     sigma = rng.uniform(*model.blur_sigma)
     if sigma > 0:
-        img = cv2.GaussianBlur(img, (0, 0), sigmaX=sigma)
+        img = np.asarray(cv2.GaussianBlur(img, (0, 0), sigmaX=sigma), np.float32)
     var = model.scale * (model.shot_noise * np.clip(img, 0, None)) + (model.scale * model.read_noise) ** 2
     img = img + rng.standard_normal(img.shape).astype(np.float32) * np.sqrt(var)
-    out = np.clip(np.round(img), 0, 255).astype(np.uint8)
+    out: np.ndarray = np.clip(np.round(img), 0, 255).astype(np.uint8)
     q = int(rng.integers(model.jpeg_quality[0], model.jpeg_quality[1] + 1)) if model.jpeg_quality[1] > 0 else 0
     if q > 0:
         ok, buf = cv2.imencode(".jpg", cv2.cvtColor(out, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, q])
-        if ok:
-            out = cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+        decoded = cv2.imdecode(buf, cv2.IMREAD_COLOR) if ok else None
+        if decoded is not None:
+            out = cv2.cvtColor(decoded, cv2.COLOR_BGR2RGB)
     return out

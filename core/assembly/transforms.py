@@ -59,6 +59,8 @@ def view_frame(T_ref_base: np.ndarray, view_dir_ref: np.ndarray,
     ``left`` as seen from the camera. Raises :class:`ValidationError` if they are undefined."""
     T = check_transform(T_ref_base, "T_ref_base")
     view = _unit(view_dir_ref, "view_dir_ref")
+    if view is None:
+        raise ValidationError("view_dir_ref is required", field="view_dir_ref")
     right_in = _unit(cam_right_ref, "cam_right_ref")
     z = T[:3, 2]
     right = _project(right_in if right_in is not None else np.cross(view, z), z)

@@ -166,7 +166,8 @@ class _Builder:
         self.faces: list[tuple[int, int, int]] = []
 
     def v(self, p: Sequence[float]) -> int:
-        key = tuple(round(float(c), 12) + 0.0 for c in p)
+        x, y, z = (round(float(c), 12) + 0.0 for c in p)
+        key = (x, y, z)
         if key not in self.index:
             self.index[key] = len(self.vertices)
             self.vertices.append(key)

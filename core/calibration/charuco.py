@@ -114,7 +114,7 @@ class CharucoDetector:
         corners, ids, _, _ = self.detector.detectBoard(gray)
         if ids is None or len(ids) < self.min_corners:
             return None
-        ids = ids.reshape(-1)
+        ids = np.asarray(ids, np.int64).reshape(-1)
         pix = corners.reshape(-1, 2).astype(np.float64)
         pts = self._points[ids]
         rows, cols = np.unique(ids // (self.spec.squares_x - 1)), np.unique(ids % (self.spec.squares_x - 1))

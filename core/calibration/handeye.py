@@ -118,6 +118,7 @@ def solve_hand_eye(T_base_flange: list[np.ndarray], T_cam_board: list[np.ndarray
     if not ok:
         raise CalibrationError("every hand-eye method failed: " + "; ".join(f"{r.method}: {r.error}" for r in results))
     best = min(ok, key=lambda r: r.residual_mm)
+    assert best.T_flange_cam is not None
     _, _, per_view, T_board = board_consistency(T_base_flange, T_cam_board, best.T_flange_cam, board_points)
     return HandEyeSolution(best, tuple(results), T_board, tuple(float(v) for v in per_view))
 

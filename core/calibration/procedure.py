@@ -183,7 +183,7 @@ def calibrate_hand_eye(driver: Driver, options: CalibrationOptions = Calibration
         raise
     used = len(flanges)
     if used < options.min_views:
-        why = {}
+        why: dict[str, int] = {}
         for r in records:
             if not r["used"]:
                 why[r.get("why", "?")] = why.get(r.get("why", "?"), 0) + 1
@@ -198,6 +198,7 @@ def calibrate_hand_eye(driver: Driver, options: CalibrationOptions = Calibration
     used_records = [r for r in records if r["used"]]
     for r, mm in zip(used_records, sol.per_view_mm):
         r["residual_mm"] = mm
+    assert sol.best.T_flange_cam is not None  # the best method is one that solved
     rep = CalibrationReport(sol.best.T_flange_cam, sol.best.method, sol.best.residual_mm, sol.best.residual_deg,
                             methods, used, len(records), records, sol.T_base_board,
                             seconds=time.monotonic() - t0)

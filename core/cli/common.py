@@ -27,7 +27,12 @@ def verb_subparsers(sub: argparse._SubParsersAction, name: str, help_text: str) 
         from cell.core.cli.output import err
 
         parser = sub.add_parser(name, help=help_text)
-        parser.set_defaults(func=lambda args: (err(f"use: cell {name} VERB …"), 2)[1])
+
+        def usage(args: argparse.Namespace) -> int:
+            err(f"use: cell {name} VERB …")
+            return 2
+
+        parser.set_defaults(func=usage)
     for action in parser._actions:
         if isinstance(action, argparse._SubParsersAction):
             return action

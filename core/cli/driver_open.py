@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from cell.core.errors import PluginError
 from cell.core.session import Session, open_session
 from cell.core.stages import Driver, StageContext
 
@@ -42,4 +43,6 @@ def open_driver(args: argparse.Namespace) -> OpenDriver:
                            sets=args.sets, config_path=args.config, needed=["driver"])
     entry = session.entries["driver"]
     driver = entry.create(session.stage_configs.get("driver"))
+    if not isinstance(driver, Driver):
+        raise PluginError(f"plugin {entry.plugin!r}: its driver stage is not a Driver", plugin=entry.plugin, stage="driver")
     return OpenDriver(session, driver, entry.plugin)

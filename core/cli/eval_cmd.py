@@ -55,7 +55,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="local processes running episodes side by side (default 1); with --executor ray: the CPUs "
                         "of the local Ray started without --address (default: all)")
     e.set_defaults(func=cmd_eval_episodes)
-    p.set_defaults(func=lambda args: (err("use: cell eval episodes …"), 2)[1])
+
+    def usage(args: argparse.Namespace) -> int:
+        err("use: cell eval episodes …")
+        return 2
+
+    p.set_defaults(func=usage)
 
 
 def _task_types(orch: Orchestrator) -> tuple[str | None, str | None]:
@@ -109,7 +114,7 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
             fails[str(r["failure_stage"])] = fails.get(str(r["failure_stage"]), 0) + 1
     per_block = {k: {"trials": v["trials"], "success_rate": v["succ"] / v["trials"], "grounding_rate": v["grd"] / v["trials"]}
                  for k, v in per.items()}
-    views = [r.get("survey_view") for r in rows if r.get("survey_view") is not None]
+    views: list[int] = [int(r["survey_view"]) for r in rows if r.get("survey_view") is not None]
     survey = {"episodes_with_a_survey": len(views),
               "needed_a_later_view": sum(int(v > 0) for v in views) / len(views) if views else 0.0,
               "view_used": {str(k): views.count(k) for k in sorted(set(views))}}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Iterable
 
 import numpy as np
 
@@ -10,8 +11,8 @@ from cell.core.data._check import finite_float, frozen_array
 from cell.core.errors import ValidationError
 
 
-def _names(names: object, n: int, field: str) -> tuple[str, ...]:
-    t = tuple(str(x) for x in names)  # type: ignore[union-attr]
+def _names(names: Iterable[object], n: int, field: str) -> tuple[str, ...]:
+    t = tuple(str(x) for x in names)
     if len(t) != n:
         raise ValidationError(f"{field}: {len(t)} joint names for {n} joints", field=field)
     if len(set(t)) != len(t):

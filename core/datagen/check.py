@@ -198,12 +198,12 @@ def _check_files(sd: Path, im: int, gts: list, infos: list, W: int, H: int, wher
         if m is None or m.shape != (H, W):
             probs.append(f"{where} gt {g}: mask_visib missing or not {W}×{H}")
             continue
-        m = m > 127
-        n = int(m.sum())
+        visible = m > 127
+        n = int(visible.sum())
         if n != inf["px_count_visib"]:
             probs.append(f"{where} gt {g}: mask has {n} px, px_count_visib says {inf['px_count_visib']}")
         if n:
-            ys, xs = np.nonzero(m)
+            ys, xs = np.nonzero(visible)
             box = [int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1)]
             if np.abs(np.array(box) - np.array(inf["bbox_visib"])).max() > 1:
                 probs.append(f"{where} gt {g}: mask box {box} disagrees with bbox_visib {inf['bbox_visib']}")

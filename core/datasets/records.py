@@ -80,7 +80,7 @@ def read_records(root: Path, max_images: int = 0, scenes: list[Path] | None = No
                 insts.append({"gt_id": a["gt_id"], "type": BLOCK_TYPES[g["obj_id"] - 1], "role": a["role"],
                               "box_xyxy": np.array([x, y, x + w, y + h], float), "T": T,
                               "visib_fract": float(a["visib_fract"]), "phrase": str(a.get("phrase") or "")})
-            T_wc = np.eye(4)
+            T_wc: np.ndarray = np.eye(4)
             if "cam_R_w2c" in cams[key]:  # BOP: world → camera, mm
                 T_cw = np.eye(4)
                 T_cw[:3, :3] = np.asarray(cams[key]["cam_R_w2c"], float).reshape(3, 3)

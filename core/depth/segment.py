@@ -152,7 +152,9 @@ def segment_block(depth: np.ndarray, K: np.ndarray, box_xyxy: np.ndarray, config
     """(refined box, the block's pixels) for the block ``box_xyxy`` covers, as :func:`refine_box`;
     None when it cannot be refined."""
     found = find_block(depth, K, box_xyxy, config, plane)
-    return None if found.status != "found" else (found.box, found.region)
+    if found.status != "found" or found.box is None or found.region is None:
+        return None
+    return found.box, found.region
 
 
 def find_block(depth: np.ndarray, K: np.ndarray, box_xyxy: np.ndarray, config: BoxRefineConfig | None = None,

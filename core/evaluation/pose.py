@@ -69,7 +69,10 @@ def evaluate(data_dir: Path, estimator: Any, *, grounder: Any = None, plots: Pat
             skipped += 1
             continue
         tt, bt = roles["target"]["type"], roles["base"]["type"]
-        rgb = cv2.cvtColor(cv2.imread(str(rec.rgb_path), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+        bgr = cv2.imread(str(rec.rgb_path), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise UsageError(f"cannot read image {rec.rgb_path}")
+        rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
         raw = cv2.imread(str(rec.depth_path), cv2.IMREAD_UNCHANGED) if rec.depth_path.exists() else None
         depth = None if raw is None else raw.astype(np.float32) * np.float32(getattr(rec, "_depth_scale") / 1000.0)
         try:

@@ -341,10 +341,10 @@ def _render(w: _Writer) -> tuple[str, dict[str, Span]]:
     full: dict[str, Span] = {}
     for role in ("T", "B"):
         if role in spans:
-            s, e = spans[role]
+            s0, e0 = spans[role]
             if role + "A" in spans:
-                s, e = min(s, spans[role + "A"][0]), max(e, spans[role + "A"][1])
-            full[role] = (s, e)
+                s0, e0 = min(s0, spans[role + "A"][0]), max(e0, spans[role + "A"][1])
+            full[role] = (int(s0), int(e0))
         if role + "A" in spans:
             full[role + "A"] = (spans[role + "A"][0], spans[role + "A"][1])
     return out, full

@@ -154,8 +154,8 @@ def read_batch(net: Any, features: Any, mask: Any, offsets: np.ndarray, texts: l
         if parts:
             idx = torch.tensor([p[0] for p in parts])
             part = torch.from_numpy(np.stack([p[2] for p in parts]))
-            whole = torch.from_numpy(np.stack([p[3] for p in parts]))
-            a = net.attributes(h[idx], part, whole)
+            wholes = torch.from_numpy(np.stack([p[3] for p in parts]))
+            a = net.attributes(h[idx], part, wholes)
             for k, p in enumerate(parts):
                 attrs[(p[0], p[1])] = {n: v[k].numpy() for n, v in a.items()}
     readings = []
@@ -173,8 +173,8 @@ def read_batch(net: Any, features: Any, mask: Any, offsets: np.ndarray, texts: l
             refs[role] = ReadReference(
                 span=char_span(offsets[b], i, j, text), color=_cls(COLOR_CLASSES, at["color"]),
                 type=_cls(TYPE_CLASSES, at["type"]), relation=relation if anchor_span is not None else None,
-                anchor_color=_cls(COLOR_CLASSES, an["color"]) if anchor_span is not None else None,
-                anchor_type=_cls(TYPE_CLASSES, an["type"]) if anchor_span is not None else None,
+                anchor_color=_cls(COLOR_CLASSES, an["color"]) if an is not None and anchor_span is not None else None,
+                anchor_type=_cls(TYPE_CLASSES, an["type"]) if an is not None and anchor_span is not None else None,
                 anchor_span=anchor_span, p_span=f["p"], place=_cls(PLACE_CLASSES, at["place"]))
         k = int(np.argmax(pact[b]))
         p_none = float(pact[b][ACTION_CLASSES.index("none")])

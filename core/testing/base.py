@@ -31,6 +31,7 @@ def call_typed(fn: Callable[[], Any]) -> tuple[Any, BaseException | None]:
         return None, exc
     except Exception as exc:  # noqa: BLE001
         pytest.fail(f"raised a bare {type(exc).__name__} instead of a cell.core.errors.CellError: {exc}")
+        raise  # not reached: pytest.fail raises
 
 
 class StageConformance:
@@ -81,7 +82,8 @@ class StageConformance:
         obj = stage_factory()
         cfg = obj.config
         assert dataclasses.is_dataclass(cfg), "config must be a dataclass instance"
-        again = type(cfg)(**{f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg) if f.init})
+        cls: Any = type(cfg)
+        again = cls(**{f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg) if f.init})
         assert again == cfg, "config does not round-trip through its fields"
 
     def test_check_no_heavy_work_before_setup(self, stage_factory: Callable[[], Stage]) -> None:

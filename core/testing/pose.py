@@ -101,7 +101,7 @@ class PoseConformance(StageConformance):
 
     def test_check_degenerate_box_typed(self, stage_obj, scenes) -> None:
         case = scenes.first()
-        tiny = GroundedPhrase([10.0, 10.0, 11.0, 11.0], 0.5)
+        tiny = GroundedPhrase(np.array([10.0, 10.0, 11.0, 11.0]), 0.5)
         g = GroundingResult(tiny, tiny, case.grounding.image_size, case.task.instruction, case.task.action)
         call_typed(lambda: stage_obj.estimate(case.observation, g, case.task.instruction))
 
@@ -132,9 +132,10 @@ class PoseConformance(StageConformance):
                 continue
             W, H = g.image_size
             for k, d in enumerate(((3, -2, 2, 3), (-3, 2, -2, -3))):
-                jit = GroundingResult(*(GroundedPhrase(_clip(getattr(g, r).box_xyxy + np.array(d) * (1 if r == "target" else -1), W, H),
-                                                       getattr(g, r).score, getattr(g, r).phrase, getattr(g, r).span)
-                                        for r in ("target", "base")), g.image_size, g.instruction, g.action)
+                t, b = (GroundedPhrase(_clip(getattr(g, r).box_xyxy + np.array(d) * (1 if r == "target" else -1), W, H),
+                                       getattr(g, r).score, getattr(g, r).phrase, getattr(g, r).span)
+                        for r in ("target", "base"))
+                jit = GroundingResult(t, b, g.image_size, g.instruction, g.action)
                 b = self._estimate(stage_obj, case, jit, case.task.instruction)
                 if b is None:
                     continue

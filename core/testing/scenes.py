@@ -17,6 +17,7 @@ import numpy as np
 from cell.core.data import GroundingResult, Observation, PoseResult
 from cell.core.language import SceneBlock
 from cell.core.oracle import SimOracle, Task
+from cell.core.stages import Driver
 
 
 @dataclass(frozen=True)
@@ -59,7 +60,7 @@ class ConformanceScenes:
     def __init__(self, seeds: tuple[int, ...] = (101, 102, 103), simulator: str = SIMULATOR) -> None:
         self.seeds = tuple(seeds)
         self.simulator = simulator
-        self._driver = None
+        self._driver: Driver | None = None
         self._oracle: SimOracle | None = None
         self._cases: dict[int, SceneCase] = {}
         self._active: int | None = None
@@ -76,6 +77,9 @@ class ConformanceScenes:
                 raise PluginError(f"simulation plugin {self.simulator!r} provides no driver stage",
                                   plugin=self.simulator, stage="driver")
             driver = drivers[0].create()
+            if not isinstance(driver, Driver):
+                raise PluginError(f"simulation plugin {self.simulator!r}: its driver stage is not a Driver",
+                                  plugin=self.simulator, stage="driver")
             driver.setup()
             oracle = plugins.hook.cell_make_oracle(driver=driver)
             if oracle is None:
@@ -92,24 +96,25 @@ class ConformanceScenes:
         return self._oracle
 
     @property
-    def driver(self):  # type: ignore[no-untyped-def]
+    def driver(self) -> Driver:
         """The simulated driver serving the scenes."""
         self._ensure()
+        assert self._driver is not None
         return self._driver
 
     def activate(self, seed: int) -> SceneCase:
         """Build scene ``seed`` (if it is not the live one) and return its case."""
-        self._ensure()
+        oracle, driver = self.oracle, self.driver
         if self._active != seed:
-            task = self._oracle.reset(seed)
-            obs = self._driver.capture()
+            task = oracle.reset(seed)
+            obs = driver.capture()
             if seed not in self._cases:
-                blocks = self._oracle.scene_blocks(obs.camera.T_world_cam)
+                blocks = oracle.scene_blocks(obs.camera.T_world_cam)
                 types = {b.id: b.type for b in blocks}
-                self._cases[seed] = SceneCase(seed, obs, task, self._oracle.true_grounding((obs.width, obs.height)),
-                                              self._oracle.true_poses(), types[task.target_id],
+                self._cases[seed] = SceneCase(seed, obs, task, oracle.true_grounding((obs.width, obs.height)),
+                                              oracle.true_poses(), types[task.target_id],
                                               types[task.base_id], blocks,
-                                              {k: np.asarray(v, float) for k, v in self._oracle.visible_boxes().items()})
+                                              {k: np.asarray(v, float) for k, v in oracle.visible_boxes().items()})
             self._active = seed
         return self._cases[seed]
 

@@ -75,8 +75,8 @@ class TextEncoder:
 
     def __init__(self, config: TextEncoderConfig = TextEncoderConfig()) -> None:
         self.config = config
-        self._tok = None
-        self._model = None
+        self._tok: Any = None
+        self._model: Any = None
         self._cache: dict[str, tuple[np.ndarray, np.ndarray]] = {}
 
     def load(self) -> "TextEncoder":
