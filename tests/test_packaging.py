@@ -108,3 +108,17 @@ def test_third_party_plugin_from_its_own_folder(tmp_path):
     out = cell("--plugins", "hello", "hello", "--name", "iiwa")
     assert out.returncode == 0 and out.stdout.strip() == "hello, iiwa"
     assert cell("hello").returncode == 2  # its verb exists only when the plugin is loaded
+
+
+def test_the_package_list_is_the_tree():
+    """pyproject.toml lists every package under core/ and plugins/ (and nothing else), so a new
+    folder cannot be left out of the distribution."""
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        import tomli as tomllib
+    listed = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]
+    tree = ["cell"] + sorted("cell." + ".".join(p.parent.relative_to(ROOT).parts)
+                             for top in ("core", "plugins") for p in (ROOT / top).rglob("__init__.py"))
+    assert sorted(listed) == sorted(tree)
+    assert not (ROOT / "setup.py").exists()  # one place for the package list
