@@ -226,6 +226,8 @@ def _check_grounding(root: Path, split: str, bop_gt: dict, W: int, H: int) -> li
         probs.append(f"{path.name}: {len(images)} images, the BOP scenes have {len(bop_gt)}")
     if len({a["id"] for a in anns}) != len(anns):
         probs.append(f"{path.name}: duplicate annotation ids")
+    if any(int(a["id"]) < 1 for a in anns):
+        probs.append(f"{path.name}: annotation ids must count from 1 (pycocotools takes 0 for unmatched)")
     by_img: dict[int, list[dict[str, Any]]] = {}
     for a in anns:
         by_img.setdefault(a["image_id"], []).append(a)
@@ -240,11 +242,19 @@ def _check_grounding(root: Path, split: str, bop_gt: dict, W: int, H: int) -> li
             pp = _pose_problem(np.asarray(im.get(name, np.zeros((4, 4))), dtype=float))
             if pp:
                 probs.append(f"{where}: {name} {pp}")
+        tpe = im.get("tokens_positive_eval")
+        if not (isinstance(tpe, list) and len(tpe) == 2 and all(
+                isinstance(p, list) and all(isinstance(sp, list) and len(sp) == 2 for sp in p) for p in tpe)):
+            probs.append(f"{where}: tokens_positive_eval is not one list of [start, end] spans per phrase")
         gts = bop_gt.get((im.get("scene_id"), im.get("im_id")))
         roles = {}
         for a in by_img.get(im["id"], []):
             if a["category_id"] not in cats:
                 probs.append(f"{where} ann {a['id']}: unknown category {a['category_id']}")
+            seg = a.get("segmentation")
+            if not (isinstance(seg, dict) and seg.get("size") == [H, W] and sum(seg.get("counts", [])) == H * W
+                    and sum(seg["counts"][1::2]) == a.get("area")):
+                probs.append(f"{where} ann {a['id']}: segmentation is not the RLE of a {W}×{H} mask of its area")
             if not _box_inside(a["bbox"], W, H):
                 probs.append(f"{where} ann {a['id']}: box {a['bbox']} outside the image")
             for s, e in a.get("tokens_positive", []):

@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 import structlog
 
+from cell.core.datagen.coco import phrase_spans
 from cell.core.errors import UsageError
 
 log = structlog.get_logger(__name__)
@@ -109,10 +110,9 @@ def load_examples(root: str | Path, *, limit: int = 0) -> list[GroundingExample]
                 if a.get("tokens_positive"):
                     s = a["tokens_positive"][0]
                     spans[a["role"]] = (int(s[0]), int(s[1]))
-        tpe = im.get("tokens_positive_eval") or [None, None]
-        for role, s in zip(("target", "base"), tpe):
+        for role, s in zip(("target", "base"), phrase_spans(im)):
             if role not in spans and s:
-                spans[role] = (int(s[0]), int(s[1]))
+                spans[role] = s
         if "target" not in boxes or "base" not in boxes or len(spans) < 2:
             skipped += 1
             continue

@@ -40,11 +40,11 @@ def write_toy_dataset(root: str | Path, n: int = 32, seed: int = 0, size: tuple[
         name = f"{split}/000000/rgb/{i:06d}.png"
         cv2.imwrite(str(root / name), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
         images.append({"id": i, "file_name": name, "width": W, "height": H, "caption": caption, "action": "stack",
-                       "template_id": "verb_obj_prep_obj", "tokens_positive_eval": spans,
+                       "template_id": "verb_obj_prep_obj", "tokens_positive_eval": [[sp] for sp in spans],
                        "K": [[W, 0, W / 2], [0, W, H / 2], [0, 0, 1]]})
         for j, b in enumerate(boxes):
             role = "target" if j == 0 else "base" if j == 1 else "other"
-            anns.append({"id": i * 64 + j, "image_id": i, "bbox": b, "area": b[2] * b[3], "category_id": 1,
+            anns.append({"id": i * 64 + j + 1, "image_id": i, "bbox": b, "area": b[2] * b[3], "category_id": 1,
                          "iscrowd": 0, "role": role, "tokens_positive": [spans[j]] if j < 2 else []})
     (root / f"grounding_{split}.json").write_text(json.dumps({"images": images, "annotations": anns,
                                                               "categories": [{"id": 1, "name": "block"}]}))
