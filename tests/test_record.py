@@ -1,5 +1,6 @@
-"""``cell run --record FILE.mp4``: a real (PyBullet) episode writes a readable MP4 with the
-eye-in-hand and third-person views side by side and frames during execution."""
+"""``cell run --record FILE.mp4``: a real (PyBullet) episode writes an H.264 MP4 (what browsers
+play) with the eye-in-hand and third-person views side by side, frames during execution, and the
+grounded boxes and estimated poses drawn on the eye-in-hand panel before the arm moves."""
 
 from __future__ import annotations
 
@@ -38,3 +39,9 @@ def test_run_record_writes_a_readable_mp4(tmp_path: Path) -> None:
     assert np.abs(eye[n // 2] - eye[0]).mean() > 2.0
     # the instruction band carries text (bright pixels) in every frame
     assert all((f[:36] > 128).any() for f in frames)
+    import av
+    with av.open(str(video)) as c:
+        assert c.streams.video[0].codec_context.name == "h264"
+    # the target's box is drawn in green (BGR 80, 220, 80) after grounding, and gone in the last frame
+    green = [int((np.abs(f[36:276, :320].astype(int) - (80, 220, 80)).max(axis=2) < 40).sum()) for f in frames]
+    assert max(green) > 100 and green[-1] < max(green) / 4, green

@@ -2,10 +2,13 @@
 
 :class:`EpisodeRecorder` is an observer of the cell lifecycle hooks (``cell_before_episode``,
 ``cell_before_stage``, ``cell_after_stage``, ``cell_on_stage_error``, ``cell_after_episode``),
-registered with the session's plugin manager under the name ``record``. It writes one MP4
-(OpenCV ``VideoWriter``, fourcc ``mp4v``) whose frames show, side by side, the eye-in-hand
-camera and a third-person view, with the instruction above and the current stage (and, while
-executing, the plan step and the simulated time) below.
+registered with the session's plugin manager under the name ``record``. It writes one H.264
+MP4 (:class:`cell.core.video.H264Writer`: plays in browsers and on GitHub) whose frames show,
+side by side, the eye-in-hand camera and a third-person view, with the instruction above and
+the current stage (and, while executing, the plan step and the simulated time) below. From the
+grounding until the arm moves, the eye-in-hand panel shows what the stages found: the grounded
+boxes with their phrases (target green, base blue), the estimated poses of target and base as
+axes, and the assembly pose (where the target must end up) in yellow.
 
 Where the frames come from:
 
@@ -35,6 +38,10 @@ log = structlog.get_logger(__name__)
 
 BAND_TOP = 36
 BAND_BOTTOM = 28
+AXIS_M = 0.03
+"""Length of the drawn pose axes (m)."""
+GREEN, BLUE, YELLOW = (80, 220, 80), (255, 140, 40), (0, 220, 255)
+"""Target, base and assembly colours (BGR)."""
 
 
 def _ascii(text: str) -> str:
@@ -65,6 +72,11 @@ class EpisodeRecorder:
         self._eye: np.ndarray | None = None
         self._T_third: np.ndarray | None = None
         self._last_t = -np.inf
+        self._K_capture: np.ndarray | None = None
+        self._capture_size: tuple[int, int] | None = None
+        self._boxes: list[tuple[np.ndarray, str, tuple[int, int, int]]] = []
+        self._poses: list[tuple[np.ndarray, tuple[int, int, int]]] = []
+        self._overlay = False
 
     # -- wiring ------------------------------------------------------------------------------
     def attach(self, pipeline: Any) -> "EpisodeRecorder":
@@ -136,12 +148,42 @@ class EpisodeRecorder:
         cv2.putText(out, label, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
         return out
 
+    def _draw_findings(self, panel: np.ndarray) -> None:
+        """Boxes, phrases and pose axes of this episode's stages on the eye-in-hand ``panel``
+        (BGR, the capture image scaled to the panel)."""
+        import cv2
+
+        if self._capture_size is None:
+            return
+        W, H = self._size
+        sx, sy = W / self._capture_size[0], H / self._capture_size[1]
+        for box, phrase, colour in self._boxes:
+            x1, y1, x2, y2 = (int(round(v)) for v in np.asarray(box) * [sx, sy, sx, sy])
+            cv2.rectangle(panel, (x1, y1), (x2, y2), colour, 2)
+            cv2.putText(panel, _ascii(phrase)[:40], (x1, max(y1 - 4, 28)), cv2.FONT_HERSHEY_SIMPLEX, 0.4, colour, 1,
+                        cv2.LINE_AA)
+        if self._K_capture is None:
+            return
+        K = self._K_capture * np.array([[sx], [sy], [1.0]])
+        for T, colour in self._poses:
+            pts = T[:3, :3] @ (np.vstack([np.zeros(3), np.eye(3) * AXIS_M])).T + T[:3, 3:4]
+            if np.any(pts[2] <= 1e-3):
+                continue
+            uv = (K @ pts)[:2] / pts[2]
+            o = tuple(int(round(v)) for v in uv[:, 0])
+            for k, axis_colour in enumerate(((0, 0, 255), (0, 255, 0), (255, 0, 0))):  # x red, y green, z blue (BGR)
+                cv2.line(panel, o, tuple(int(round(v)) for v in uv[:, k + 1]), axis_colour, 2, cv2.LINE_AA)
+            cv2.circle(panel, o, 4, colour, -1, cv2.LINE_AA)
+
     def _compose(self, eye: np.ndarray | None, third: np.ndarray | None, status: str) -> np.ndarray:
         import cv2
 
         W, H = self._size
         frame = np.zeros((BAND_TOP + H + BAND_BOTTOM, 2 * W, 3), np.uint8)
-        frame[BAND_TOP:BAND_TOP + H, :W] = self._panel(eye, "eye-in-hand")
+        left = self._panel(eye, "eye-in-hand")
+        if self._overlay and eye is not None:
+            self._draw_findings(left)
+        frame[BAND_TOP:BAND_TOP + H, :W] = left
         frame[BAND_TOP:BAND_TOP + H, W:] = self._panel(third, "third person")
         text = _ascii(self._instruction)
         max_chars = max(int(2 * W / 8.5), 20)
@@ -180,7 +222,7 @@ class EpisodeRecorder:
     @hookimpl
     def cell_before_episode(self, episode: EpisodeStart) -> None:
         """Open the video file and aim the third-person camera."""
-        import cv2
+        from cell.core.video import H264Writer
 
         if self.driver is not None and hasattr(self.driver, "config"):
             K = self._intrinsics()
@@ -190,12 +232,11 @@ class EpisodeRecorder:
         self._eye = None
         self._last_t = -np.inf
         self.frames = 0
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        W, H = self._size
-        self._writer = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*"mp4v"), self.fps,
-                                       (2 * W, BAND_TOP + H + BAND_BOTTOM))
-        if not self._writer.isOpened():
-            log.warning("recorder could not open the video file", path=str(self.path))
+        self._boxes, self._poses, self._overlay = [], [], False
+        try:
+            self._writer = H264Writer(self.path, self.fps, bgr=True)
+        except Exception as exc:  # noqa: BLE001 - an observer never breaks the episode
+            log.warning("recorder could not open the video file", path=str(self.path), error=str(exc))
             self._writer = None
             return
         self._aim_third_person()
@@ -205,6 +246,8 @@ class EpisodeRecorder:
     def cell_before_stage(self, step: str, plugin: str | None) -> None:
         """Remember the step (shown in the status line)."""
         self._stage = step if plugin is None else f"{step} ({plugin})"
+        if step in ("execute", "survey", "capture"):  # the arm moves or looks again: the findings are gone
+            self._overlay = False
         if step == "execute":
             self._last_t = -np.inf
 
@@ -216,6 +259,18 @@ class EpisodeRecorder:
             return
         if step == "capture" and getattr(outputs, "rgb", None) is not None:
             self._eye = np.asarray(outputs.rgb)
+            cam = getattr(outputs, "camera", None)
+            if cam is not None:
+                self._K_capture = np.asarray(cam.intrinsics.K, float)
+                self._capture_size = (int(cam.intrinsics.width), int(cam.intrinsics.height))
+            self._boxes, self._poses = [], []
+        if step == "grounding" and getattr(outputs, "target", None) is not None:
+            self._boxes = [(np.asarray(outputs.target.box_xyxy, float), outputs.target.phrase or "target", GREEN),
+                           (np.asarray(outputs.base.box_xyxy, float), outputs.base.phrase or "base", BLUE)]
+            self._overlay = True
+        if step == "pose" and getattr(outputs, "T_cam_target", None) is not None:
+            self._poses = [(np.asarray(outputs.T_cam_target, float), GREEN), (np.asarray(outputs.T_cam_base, float), BLUE),
+                           (np.asarray(outputs.T_cam_assembly, float), YELLOW)]
         if step != "execute":
             self._snapshot(f"{step} done ({plugin or 'orchestrator'}, {duration_s * 1000:.0f} ms)", self.hold)
 
@@ -240,6 +295,6 @@ class EpisodeRecorder:
         try:
             self._snapshot(status, 2 * int(self.fps))
         finally:
-            self._writer.release()
+            self._writer.close()
             self._writer = None
             log.info("episode video written", path=str(self.path), frames=self.frames)
