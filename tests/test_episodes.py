@@ -21,7 +21,7 @@ from cell.plugins.motion.pinocchio.plugin import PinocchioGraspPlanner, Pinocchi
 from cell.plugins.pose.oracle import OraclePose
 
 PLUGINS = "oracle-grounding,oracle-pose,pybullet"
-SUMMARY_KEYS = {"episodes", "success_rate", "grounding_rate", "per_block", "failures_by_stage", "survey"}
+SUMMARY_KEYS = {"episodes", "success_rate", "grounding_rate", "per_block", "failures_by_stage", "survey", "per_action"}
 ROW_KEYS = {"seed", "instruction", "target_type", "base_type", "action", "success", "assembly_error_mm",
             "failure_stage", "stages", "survey_view"}
 
@@ -38,6 +38,9 @@ def test_oracle_episodes_succeed(tmp_path: Path) -> None:
     assert set(s["per_block"]["cube"]) == {"trials", "success_rate", "grounding_rate"}
     assert s["survey"]["episodes_with_a_survey"] == 2 and all(r["survey_view"] == 0 for r in rows)
     assert "success (%)" in "\n".join(table_lines(s))
+    assert sum(v["trials"] for v in s["per_action"].values()) == 2
+    from cell.core.cli.eval_cmd import plot_summary
+    assert plot_summary(s, tmp_path / "summary.png") and (tmp_path / "summary.png").stat().st_size > 10_000
 
 
 def test_cli_run_single_episode_json() -> None:
@@ -122,3 +125,14 @@ def test_episodes_can_say_instructions_from_a_file(tmp_path: Path) -> None:
                           "--episodes", "1", "--seed", "9", "--instructions", str(f), "--out", str(tmp_path / "o"),
                           "--no-progress"], capture_output=True, text=True, timeout=120)
     assert out.returncode == 2 and "scene 9" in out.stderr
+
+
+def test_eval_episodes_json_and_summary_plot(tmp_path: Path) -> None:
+    out = subprocess.run([sys.executable, "-m", "cell.core.cli.main", "eval", "episodes", "--plugins", PLUGINS,
+                          "--episodes", "1", "--seed", "3", "--out", str(tmp_path / "o"), "--no-progress", "--json"],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    s = json.loads(out.stdout)
+    assert set(s) == SUMMARY_KEYS and s["episodes"] == 1
+    assert s == json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert (tmp_path / "o" / "summary.png").stat().st_size > 10_000

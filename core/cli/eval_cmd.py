@@ -15,7 +15,7 @@ import structlog
 
 from cell.core.blocks.vocabulary import BLOCK_TYPES
 from cell.core.cli.common import plugin_options
-from cell.core.cli.output import err, say
+from cell.core.cli.output import emit_json, err, say
 from cell.core.config import config_to_jsonable
 from cell.core.data import EpisodeResult
 from cell.core.errors import CellError, UsageError
@@ -32,13 +32,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     e = esub.add_parser("episodes", parents=[plugin_options()], help="run N seeded episodes balanced over target types",
                         description="Run N episodes with seeds S, S+1, …; episode i has target type "
                                     "BLOCK_TYPES[i mod 7]. Writes DIR/run.json (the settings), DIR/episodes.jsonl "
-                                    "(a row per episode, as it ends) and DIR/summary.json (always matching the rows) "
-                                    "and prints a Table-III-like table. A DIR holding a run is refused unless "
+                                    "(a row per episode, as it ends), DIR/summary.json (always matching the rows) and "
+                                    "DIR/summary.png (success by block and by action, failing stages), and prints a "
+                                    "Table-III-like table. A DIR holding a run is refused unless "
                                     "--resume or --force. Exit 0 when all episodes ran, 130 when interrupted.")
     e.add_argument("--episodes", type=int, default=140, help="number of episodes (default 140 = 20 per block type)")
     e.add_argument("--seed", type=int, default=0, help="first seed")
     e.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
+    e.add_argument("--json", action="store_true", help="print the summary as one JSON object instead of the table")
     e.add_argument("--record-dir", type=Path, default=None, metavar="DIR",
                    help="write one video per episode, DIR/episode_SEED.mp4 (see cell run --record)")
     e.add_argument("--resume", action="store_true",
@@ -114,13 +116,48 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
             fails[str(r["failure_stage"])] = fails.get(str(r["failure_stage"]), 0) + 1
     per_block = {k: {"trials": v["trials"], "success_rate": v["succ"] / v["trials"], "grounding_rate": v["grd"] / v["trials"]}
                  for k, v in per.items()}
+    by_action: dict[str, list[int]] = {}
+    for r in rows:
+        by_action.setdefault(str(r.get("action")), []).append(int(r["success"]))
+    per_action = {k: {"trials": len(v), "success_rate": sum(v) / len(v)} for k, v in sorted(by_action.items())}
     views: list[int] = [int(r["survey_view"]) for r in rows if r.get("survey_view") is not None]
     survey = {"episodes_with_a_survey": len(views),
               "needed_a_later_view": sum(int(v > 0) for v in views) / len(views) if views else 0.0,
               "view_used": {str(k): views.count(k) for k in sorted(set(views))}}
     return {"episodes": n, "success_rate": sum(int(r["success"]) for r in rows) / n if n else 0.0,
             "grounding_rate": sum(int(bool(r["grounded"])) for r in rows) / n if n else 0.0,
-            "per_block": per_block, "failures_by_stage": fails, "survey": survey}
+            "per_block": per_block, "per_action": per_action, "failures_by_stage": fails, "survey": survey}
+
+
+def plot_summary(summary: dict[str, Any], path: Path) -> bool:
+    """``path`` (PNG): success by target block type, by action, and the failing stages of the
+    failed episodes. False (logged) where matplotlib is not installed."""
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        log.warning("no summary plot: matplotlib is not installed", hint='pip install "cell-assembly[learning]"')
+        return False
+    fig, axes = plt.subplots(1, 3, figsize=(14, 3.8), gridspec_kw={"width_ratios": [3, 3, 2]})
+    for ax, key, title in ((axes[0], "per_block", "success by target block"), (axes[1], "per_action", "success by action")):
+        items = list(summary[key].items())
+        ax.bar([k for k, _ in items], [100 * v["success_rate"] for _, v in items], color="#4c8bd6")
+        for i, (_, v) in enumerate(items):
+            ax.text(i, 100 * v["success_rate"] + 1, str(v["trials"]), ha="center", fontsize=7, color="#555")
+        ax.set_ylim(0, 108)
+        ax.set_ylabel("success (%)")
+        ax.set_title(title, fontsize=10)
+        ax.tick_params(axis="x", labelrotation=35, labelsize=8)
+    fails = summary["failures_by_stage"]
+    axes[2].bar(list(fails) or ["none"], list(fails.values()) or [0], color="#d6604c")
+    axes[2].set_title(f"failed episodes by stage ({sum(fails.values())} of {summary['episodes']})", fontsize=10)
+    axes[2].tick_params(axis="x", labelrotation=35, labelsize=8)
+    fig.suptitle(f"{summary['episodes']} episodes: {100 * summary['success_rate']:.1f} % success", fontsize=11)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
 
 
 def table_lines(summary: dict[str, Any]) -> list[str]:
@@ -427,6 +464,10 @@ def cmd_eval_episodes(args: argparse.Namespace) -> int:
         return 2
     rows = folder.finish(order=lambda r: int(r["seed"]))
     summary = summarize(rows)
-    for line in table_lines(summary):
-        say(line)
+    plot_summary(summary, Path(args.out) / "summary.png")
+    if args.json:
+        emit_json(summary)
+    else:
+        for line in table_lines(summary):
+            say(line)
     return 0

@@ -294,7 +294,7 @@ def train(cfg: TrainConfig, dist: Any = None) -> dict[str, Any]:
     loop = TrainLoop(opt=opt, params=list(model.parameters()), budget=Budget(steps=total_steps, minutes=cfg.max_minutes),
                      schedule=Schedule(cfg.lr, cfg.warmup_steps, anneal_from=0.0, floor=0.02), amp=amp,
                      clip=cfg.clip_max_norm, every=cfg.val_every, log_every=cfg.log_every, dist=proc,
-                     desc="mdetr", progress_bar=False)
+                     desc="mdetr", progress_bar=True)
     acc: dict[str, list[float]] = {}
 
     def step_fn(k: int) -> tuple[Any, dict[str, float]]:
