@@ -177,6 +177,7 @@ def train(cfg: TrainConfig, dist: Any = None) -> dict[str, Any]:
     from cell.plugins.grounding.mdetr.losses import SetCriterion
     from cell.plugins.grounding.mdetr.model import MDETR, count_parameters
 
+    commit = source_commit()  # the code that trains: read now, not when the card is written
     proc = dist if dist is not None else ddp.SINGLE
     main = proc.is_main
     dev = torch.device(proc.device)
@@ -372,7 +373,7 @@ def train(cfg: TrainConfig, dist: Any = None) -> dict[str, Any]:
             "model_config": json.dumps(mcfg.to_dict()), "data_seed": _data_seed(cfg.data),
             "val_seed": _data_seed(cfg.val_data) if cfg.val_data else None, "n_train": N,
             "n_val": len(val_data) if val_data else 0, "command": " ".join(["cell"] + sys.argv[1:]),
-            "commit": source_commit(), "steps": step, "epochs": step / steps_per_epoch,
+            "commit": commit, "steps": step, "epochs": step / steps_per_epoch,
             "elapsed_min": elapsed / 60, "best": best, "best_step": best_step, "final_metrics": final_metrics}
     write_model_card(out.parent / "MODEL_CARD.md", cfg, info)
     return {"weights": str(out), "steps": step, "elapsed_min": elapsed / 60, "metrics": final_metrics}

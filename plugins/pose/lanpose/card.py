@@ -18,7 +18,7 @@ def write_model_card(weights: Path, *, summary: dict[str, Any], data: str, seed:
     weights = Path(weights)
     lines = [f"# LanPose weights `{weights.name}`", "",
              f"- data: `{data}` (training seed of the data: see its dataset.json); training seed {seed}",
-             f"- command: `{command}`", f"- commit: {source_commit()}",
+             f"- command: `{command}`", f"- commit: {summary.get('commit') or source_commit()}",
              f"- size: {weights.stat().st_size / 1e6:.2f} MB" if weights.exists() else "- size: ?", "",
              "## Training summary", "", "```json", json.dumps(summary, indent=1), "```", ""]
     if table is not None:

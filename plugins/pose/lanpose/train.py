@@ -378,6 +378,7 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
     process). Stage 3 needs ``mcfg.type_head``. Returns the summary (steps, times, validation
     metrics)."""
     from cell.core.distributed import ddp
+    commit = source_commit()  # the code that trains: read now, not when the weights are written
     info = dist if dist is not None else ddp.SINGLE
     main = info.is_main
     if any(s not in (1, 2, 3) for s in stages):
@@ -553,7 +554,8 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
     summary.update({"images": int(len(data.A["img_K"])), "val_images": int(len(split["val_imgs"])),
                     "train_instances": int(len(split["train_inst"])),
                     "wall_minutes": round((time.time() - t_start) / 60, 1)})
-    meta = {"data": str(data_dir), "seed": tcfg.seed, "command": command, "commit": source_commit(),
+    summary["commit"] = commit
+    meta = {"data": str(data_dir), "seed": tcfg.seed, "command": command, "commit": commit,
             "train_config": json.dumps(dataclasses.asdict(tcfg)), "summary": json.dumps(summary)}
     save_weights(model, out, mcfg, meta)
     return summary
