@@ -10,7 +10,6 @@ installed provider" resolution read those declarations from metadata only.
 from __future__ import annotations
 
 import functools
-
 import importlib.metadata as md
 from dataclasses import dataclass, field
 from typing import Any, Iterable

@@ -53,3 +53,30 @@ def test_missing_dependency_hint() -> None:
     assert missing_dependency_hint(ModuleNotFoundError("x", name="someone_elses")) == ""
     assert missing_dependency_hint(ValueError("torch")) == ""
     assert set(EXTRA_OF_MODULE.values()) <= {"learning", "motion", "robot", "ray", "realsense"}
+
+
+def test_the_hint_table_follows_pyproject() -> None:
+    """Every distribution an extra of pyproject.toml installs has its top-level modules in
+    :data:`EXTRA_OF_MODULE`, pointing at that extra (read from the installed distributions)."""
+    import importlib.metadata as md
+    import re
+
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        import tomli as tomllib
+    extras = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())["project"][
+        "optional-dependencies"]
+    modules_of: dict[str, set[str]] = {}
+    for module, dists in md.packages_distributions().items():
+        for d in dists:
+            modules_of.setdefault(re.sub(r"[-_.]+", "-", d).lower(), set()).add(module)
+    checked = 0
+    for extra in ("learning", "motion", "robot"):
+        for req in extras[extra]:
+            dist = re.sub(r"[-_.]+", "-", re.split(r"[<>=!~;\[ ]", req, maxsplit=1)[0]).lower()
+            mods = {m for m in modules_of.get(dist, set()) if not m.startswith("_")}
+            assert mods, f"{dist} (extra {extra}) is not installed here"
+            assert any(EXTRA_OF_MODULE.get(m) == extra for m in mods), (dist, extra, mods)
+            checked += 1
+    assert checked >= 10

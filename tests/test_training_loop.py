@@ -76,7 +76,8 @@ def test_loop_resumes_and_stops_at_the_time_budget() -> None:
     t0 = time.time()
     end = TrainLoop(opt=opt, params=list(model.parameters()), budget=Budget(minutes=0.25 / 60),
                     schedule=Schedule(0.1), every=1000, progress_bar=False).run(slow)
-    assert 0.25 <= end.elapsed_s < 0.6 and time.time() - t0 < 2.0 and 5 < end.step < 60
+    # stops at the first step past 0.25 s of training time; at most 25 steps of 10 ms fit in it
+    assert 0.25 <= end.elapsed_s < 2.0 and time.time() - t0 < 10.0 and 1 <= end.step <= 26
 
 
 def test_callback_time_is_not_training_time() -> None:

@@ -6,11 +6,10 @@ from __future__ import annotations
 import argparse
 import json
 import time
-
-import numpy as np
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import structlog
 
 from cell.core.blocks.vocabulary import BLOCK_TYPES

@@ -57,12 +57,12 @@ def _words(argv: Sequence[str], n: int = 2) -> list[str]:
     return words
 
 
-def _command_owners(argv: Sequence[str]) -> tuple[list[str], list[str]]:
+def _command_owners(argv: Sequence[str], commands: dict[str, str]) -> tuple[list[str], list[str]]:
     """Plugins to load for the command in ``argv``, from the installed plugins' declared
     commands (entry points ``cell.commands``: ``verb`` or ``verb.subverb`` → plugin): the
     owner of the command itself (required), and, where only a shared verb is given
-    (``cell train --help``), every plugin with a sub-verb of it (loaded if they can be)."""
-    commands = plugin_commands()
+    (``cell train --help``), every plugin with a sub-verb of it (loaded if they can be).
+    ``commands``: :func:`plugin_commands`."""
     words = _words(argv)
     if not words:
         return [], []
@@ -81,8 +81,10 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
-def build_parser(extra_plugins: CellPlugins | None = None) -> argparse.ArgumentParser:
-    """The full parser, with the subcommands of ``extra_plugins`` added."""
+def build_parser(extra_plugins: CellPlugins | None = None,
+                 commands: dict[str, str] | None = None) -> argparse.ArgumentParser:
+    """The full parser, with the subcommands of ``extra_plugins`` added and the declared
+    commands of the others listed (``commands``: :func:`plugin_commands`, read if not given)."""
     parser = _Parser(prog="cell", description="cell: language-instructed robotic assembly with swappable "
                                               "grounding, pose, grasp, motion and driver plugins.")
     parser.add_argument("--version", action="version", version=f"cell {__version__}")
@@ -100,7 +102,7 @@ def build_parser(extra_plugins: CellPlugins | None = None) -> argparse.ArgumentP
     builtin_commands.add_parsers(sub)
     if extra_plugins is not None:
         extra_plugins.safe_call("cell_add_commands", subparsers=sub, groups=CommandGroups(sub))
-    for key, plugin in sorted(plugin_commands().items()):  # verbs of plugins not loaded: listed in --help
+    for key, plugin in sorted((plugin_commands() if commands is None else commands).items()):  # not loaded: listed
         verb = key.split(".", 1)[0]
         if verb not in sub.choices:
             sub.add_parser(verb, help=f"commands of the {plugin} plugin (cell {verb} --help)")
@@ -113,7 +115,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     configure_logging(json_lines="--log-json" in argv)
     extra = None
     names = _prescan_plugins(argv)
-    owners, group = _command_owners(argv)
+    commands = plugin_commands()
+    owners, group = _command_owners(argv, commands)
     names = [*names, *(o for o in owners if o not in names)]  # a plugin's command loads that plugin
     if names or group:
         extra = CellPlugins()
@@ -128,7 +131,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 extra.load([name])
             except CellError as exc:
                 log.warning("plugin commands not available", plugin=name, error=str(exc))
-    parser = build_parser(extra)
+    parser = build_parser(extra, commands)
     args = parser.parse_args(argv)
     configure_logging(json_lines=args.log_json, level=args.log_level_v or args.log_level)
     if not getattr(args, "func", None):

@@ -101,9 +101,6 @@ class TrainLoop:
         self.clip, self.every, self.log_every = float(clip), int(every), int(log_every)
         self.dist, self.desc, self.progress_bar = dist, desc, progress_bar
 
-    def _progress(self, step: int, elapsed: float) -> float:
-        return self.budget.progress(step, elapsed)
-
     def run(self, step_fn: StepFn, *, on_every: Callable[[LoopState], None] | None = None,
             on_log: Callable[[LoopState], None] | None = None, start_step: int = 0,
             start_elapsed: float = 0.0) -> LoopState:
@@ -115,12 +112,12 @@ class TrainLoop:
             from tqdm import tqdm
             total = self.budget.steps if self.budget.steps > 0 else None
             bar = tqdm(total=total, initial=step, desc=self.desc, unit="step", mininterval=10, file=sys.stderr)
-        lr = self.schedule.at(step, self._progress(step, elapsed))
-        done = self._progress(step, elapsed) >= 1.0
+        lr = self.schedule.at(step, self.budget.progress(step, elapsed))
+        done = self.budget.progress(step, elapsed) >= 1.0  # a resumed run may have nothing left
         t_last = time.time()
         try:
             while not done:
-                lr = self.schedule.at(step, self._progress(step, elapsed))
+                lr = self.schedule.at(step, self.budget.progress(step, elapsed))
                 for g in self.opt.param_groups:
                     g["lr"] = lr
                 loss, logs = step_fn(step)
@@ -132,7 +129,7 @@ class TrainLoop:
                 t_last = now
                 if self.dist.distributed:  # the budget runs on rank 0's clock, so every rank stops together
                     elapsed = ddp.broadcast_floats([elapsed], self.dist)[0]
-                done = self._progress(step, elapsed) >= 1.0
+                done = self.budget.progress(step, elapsed) >= 1.0
                 if bar is not None:
                     bar.update(1)
                     if step % 20 == 0:
