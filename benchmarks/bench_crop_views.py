@@ -6,13 +6,14 @@ Only images whose target and base boxes lie inside *every* crop are used, so eac
 both referents and the five variants differ only in where they appear. A grounder that reads
 the scene scores the same in all five; one that learned where the answer usually is does not.
 
-    python benchmarks/bench_crop_views.py --data data/val [--limit 1000] [--no-depth]
+    python benchmarks/bench_crop_views.py --data data/val [--limit 1000] [--no-depth] [--plugins mdetr]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 
 import numpy as np
@@ -20,30 +21,25 @@ import numpy as np
 CROP = (480, 360)
 
 
-def _iou(a: np.ndarray, b: np.ndarray) -> float:
-    x1, y1 = max(a[0], b[0]), max(a[1], b[1])
-    x2, y2 = min(a[2], b[2]), min(a[3], b[3])
-    inter = max(0.0, x2 - x1) * max(0.0, y2 - y1)
-    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
-    return inter / union if union > 0 else 0.0
-
-
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", required=True)
     ap.add_argument("--limit", type=int, default=0)
     ap.add_argument("--no-depth", action="store_true")
+    ap.add_argument("--plugins", default="mdetr")
     args = ap.parse_args()
     from cell.core.data import Camera, CameraIntrinsics, Observation
-    from cell.core.errors import GroundingError
+    from cell.core.datasets.examples import load_examples
+    from cell.core.evaluation.grounding import example_observation, ground_outcome, role_hits
     from cell.core.logs import configure_logging
-    from cell.plugins.grounding.mdetr.config import MdetrConfig
-    from cell.core.datasets.examples import load_examples, read_depth_of, read_resized
-    from cell.plugins.grounding.mdetr.grounder import MdetrGrounder
+    from cell.core.session import open_session
+    from cell.core.stages import StageContext
 
     configure_logging(level="warning")
-    g = MdetrGrounder(MdetrConfig())
-    g.setup()
+    session = open_session(plugins=args.plugins, needed=["grounding"])
+    entry = session.entries["grounding"]
+    g = entry.create(session.stage_configs.get("grounding"))
+    g.setup(StageContext(plugin=entry.plugin))
     cw, ch = CROP
     exs = load_examples(args.data, limit=args.limit)
     hits = {v: {"target": 0, "base": 0, "refused": 0} for v in ("centre", "top_left", "top_right", "bottom_left",
@@ -59,24 +55,20 @@ def main() -> int:
                    for b in boxes.values() for ox, oy in offsets.values()):
             continue
         used += 1
-        rgb = read_resized(ex.path, (W, H))
-        dk = None if args.no_depth else read_depth_of(ex)
-        K = np.asarray(ex.extra.get("K"), float) if dk is None else dk[1]
+        full = example_observation(ex, use_depth=not args.no_depth)
+        K = full.camera.intrinsics.K
         for v, (ox, oy) in offsets.items():
             Kc = K.copy()
             Kc[0, 2] -= ox
             Kc[1, 2] -= oy
-            depth = None if dk is None else np.ascontiguousarray(dk[0][oy:oy + ch, ox:ox + cw])
-            obs = Observation(rgb=np.ascontiguousarray(rgb[oy:oy + ch, ox:ox + cw]),
+            depth = None if full.depth is None else np.ascontiguousarray(full.depth[oy:oy + ch, ox:ox + cw])
+            obs = Observation(rgb=np.ascontiguousarray(full.rgb[oy:oy + ch, ox:ox + cw]),
                               camera=Camera(CameraIntrinsics.from_K(Kc, cw, ch), np.eye(4)), depth=depth)
-            try:
-                res = g.ground(obs, ex.caption)
-            except GroundingError:
-                hits[v]["refused"] += 1
-                continue
-            shift = np.array([ox, oy, ox, oy], float)
-            for r in ("target", "base"):
-                hits[v][r] += int(_iou(getattr(res, r).box_xyxy + shift, boxes[r]) >= 0.5)
+            res = ground_outcome(g, obs, ex.caption)
+            hits[v]["refused"] += int(res.refused)
+            for r, hit in role_hits(res.result, boxes, offset_xy=(ox, oy)).items():
+                hits[v][r] += int(hit)
+    g.close()
     out = {"data": args.data, "depth": not args.no_depth, "images_used": used, "images": len(exs),
            "crop": list(CROP), "seconds": round(time.perf_counter() - t0, 1)}
     for v, h in hits.items():
@@ -84,7 +76,7 @@ def main() -> int:
                   "refused": h["refused"]}
     corners = [out[v] for v in ("top_left", "top_right", "bottom_left", "bottom_right")]
     out["corner_mean"] = {k: float(np.mean([c[k] for c in corners])) for k in ("p_at_1_target", "p_at_1_base")}
-    print(json.dumps(out))
+    sys.stdout.write(json.dumps(out) + "\n")
     return 0
 
 

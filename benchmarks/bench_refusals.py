@@ -87,12 +87,10 @@ def main() -> int:
 
     from tqdm import tqdm
 
-    from cell.core.data import Camera, CameraIntrinsics, Observation
-    from cell.core.data.grounding import box_iou
-    from cell.core.errors import AmbiguousReference, GroundingError, NothingGrounded
+    from cell.core.datasets.examples import absent_variant, load_examples
+    from cell.core.evaluation.grounding import example_observation, ground_outcome, role_hits
     from cell.core.session import open_session
     from cell.core.stages import StageContext
-    from cell.core.datasets.examples import absent_variant, load_examples, read_depth_of, read_resized
 
     session = open_session(plugins=args.plugins, sets=args.sets, needed=["grounding"])
     entry = session.entries["grounding"]
@@ -101,39 +99,25 @@ def main() -> int:
     exs = load_examples(args.data, limit=args.limit)
     blocks = block_annotations(Path(args.data))
 
-    def outcome(obs: Observation, text: str) -> tuple[str, Any]:
-        try:
-            return "grounded", stage.ground(obs, text)
-        except AmbiguousReference:
-            return "ambiguous", None
-        except NothingGrounded:
-            return "nothing", None
-        except GroundingError:
-            return "other", None
-
     true_c: Counter = Counter()
     absent_c: Counter = Counter()
     amb_c: Counter = Counter()
     amb_kind: Counter = Counter()
     t0 = time.perf_counter()
     for ex in tqdm(exs, desc="refusals", unit="img"):
-        rgb = read_resized(ex.path, (ex.width, ex.height))
-        depth, K = read_depth_of(ex) or (None, np.asarray(ex.extra["K"]))
-        obs = Observation(rgb=rgb, camera=Camera(CameraIntrinsics.from_K(K, ex.width, ex.height), np.eye(4)),
-                          depth=depth)
-        kind, g = outcome(obs, ex.caption)
-        if kind == "grounded":
-            right = (box_iou(g.target.box_xyxy, ex.boxes["target"]) >= 0.5
-                     and box_iou(g.base.box_xyxy, ex.boxes["base"]) >= 0.5)
-            kind = "right" if right else "wrong"
+        obs = example_observation(ex)
+        own = ground_outcome(stage, obs, ex.caption)
+        kind: str = own.kind
+        if own.result is not None:
+            kind = "right" if all(role_hits(own.result, ex.boxes).values()) else "wrong"
         true_c[kind] += 1
-        absent_c[outcome(obs, absent_variant(ex)[1])[0]] += 1
+        absent_c[ground_outcome(stage, obs, absent_variant(ex)[1]).kind] += 1
         rel = str(ex.path.relative_to(Path(args.data))).replace("\\", "/")
         anns = blocks.get(rel, [])
         var = ambiguous_variant(ex.caption, ex.spans, anns, ex.width, ex.height,
                                 np.random.default_rng([ex.image_id, 11]))
         if var is not None:
-            k = outcome(obs, var[1])[0]
+            k = ground_outcome(stage, obs, var[1]).kind
             amb_c[k] += 1
             amb_kind[(var[2], k != "grounded")] += 1
     stage.close()

@@ -57,11 +57,11 @@ def main() -> int:
     import cv2
 
     from cell.core.data import Camera, CameraIntrinsics, GroundedPhrase, GroundingResult, Observation
-    from cell.core.data.grounding import box_iou
     from cell.core.errors import CellError
+    from cell.core.evaluation.grounding import example_observation, ground_outcome, role_hits
     from cell.core.session import open_session
     from cell.core.stages import StageContext
-    from cell.core.datasets.examples import load_examples, read_depth_of, read_resized
+    from cell.core.datasets.examples import load_examples
     from cell.core.datasets.records import read_records
     from cell.core.reader.reader import default_reader
     from cell.core.metrics import pose_correct
@@ -81,17 +81,13 @@ def main() -> int:
         refused = 0
         obj, asm, n_pose = 0, 0, 0
         for ex in tqdm(exs, desc=f"scale {scale:g}", unit="img"):
-            rgb = read_resized(ex.path, (ex.width, ex.height))
-            depth, K = read_depth_of(ex)
-            rgb, depth = noisy(rgb, depth, K, scale, ex.image_id)
-            obs = Observation(rgb=rgb, camera=Camera(CameraIntrinsics.from_K(K, ex.width, ex.height), np.eye(4)),
-                              depth=depth)
-            try:
-                g = stages["grounding"].ground(obs, ex.caption)
-                for r in ("target", "base"):
-                    hits[r] += int(box_iou(getattr(g, r).box_xyxy, ex.boxes[r]) >= 0.5)
-            except CellError:
-                refused += 1
+            ideal = example_observation(ex)
+            rgb, depth = noisy(ideal.rgb, ideal.depth, ideal.camera.intrinsics.K, scale, ex.image_id)
+            obs = Observation(rgb=rgb, camera=ideal.camera, depth=depth)
+            out = ground_outcome(stages["grounding"], obs, ex.caption)
+            refused += int(out.refused)
+            for r, hit in role_hits(out.result, ex.boxes).items():
+                hits[r] += int(hit)
         for rec in tqdm(recs, desc=f"pose, scale {scale:g}", unit="img"):
             roles = {d["role"]: d for d in rec.instances}
             if "target" not in roles or "base" not in roles:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -37,13 +38,12 @@ def main() -> int:
     from dataclasses import replace
 
     from cell.core.blocks.vocabulary import BLOCK_TYPES, TYPE_NOUNS
-    from cell.core.data import Camera, CameraIntrinsics, Observation
-    from cell.core.errors import GroundingError
+    from cell.core.evaluation.grounding import example_observation, ground_outcome
     from cell.core.logs import configure_logging
     from cell.plugins.grounding.mdetr import grounder as G
     from cell.plugins.grounding.mdetr.attributes import phrase_color
     from cell.plugins.grounding.mdetr.config import MdetrConfig
-    from cell.core.datasets.examples import load_examples, read_depth_of, read_resized
+    from cell.core.datasets.examples import load_examples
 
     configure_logging(level="warning")
     g = G.MdetrGrounder(MdetrConfig())
@@ -60,13 +60,9 @@ def main() -> int:
               for v in ("with_rule", "without_rule")}
     t0 = time.perf_counter()
     for ex in exs:
-        rgb = read_resized(ex.path, (ex.width, ex.height))
-        dk = read_depth_of(ex)
-        if dk is None:
+        obs = example_observation(ex)
+        if obs.depth is None:
             continue
-        depth, K = dk
-        obs = Observation(rgb=rgb, camera=Camera(CameraIntrinsics.from_K(K, ex.width, ex.height), np.eye(4)),
-                          depth=depth)
         s, e = ex.spans["base"]
         color = phrase_color(ex.caption[s:e])
         absent_types = [t for t in BLOCK_TYPES if t not in _scene_types(ex)]
@@ -79,22 +75,18 @@ def main() -> int:
             g.infer = infer if variant == "with_rule" else without_rule  # type: ignore[method-assign]
             c = counts[variant]
             c["true"] += 1
-            try:
-                g.ground(obs, ex.caption)
-            except GroundingError as exc:
-                c["true_refused"] += 1
-                c["true_refused_by_type"] += int("measures no candidate as" in str(exc))
+            own = ground_outcome(g, obs, ex.caption)
+            c["true_refused"] += int(own.refused)
+            c["true_refused_by_type"] += int(own.refused and "measures no candidate as" in own.message)
             if absent is not None:
                 c["absent"] += 1
-                try:
-                    g.ground(obs, absent)
-                except GroundingError:
-                    c["absent_refused"] += 1
+                c["absent_refused"] += int(ground_outcome(g, obs, absent).refused)
     out = {"data": args.data, "images": len(exs), "seconds": round(time.perf_counter() - t0, 1)}
     for v, c in counts.items():
         out[v] = {**c, "true_refused_rate": c["true_refused"] / max(c["true"], 1),
                   "absent_refused_rate": c["absent_refused"] / max(c["absent"], 1)}
-    print(json.dumps(out))
+    g.close()
+    sys.stdout.write(json.dumps(out) + "\n")
     return 0
 
 

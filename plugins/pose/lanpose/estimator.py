@@ -209,7 +209,7 @@ def fit_model(observation: Observation, box: np.ndarray, plane: Any, block_type:
     if f is None:
         log.debug("model fit rejected", type=block_type)
         return R, t
-    log.debug("model fit", type=block_type, shift_mm=round(f.shift * 1000, 2), turn_deg=round(np.degrees(f.turn), 2),
+    log.debug("model fit", type=block_type, shift_mm=round(f.shift * 1000, 2), turn_deg=round(float(np.degrees(f.turn)), 2),
               residual_mm=round(f.residual * 1000, 2))
     return f.T_cam_block[:3, :3].copy(), f.T_cam_block[:3, 3].copy()
 
