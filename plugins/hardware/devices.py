@@ -12,6 +12,7 @@ T_flange_cam`` (raising :class:`CameraNotCalibrated` without a calibration) and 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import structlog
@@ -21,6 +22,9 @@ from cell.core.devices import CameraDevice, CameraFrame, CameraNotCalibrated, De
     GripperFault, GripperState, check_hand_eye
 from cell.core.errors import ConfigError, DriverFault
 from cell.core.geometry import check_transform
+
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
 
 log = structlog.get_logger(__name__)
 
@@ -189,7 +193,7 @@ def flange_pose(q: np.ndarray) -> np.ndarray:
     return np.array(data.oMf[fid].homogeneous)
 
 
-def arm_driver_checks(driver_cls: type, cfg: object, where: str) -> list[DeviceCheck]:
+def arm_driver_checks(driver_cls: type, cfg: DataclassInstance, where: str) -> list[DeviceCheck]:
     """``cell doctor`` for an arm driver composed with :class:`CellDevices`: the devices are
     opened without activating the gripper (nothing moves) and checked; the arm is connected by
     a second driver instance with no gripper or camera (``dataclasses.replace``) and reports

@@ -219,20 +219,21 @@ def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, mi
         shows[role] = {id(x): c is None or fraction(x, c) >= min_fraction for x in pools[role]}
         types[role] = phrase_type(phrase) if fits is not None else None
         t = types[role]
-        typed[role] = {id(x): None if t is None else fits(x, t) for x in pools[role]}
+        typed[role] = {id(x): None if t is None or fits is None else fits(x, t) for x in pools[role]}
         rels[role] = phrase_relation(phrase) if locate is not None else None
     if locate is not None:
         everyone = {x.query: x for role in ("target", "base") for x in decisions[role].candidates()}
         for role in ("target", "base"):
             related[role] = {}
-            if rels[role] is None:
+            rel = rels[role]
+            if rel is None:
                 continue
-            kind, a_type, a_color = rels[role]
+            kind, a_type, a_color = rel
             anchors = [a for a in everyone.values()
                        if (a_color is None or fraction(a, a_color) >= min_fraction)
                        and (a_type is None or fits is None or fits(a, a_type) is not False)]
-            located = [(a, locate(a)) for a in anchors]
-            located = [(a, p) for a, p in located if p is not None]
+            maybe_located = [(a, locate(a)) for a in anchors]
+            located = [(a, p) for a, p in maybe_located if p is not None]
             anchor_queries = {a.query for a, _ in located}
             sure = {a.query for a, _ in located
                     if a_type is not None and fits is not None and fits(a, a_type) is True}

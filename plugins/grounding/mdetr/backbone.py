@@ -97,7 +97,7 @@ class BasicBlock(nn.Module):
         return self.relu(self.bn2(self.conv2(y)) + idt)
 
 
-_RESNETS: dict[str, tuple[type, tuple[int, int, int, int]]] = {
+_RESNETS: dict[str, tuple[type[BasicBlock | Bottleneck], tuple[int, int, int, int]]] = {
     "resnet18": (BasicBlock, (2, 2, 2, 2)),
     "resnet34": (BasicBlock, (3, 4, 6, 3)),
     "resnet50": (Bottleneck, (3, 4, 6, 3)),

@@ -66,7 +66,8 @@ class MdetrModelConfig:
         unknown = set(d) - names
         if unknown:
             raise ValidationError(f"unknown model config keys {sorted(unknown)}")
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+        kwargs: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+        return cls(**kwargs)
 
 
 def tiny_config(**overrides: Any) -> MdetrModelConfig:

@@ -26,8 +26,8 @@ class GroundingData:
 
     def __init__(self, examples: list[GroundingExample], image_size: tuple[int, int], encoder: Any,
                  num_token_slots: int) -> None:
-        self.image_size = tuple(image_size)
-        W, H = self.image_size
+        W, H = image_size
+        self.image_size: tuple[int, int] = (W, H)
         self.examples: list[GroundingExample] = []
         self.images = np.zeros((0, H, W, 3), np.uint8)
         self.encoder = encoder

@@ -14,7 +14,7 @@ images whose chosen box has IoU ≥ 0.5 with the ground truth of that role.
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from typing import Any, Sequence, cast
 
 import numpy as np
 import structlog
@@ -54,7 +54,9 @@ def evaluate_model(model: Any, data: Any, indices: Sequence[int] | None = None) 
     idx = list(range(len(data))) if indices is None else list(indices)
     preds = predict_model(model, data, idx)
     exs = [data.examples[i] for i in idx]
-    return table_one([e.boxes for e in exs], preds, [(e.width, e.height) for e in exs])
+    # every role has a prediction here; table_one also takes None for a role grounded to nothing
+    scored = cast(list[dict[str, tuple[np.ndarray, float] | None]], preds)
+    return table_one([e.boxes for e in exs], scored, [(e.width, e.height) for e in exs])
 
 
 def refusal_rates(model: Any, data: Any, indices: Sequence[int] | None = None, min_score: float = 0.3,

@@ -148,7 +148,9 @@ class MdetrGrounder(Grounder[MdetrConfig]):
 
         from cell.plugins.grounding.mdetr.places import pick_by_place
 
-        rivals = self.rivals(d) if place else []
+        if not place:
+            return d
+        rivals = self.rivals(d)
         if not rivals:
             return d
         cands = [d.best, *rivals]
@@ -214,7 +216,7 @@ class MdetrGrounder(Grounder[MdetrConfig]):
             phrase = instruction[span[0]:span[1]] if span else ""
             phrases[role] = GroundedPhrase(box_xyxy=_pixel_box(d.best.box_xyxy * scale, W, H),
                                            score=float(np.clip(d.best.score, 0.0, 1.0)), phrase=phrase,
-                                           span=tuple(span) if span else None)
+                                           span=(span[0], span[1]) if span else None)
         return GroundingResult(target=phrases["target"], base=phrases["base"], image_size=(W, H),
                                instruction=instruction, action=None)
 
@@ -244,7 +246,7 @@ class MdetrGrounder(Grounder[MdetrConfig]):
                                       f"(best score {d.best.score:.2f} < {floor:.2f})")
             rivals = self.rivals(d)
             if rivals:
-                cands = [(tuple(float(v) for v in (c.box_xyxy * scale)), float(c.score)) for c in [d.best] + rivals]
+                cands = [(_float_box(c.box_xyxy * scale), float(c.score)) for c in [d.best] + rivals]
                 raise AmbiguousReference(f"the {role} phrase {phrase!r}{note} fits {len(cands)} blocks "
                                          f"(scores {', '.join(f'{c[1]:.2f}' for c in cands)})",
                                          role=role, candidates=cands)
@@ -422,6 +424,12 @@ def refine_decisions(decisions: dict[str, Any], meas: DepthMeasure) -> dict[str,
         if found is not None:
             out[role] = replace(d, best=replace(d.best, box_xyxy=found[0] / meas.scale))
     return out
+
+
+def _float_box(b: np.ndarray) -> tuple[float, float, float, float]:
+    """A box (x1, y1, x2, y2) as four Python floats."""
+    x1, y1, x2, y2 = (float(v) for v in b)
+    return x1, y1, x2, y2
 
 
 def _pixel_box(b: np.ndarray, W: int, H: int) -> np.ndarray:

@@ -117,7 +117,7 @@ def decode_roles(text: str, role_probs: Tensor, text_mask: Tensor, offsets: np.n
         return None
     gain_t = np.array([(logp[t, 1] - logp[t, 0]).sum() if len(t) else -math.inf for t in tokens])
     gain_b = np.array([(logp[t, 2] - logp[t, 0]).sum() if len(t) else -math.inf for t in tokens])
-    best: tuple[float, int, int] | None = None
+    best: tuple[tuple[bool, float], int, int] | None = None  # ((arguments?, score), i, k)
     for i in keep:
         for k in keep:
             if i != k and not ms[i].overlaps(ms[k]):

@@ -37,7 +37,7 @@ def _data_seed(spec: str) -> Any:
     """The split seeds of the data folder(s) (comma-separated: a list, one per folder)."""
     from cell.core.datasets.examples import data_roots
 
-    seeds = []
+    seeds: list[dict[str, Any] | None] = []
     for root in data_roots(spec):
         try:
             d = json.loads((Path(root) / "dataset.json").read_text())
@@ -230,7 +230,8 @@ def train(cfg: TrainConfig, dist: Any = None) -> dict[str, Any]:
         model.to(dev)
     model.train()
     crit = SetCriterion(eos_coef=cfg.eos_coef, temperature=mcfg.temperature)
-    decay, no_decay = [], []
+    decay: list[torch.nn.Parameter] = []
+    no_decay: list[torch.nn.Parameter] = []
     for n, p in model.named_parameters():
         (no_decay if p.dim() <= 1 else decay).append(p)
     opt = torch.optim.AdamW([{"params": decay, "weight_decay": cfg.weight_decay},

@@ -292,7 +292,7 @@ class Codec:
         if not isinstance(value, dict):
             raise EncodeError(f"{comp.msg.name}: expected a dict, got {type(value).__name__}")
         for f in comp.msg.fields:
-            v = value.get(f.name)
+            v: Any = value.get(f.name)
             _, kind, sub = comp.by_number[f.number]
             if v is None:
                 if f.label != "required":
@@ -384,7 +384,8 @@ class PositionCommandEncoder:
                         + encode_varint((cv.number << 3) | 2) + encode_varint(48))
         self._header_only_body_len = None
         v = self._vtag
-        self._pack_args = [v] * (2 * n)
+        # the tag byte (an int) alternating with the n doubles
+        self._pack_args: list[float] = [v] * (2 * n)
 
     def _header(self, seq: int, reflected: int) -> bytes:
         body = (self._id + self._seq_tag + (bytes((seq,)) if seq < 0x80 else encode_varint(seq))

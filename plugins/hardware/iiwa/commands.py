@@ -15,6 +15,7 @@ import signal
 import sys
 import threading
 import time
+from typing import Any
 
 import numpy as np
 
@@ -95,7 +96,9 @@ def cmd_emulate(args: argparse.Namespace) -> int:
             emu.start()
         except OSError as exc:
             raise UsageError(str(exc)) from None
-        served = periph.announce() if periph is not None else {"sim_service": None, "gripper": None}
+        if emu.address is None:  # start() binds the socket or raises
+            raise RuntimeError("the Sunrise emulator started without an address")
+        served: dict[str, Any] = periph.announce() if periph is not None else {"sim_service": None, "gripper": None}
         if args.json:
             emit_json({"event": "ready", "fri": {"host": emu.address[0], "port": emu.address[1],
                                                  "client_port": args.port, "period_ms": args.period_ms},
@@ -117,10 +120,10 @@ def cmd_emulate(args: argparse.Namespace) -> int:
         if periph is not None:
             periph.close()
         emu.close()
-    stats = {"sent": emu.stats.sent, "replies": emu.stats.replies, "missed": emu.stats.missed,
-             "late": emu.stats.late, "overruns": emu.stats.overruns, "errors": emu.stats.errors,
-             "latency": emu.stats.latency_percentiles(), "last_error": emu.last_error.name,
-             "state": emu.state.name}
+    stats: dict[str, Any] = {"sent": emu.stats.sent, "replies": emu.stats.replies, "missed": emu.stats.missed,
+                             "late": emu.stats.late, "overruns": emu.stats.overruns, "errors": emu.stats.errors,
+                             "latency": emu.stats.latency_percentiles(), "last_error": emu.last_error.name,
+                             "state": emu.state.name}
     if args.json:
         emit_json({"event": "stopped", **stats})
     else:

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Any, ClassVar, Literal
+from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 import numpy as np
 import structlog
@@ -41,9 +41,14 @@ from cell.core.errors import ConfigError, DriverFault, NotConnected
 from cell.core.robot.limits import JOINT_NAMES, iiwa14_limits
 from cell.core.safety.guard import SafetyGuard
 from cell.core.stages import Driver, StageContext
-from cell.plugins.hardware.iiwa.client import FriClient, FriClientConfig, binds_every_interface, fri_address, \
-    is_loopback
+from cell.plugins.hardware.iiwa.client import FriClient, FriClientConfig, RemoteJob, binds_every_interface, \
+    fri_address, is_loopback
 from cell.plugins.hardware.iiwa.fri_schema import SessionState
+
+if TYPE_CHECKING:
+    from cell.plugins.hardware.devices import CellDevices
+    from cell.plugins.hardware.iiwa.emulator.controller import SunriseEmulator
+    from cell.plugins.hardware.iiwa.simservice import SimClient, SimHello
 
 log = structlog.get_logger(__name__)
 
@@ -249,13 +254,13 @@ class IiwaDriver(Driver[IiwaConfig]):
         self.guard = self.arm_config.guard()
         self._limits = iiwa14_limits()
         self.client: FriClient | None = None
-        self.emulator = None
+        self.emulator: SunriseEmulator | None = None
         self._owns_emulator = False
         self.holding = False
-        self.last_job = None
-        self.devices = None  # CellDevices: real gripper/camera + hand-eye
-        self.sim = None  # SimClient of a separate emulator process's sim service (sim_port)
-        self.sim_hello = None
+        self.last_job: RemoteJob | None = None
+        self.devices: CellDevices | None = None  # real gripper/camera + hand-eye
+        self.sim: SimClient | None = None  # of a separate emulator process's sim service (sim_port)
+        self.sim_hello: SimHello | None = None
 
     # --- lifecycle ----------------------------------------------------------------------------
 
@@ -332,13 +337,18 @@ class IiwaDriver(Driver[IiwaConfig]):
             raise DriverFault(f"the emulator behind sim service {self.config.sim_host}:{self.config.sim_port} serves "
                               f"no gripper")
         # the simulated fingers move on the emulator thread, which also renders: generous limits
-        return gripper_from_config("robotiq", tcp=f"{h.gripper_host}:{h.gripper_port}", device_id=h.gripper_unit,
-                                   timeout=1.0, retries=2, move_timeout=60.0)
+        gripper = gripper_from_config("robotiq", tcp=f"{h.gripper_host}:{h.gripper_port}", device_id=h.gripper_unit,
+                                      timeout=1.0, retries=2, move_timeout=60.0)
+        if gripper is None:  # None only for a kind other than robotiq
+            raise RuntimeError("gripper_from_config made no robotiq gripper")
+        return gripper
 
     def _start_emulator(self) -> None:
         from cell.plugins.hardware.iiwa.emulator import EmulatorConfig, KinematicPlant, PyBulletPlant, \
             SunriseEmulator, parse_faults
         cfg = self.config
+        if self.client is None:
+            raise NotConnected("the emulator is told the FRI client's port: start the client first")
         plant = (PyBulletPlant(split=cfg.split, settle_time=cfg.settle_time, success_threshold_mm=cfg.success_threshold_mm)
                  if cfg.emulate == "pybullet" else KinematicPlant())
         from cell.plugins.hardware.iiwa.emulator.quality import SIMULATION, TOLERANT, QualityThresholds

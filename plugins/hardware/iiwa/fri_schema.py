@@ -242,10 +242,12 @@ def _fri_2_7() -> Schema:
     to show the tables carry 2.x; it has not been checked against a 2.x controller."""
     msgs = dict(FRI_1_15.messages)
     enums = dict(FRI_1_15.enums)
-    cmd_mode = enum.IntEnum("ClientCommandMode2", {"NO_COMMAND_MODE": 0, "JOINT_POSITION": 1, "WRENCH": 2,
-                                                    "TORQUE": 3, "CARTESIAN_POSE": 4})
-    enums["ClientCommandMode"] = cmd_mode
-    enums["RedundancyStrategy"] = enum.IntEnum("RedundancyStrategy", {"E1": 0, "NONE": 4})
+    # functional enums bound to their own names, so that mypy reads them as enum classes
+    ClientCommandMode2 = enum.IntEnum("ClientCommandMode2", {"NO_COMMAND_MODE": 0, "JOINT_POSITION": 1,
+                                                              "WRENCH": 2, "TORQUE": 3, "CARTESIAN_POSE": 4})
+    RedundancyStrategy = enum.IntEnum("RedundancyStrategy", {"E1": 0, "NONE": 4})
+    enums["ClientCommandMode"] = ClientCommandMode2
+    enums["RedundancyStrategy"] = RedundancyStrategy
     msgs["RedundancyInformation"] = _m("RedundancyInformation",
                                        Field(1, "strategy", "enum", R, enum="RedundancyStrategy"),
                                        Field(2, "value", "double", R))

@@ -30,7 +30,7 @@ import numpy as np
 from cell.core.errors import NotConnected, SafetyViolation
 from cell.plugins.hardware.iiwa._log import get_logger
 from cell.plugins.hardware.iiwa.link import ErrKind, F, I, SharedLink, T
-from cell.plugins.hardware.iiwa.session import FriSession
+from cell.plugins.hardware.iiwa.session import DEFAULT_MAX_SEQUENCE_JUMP, FriSession
 from cell.plugins.hardware.iiwa.streamer import JointStreamer, StreamJob
 
 log = get_logger(__name__)
@@ -64,8 +64,8 @@ class FriLoop:
         self.link = link
         self.streamer = streamer
         self.settings = settings
-        kw = {} if max_sequence_jump is None else {"max_sequence_jump": max_sequence_jump}
-        self.session = FriSession(streamer, n_joints=streamer.n, **kw)
+        jump = DEFAULT_MAX_SEQUENCE_JUMP if max_sequence_jump is None else max_sequence_jump
+        self.session = FriSession(streamer, n_joints=streamer.n, max_sequence_jump=jump)
         self.pinned: tuple[str, int] | None = (
             (settings.controller_host, settings.controller_port) if settings.controller_port else None)
         self.foreign = 0
@@ -223,11 +223,12 @@ class FriLoop:
         win = proc.shape[0]
         t_start = time.monotonic()
         last_rx: float | None = None
+        watched: list[socket.socket | int] = [sock, ctl]
         self._publish()
         while True:
             timeout = self._timeout()
             try:
-                r, _, _ = select.select([sock, ctl], [], [], min(timeout, 0.25))
+                r, _, _ = select.select(watched, [], [], min(timeout, 0.25))
             except InterruptedError:
                 continue
             if ctl in r:

@@ -34,7 +34,7 @@ class EmulatedCellOracle(SimOracle):
         from cell.plugins.hardware.pybullet.oracle import PyBulletOracle
         self.plant = plant
         self.after_reset = after_reset
-        self._inner = PyBulletOracle(plant)  # duck-typed: .world, .config, .holding
+        self._inner = PyBulletOracle(plant)  # a PyBulletCell: .world, .config, .holding
 
     def reset(self, seed: int) -> Task:
         def job(p: PyBulletPlant) -> Task:

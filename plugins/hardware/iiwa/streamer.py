@@ -270,6 +270,8 @@ class JointStreamer:
         m = job.stream.shape[0]
         k = job.index
         w = 1.0 - k / (m - 1) if m > 1 else 0.0
+        if job.offset is None:
+            raise RuntimeError("a streaming job advanced before it was started (no offset)")
         q = job.stream[k] + job.offset * w
         try:
             self.guard.check_command(q, prev, dt)

@@ -72,7 +72,7 @@ def joint_move(q0: np.ndarray, q1: np.ndarray, limits: JointLimits, *, velocity_
             guard.check_trajectory(jt, dt=dt)
             return jt
         except SafetyViolation as exc:
-            if exc.quantity not in ("velocity", "acceleration") or not exc.limit:
+            if exc.quantity not in ("velocity", "acceleration") or not exc.limit or exc.value is None:
                 raise TrajectoryInfeasible(str(exc)) from exc
             r = abs(exc.value) / exc.limit
             stretch *= 1.02 * (r if exc.quantity == "velocity" else np.sqrt(r))

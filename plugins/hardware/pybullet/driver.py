@@ -10,17 +10,21 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import structlog
 
 from cell.core.data import Camera, CameraIntrinsics, GripperCommand, JointLimits, JointState, JointTrajectory, \
     Observation
-from cell.core.errors import ConfigError, DriverFault
+from cell.core.errors import ConfigError, DriverFault, NotConnected
 from cell.core.robot.limits import iiwa14_limits
 from cell.core.safety.guard import SafetyGuard
 from cell.core.stages import Driver, StageContext
 from cell.plugins.hardware.pybullet.scene import SceneConfig
+
+if TYPE_CHECKING:
+    from cell.plugins.hardware.pybullet.world import PyBulletWorld
 
 log = structlog.get_logger(__name__)
 
@@ -116,7 +120,7 @@ class PyBulletDriver(Driver[PyBulletConfig]):
 
     def __init__(self, config: PyBulletConfig | None = None) -> None:
         super().__init__(config)
-        self.world = None
+        self.world: PyBulletWorld | None = None
         self._limits = iiwa14_limits()
         self.guard = SafetyGuard(self._limits, position_margin=self.config.position_margin,
                                  velocity_scale=self.config.velocity_scale,
@@ -150,6 +154,13 @@ class PyBulletDriver(Driver[PyBulletConfig]):
             self.world.close()
             self.world = None
 
+    def _require_world(self) -> PyBulletWorld:
+        """The simulated cell; :class:`NotConnected` unless :meth:`setup` has built it."""
+        self.require_ready()
+        if self.world is None:
+            raise NotConnected(f"driver {type(self).__name__} has no simulated world; call setup() first")
+        return self.world
+
     @property
     def joint_limits(self) -> JointLimits:
         """The project's iiwa 14 R820 limit table (not the URDF's placeholders)."""
@@ -159,14 +170,16 @@ class PyBulletDriver(Driver[PyBulletConfig]):
         """Render RGB and metric depth from the camera at its FK pose, through the configured
         sensor model (the ``d435i`` noise is drawn from the scene's seed and the capture's
         count, so an episode repeats exactly)."""
-        self.require_ready()
-        rgbd = self.world.render()
-        cam = Camera(self.config.intrinsics(), self.world.last_render_pose)
+        world = self._require_world()
+        rgbd = world.render()
+        if world.last_render_pose is None:  # render() records the pose it rendered from
+            raise RuntimeError("the simulated camera rendered without a pose")
+        cam = Camera(self.config.intrinsics(), world.last_render_pose)
         rgb, depth = rgbd.rgb, rgbd.depth
         if self.config.sensor == "d435i":
             from cell.core.sensor import d435i_color, d435i_depth
             k = self.config.intrinsics()
-            scene = self.world.scene
+            scene = world.scene
             if scene is not self._capture_scene:  # a new scene: its captures count from 0
                 self._capture_scene, self._captures = scene, 0
             spec = scene.spec if scene is not None else None
@@ -174,25 +187,22 @@ class PyBulletDriver(Driver[PyBulletConfig]):
             depth = d435i_depth(depth, rng, (k.fx, k.fy, k.cx, k.cy), rgb=rgb)
             rgb = d435i_color(rgb, rng)
         self._captures += 1
-        return Observation(rgb=rgb, camera=cam, timestamp=self.world.robot.sim_time, depth=depth)
+        return Observation(rgb=rgb, camera=cam, timestamp=world.robot.sim_time, depth=depth)
 
     def survey_views(self) -> list[np.ndarray]:
         """The joint positions (rad) of the workspace survey: a wide view over the table's
         centre, then four closer tiles (:mod:`cell.core.survey`; views out of reach are left
         out). An episode's scene starts with the arm at the first."""
-        self.require_ready()
-        return [q.copy() for q in self.world.survey_q]
+        return [q.copy() for q in self._require_world().survey_q]
 
     def joint_state(self) -> JointState:
         """Measured arm joints (rad, rad/s)."""
-        self.require_ready()
-        return self.world.robot.joint_state()
+        return self._require_world().robot.joint_state()
 
     def execute(self, trajectory: JointTrajectory) -> None:
         """Stream ``trajectory`` at ``control_period``; refused before any motion when the
         guard finds a violation (:class:`SafetyViolation` names joint, quantity and value)."""
-        self.require_ready()
-        robot = self.world.robot
+        robot = self._require_world().robot
         q_meas = robot.joint_state().q
         period = self.config.control_period
         stream = self.guard.check_trajectory(trajectory, dt=period, q_start=q_meas)
@@ -212,12 +222,12 @@ class PyBulletDriver(Driver[PyBulletConfig]):
 
     def gripper(self, command: GripperCommand) -> bool:
         """Move the fingers; True when they stopped on an object."""
-        self.require_ready()
-        res = self.world.robot.move_gripper(command.width, command.speed, command.force)
+        robot = self._require_world().robot
+        res = robot.move_gripper(command.width, command.speed, command.force)
         self.holding = bool(res.object_detected)
         for fn in self.step_listeners:
             fn(self)
-        if command.width < self.world.robot.gripper_width() - 0.02 and res.status == "timeout":
+        if command.width < robot.gripper_width() - 0.02 and res.status == "timeout":
             raise DriverFault(f"gripper did not reach {command.width * 1000:.0f} mm (status {res.status})")
         return self.holding
 

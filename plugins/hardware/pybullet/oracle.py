@@ -3,6 +3,8 @@ scene, used by evaluators and by the ``oracle-grounding`` / ``oracle-pose`` plug
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Protocol
+
 import numpy as np
 
 from cell.core.data import GroundedPhrase, GroundingResult, PoseResult, Verification
@@ -11,7 +13,10 @@ from cell.core.errors import VerificationError
 from cell.core.geometry import invert, rotation_distance
 from cell.core.language import SceneBlock
 from cell.core.oracle import SimOracle, Task
-from cell.plugins.hardware.pybullet.driver import PyBulletDriver
+from cell.plugins.hardware.pybullet.driver import PyBulletConfig
+
+if TYPE_CHECKING:
+    from cell.plugins.hardware.pybullet.world import PyBulletWorld
 
 
 def _box_of(mask: np.ndarray) -> np.ndarray | None:
@@ -26,10 +31,23 @@ def symmetric_rotation_error(R_est: np.ndarray, R_true: np.ndarray, symmetries: 
     return min(rotation_distance(R_est, R_true @ S[:3, :3]) for S in symmetries)
 
 
-class PyBulletOracle(SimOracle):
-    """Ground truth of a :class:`PyBulletDriver`'s world."""
+class PyBulletCell(Protocol):
+    """What the oracle reads of the simulated cell it answers for: a :class:`PyBulletDriver`, or
+    the iiwa emulator's PyBullet plant."""
 
-    def __init__(self, driver: PyBulletDriver, *, target_type: str | None = None) -> None:
+    @property
+    def world(self) -> PyBulletWorld | None: ...
+
+    @property
+    def config(self) -> PyBulletConfig: ...
+
+    holding: bool
+
+
+class PyBulletOracle(SimOracle):
+    """Ground truth of a :class:`PyBulletDriver`'s world (or of any :class:`PyBulletCell`)."""
+
+    def __init__(self, driver: PyBulletCell, *, target_type: str | None = None) -> None:
         self.driver = driver
         self.target_type = target_type
 

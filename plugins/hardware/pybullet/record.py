@@ -138,6 +138,7 @@ class EpisodeRecorder:
         import cv2
 
         W, H = self._size
+        out: np.ndarray
         if img is None:
             out = np.full((H, W, 3), 40, np.uint8)
             cv2.putText(out, "no view", (W // 2 - 40, H // 2), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (200, 200, 200), 1,

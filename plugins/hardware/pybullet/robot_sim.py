@@ -192,8 +192,8 @@ class RobotSim:
     def joint_state(self) -> JointState:
         """Measured arm positions (rad) and velocities (rad/s) at the simulated time (s)."""
         states = p.getJointStates(self.body, self.arm_joints, physicsClientId=self.client)
-        return JointState(names=JOINT_NAMES, q=[s[0] for s in states], qd=[s[1] for s in states],
-                          timestamp=self.sim_time)
+        return JointState(names=JOINT_NAMES, q=np.array([s[0] for s in states], np.float64),
+                          qd=np.array([s[1] for s in states], np.float64), timestamp=self.sim_time)
 
     def joint_torques(self) -> np.ndarray:
         """Motor torques (N·m) the arm applied in the last step."""

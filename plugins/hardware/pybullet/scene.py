@@ -162,7 +162,8 @@ def sample_scene(seed: int, config: SceneConfig = SceneConfig(), *, target_type:
         BlockPlacement(id=k + 1, type=types[i], color=colors[i], xy=(float(placed_xy[i][0]), float(placed_xy[i][1])),
                        yaw=float(rng.uniform(-np.pi, np.pi)), drop=float(rng.uniform(*config.drop_height)))
         for k, i in enumerate(keep))
-    plane_rgb = tuple(float(v) for v in rng.uniform(0.25, 0.85, size=3))
+    u = rng.uniform(0.25, 0.85, size=3)
+    plane_rgb = (float(u[0]), float(u[1]), float(u[2]))
     texture = int(rng.integers(len(texture_paths()))) if config.textured_plane and rng.uniform() < 0.7 else None
     return SceneSpec(seed=int(seed), T_world_plane=T_world_plane, plane_rgb=plane_rgb, plane_texture=texture,
                      blocks=blocks, target_id=1, base_id=2, action=action, attempt=attempt)
@@ -221,7 +222,8 @@ def build_scene(client: int, spec: SceneSpec, config: SceneConfig = SceneConfig(
     for b in spec.blocks:
         bs = get_block(b.type)
         T_plane_block = make_transform(rot_z(b.yaw), [b.xy[0], b.xy[1], bs.half_extents[2] + b.drop])
-        rgba = tuple(c / 255.0 for c in COLORS[b.color]) + (1.0,)
+        red, green, blue = COLORS[b.color]
+        rgba = (red / 255.0, green / 255.0, blue / 255.0, 1.0)
         bodies[b.id] = create_block_body(client, bs, rgba, spec.T_world_plane @ T_plane_block)
         specs[b.id] = bs
     p.setPhysicsEngineParameter(fixedTimeStep=config.settle_dt, physicsClientId=client)

@@ -69,6 +69,8 @@ def cmd_scene(args: argparse.Namespace) -> int:
         world.reset(args.seed, target_type=args.target_type, split=args.split)
         rgbd = world.render()
         rec = scene_record(world)
+        if world.scene is None:  # reset() builds a scene or raises
+            raise RuntimeError(f"seed {args.seed}: the world was reset without a scene")
         args.out.mkdir(parents=True, exist_ok=True)
         cv2.imwrite(str(args.out / "rgb.png"), cv2.cvtColor(rgbd.rgb, cv2.COLOR_RGB2BGR))
         ov = draw_scene_overlay(rgbd.rgb, rgbd.segmentation, rec["blocks"], world.scene.bodies, rec["instruction"],

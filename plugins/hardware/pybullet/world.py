@@ -153,7 +153,7 @@ class PyBulletWorld:
             if ok and view_rng is None:
                 self.robot.reset_joints(self.survey_q[0])
                 self.render()
-            elif ok:
+            elif ok and view_rng is not None:
                 ok = self._sampled_view(scene, spec, view_rng)
             if ok:
                 T_world_cam = self.robot.camera_pose()

@@ -20,6 +20,7 @@ from __future__ import annotations
 import os
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import structlog
 
@@ -30,6 +31,9 @@ from cell.core.errors import ConfigError, NotConnected
 from cell.core.robot import gripper as grip
 from cell.plugins.hardware.robotiq import registers as reg
 from cell.plugins.hardware.loopback import is_loopback
+
+if TYPE_CHECKING:
+    from pymodbus.client import ModbusBaseSyncClient
 
 log = structlog.get_logger(__name__)
 
@@ -119,7 +123,7 @@ class RobotiqGripper(GripperDevice):
     def __init__(self, config: RobotiqConfig | None = None) -> None:
         self.config = config or RobotiqConfig()
         self.config.validate()
-        self._client = None
+        self._client: ModbusBaseSyncClient | None = None  # serial (RTU) or TCP
         self._last_request = reg.Request()
         self.bad_crc = 0
         """Replies received with a wrong CRC (counted, then dropped by pymodbus)."""

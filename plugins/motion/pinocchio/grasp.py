@@ -123,8 +123,8 @@ def candidates(scene: SceneEstimate, cfg: PinocchioConfig) -> tuple[list[Candida
     dirs: list[tuple[np.ndarray, float, int | None]] = []
     if round_:
         for k in range(6):
-            a = np.pi * k / 6
-            dirs.append((np.array([np.cos(a), np.sin(a), 0.0]), 2.0 * h[0], None))
+            ang = np.pi * k / 6
+            dirs.append((np.array([np.cos(ang), np.sin(ang), 0.0]), 2.0 * h[0], None))
     else:
         dirs += [(np.array([1.0, 0.0, 0.0]), 2.0 * h[0], 0), (np.array([0.0, 1.0, 0.0]), 2.0 * h[1], 1)]
     for hi, z_tcp in enumerate(heights):

@@ -15,6 +15,7 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -22,11 +23,20 @@ import structlog
 
 from cell.core.blocks.vocabulary import BLOCK_TYPES
 from cell.core.datasets.records import find_split_dirs, read_records
+from cell.core.errors import UsageError
 from cell.plugins.pose.lanpose.config import XYZ_SCALE, ZoomConfig
 from cell.plugins.pose.lanpose.geometry import region_labels, symmetry_transforms
 from cell.plugins.pose.lanpose.translation import roi_affine, roi_from_box, site_targets
 
 log = structlog.get_logger(__name__)
+
+
+def _imread(path: Path, flags: int) -> np.ndarray:
+    """``cv2.imread`` that raises instead of returning None for a missing or undecodable file."""
+    img = cv2.imread(str(path), flags)
+    if img is None:
+        raise UsageError(f"cannot read image {path}")
+    return img
 
 
 def crop_rgb(rgb: np.ndarray, roi: np.ndarray, res: int) -> np.ndarray:
@@ -100,9 +110,9 @@ def build_cache(root: Path, out: Path, *, res: int = 64, G: int = 32, n_regions:
         roles = {d["role"]: d for d in rec.instances}
         if "target" not in roles or "base" not in roles:
             continue
-        bgr = cv2.imread(str(rec.rgb_path), cv2.IMREAD_COLOR)
+        bgr = _imread(rec.rgb_path, cv2.IMREAD_COLOR)
         rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
-        raw = cv2.imread(str(rec.depth_path), cv2.IMREAD_UNCHANGED)
+        raw = _imread(rec.depth_path, cv2.IMREAD_UNCHANGED)
         depth = raw.astype(np.float32) * np.float32(getattr(rec, "_depth_scale") / 1000.0)
         H, W = depth.shape
         img_idx = len(I["K"])
@@ -110,7 +120,7 @@ def build_cache(root: Path, out: Path, *, res: int = 64, G: int = 32, n_regions:
         for inst in rec.instances:
             if inst["role"] == "other" and inst["visib_fract"] < min_visib_fract:
                 continue
-            mask = cv2.imread(str(rec.mask_dir / f"{rec.im_id:06d}_{inst['gt_id']:06d}.png"), cv2.IMREAD_GRAYSCALE) > 127
+            mask = _imread(rec.mask_dir / f"{rec.im_id:06d}_{inst['gt_id']:06d}.png", cv2.IMREAD_GRAYSCALE) > 127
             T = inst["T"]
             R_allo = allo_rotation(T[:3, :3], T[:3, 3])
             Ss = symmetry_transforms(inst["type"])
@@ -157,7 +167,8 @@ def build_cache(root: Path, out: Path, *, res: int = 64, G: int = 32, n_regions:
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.stem + ".tmp.npz")
-    np.savez(tmp, **arrays)
+    members: dict[str, Any] = arrays  # Any: mypy would also match the ** mapping to savez's allow_pickle
+    np.savez(tmp, **members)
     tmp.replace(out)  # atomic: a concurrent reader never sees a half-written cache
     log.info("lanpose cache written", path=str(out), instances=len(A["rgb"]), images=len(I["K"]))
     return arrays

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 import structlog
@@ -15,6 +15,9 @@ from cell.core.errors import ImpossibleAssembly, InstructionError, PoseEstimatio
 from cell.core.geometry import rot_axis_angle
 from cell.core.stages import PoseEstimator, StageContext
 from cell.plugins.pose.lanpose.config import DEFAULT_WEIGHTS, LanPoseConfig
+
+if TYPE_CHECKING:
+    from cell.core.text.encoder import TextEncoder
 
 log = structlog.get_logger(__name__)
 
@@ -36,6 +39,13 @@ def check_box(box: np.ndarray, role: str, width: int, height: int) -> np.ndarray
     return b
 
 
+def _depth(observation: Observation, what: str) -> np.ndarray:
+    """The observation's depth image; :class:`ValidationError` for one without (``what`` needs it)."""
+    if observation.depth is None:
+        raise ValidationError(f"{what} needs an observation with a depth image", field="depth")
+    return observation.depth
+
+
 def check_blocks_in_boxes(observation: Observation, boxes: Sequence[np.ndarray]) -> None:
     """Refuse (:class:`PoseEstimationFailed`) a target or base box in which the depth image
     shows no block standing out of the table around it (:func:`cell.core.depth.segment.find_block`
@@ -43,8 +53,9 @@ def check_blocks_in_boxes(observation: Observation, boxes: Sequence[np.ndarray])
     around them, a region merged with a neighbour) pass."""
     from cell.core.depth.segment import find_block
 
+    depth = _depth(observation, "check_blocks_in_boxes")
     for role, box in zip(("target", "base"), boxes):
-        found = find_block(observation.depth, observation.camera.intrinsics.K, box)
+        found = find_block(depth, observation.camera.intrinsics.K, box)
         if found.status == "no_block":
             raise PoseEstimationFailed(f"the depth image shows no block standing out of the table in the {role} "
                                        f"box {np.round(box, 1).tolist()}: nothing to estimate a pose of")
@@ -80,9 +91,10 @@ def sized_types(observation: Observation, boxes: Sequence[np.ndarray]) -> list[l
     from cell.core.depth.measure import measure_region
     from cell.core.depth.segment import segment_block
 
+    depth = _depth(observation, "sized_types")
     out: list[list[str] | None] = []
     for box in boxes:
-        found = segment_block(observation.depth, observation.camera.intrinsics.K, np.asarray(box, float))
+        found = segment_block(depth, observation.camera.intrinsics.K, np.asarray(box, float))
         size = None if found is None else measure_region(found[1])
         ok = None if size is None else [t for t in BLOCK_TYPES if size_fits_type(size, t) is not False]
         out.append(ok or None)
@@ -115,10 +127,10 @@ def resolve_block_types(observation: Observation, grounding: GroundingResult, T_
     if type_prob is not None:
         P = np.asarray(type_prob, dtype=np.float64)
         sized = sized_types(observation, [r.box_xyxy for r in roles]) if observation.depth is not None else [None, None]
-        opts = [[types[i]] if types[i] else (sized[i] or list(BLOCK_TYPES)) for i in range(2)]
+        opts: list[list[str]] = [[t] if t else (sized[i] or list(BLOCK_TYPES)) for i, t in enumerate(types)]
         pairs = [(a, b) for a in opts[0] for b in opts[1] if valid_actions(b, a)]
         if not pairs:  # the measured sizes allow no assembly: the network alone
-            opts = [[types[i]] if types[i] else list(BLOCK_TYPES) for i in range(2)]
+            opts = [[t] if t else list(BLOCK_TYPES) for t in types]
             pairs = [(a, b) for a in opts[0] for b in opts[1] if valid_actions(b, a)]
         if action is not None:
             pairs = [ab for ab in pairs if action in valid_actions(ab[1], ab[0])] or pairs
@@ -141,10 +153,10 @@ def resolve_block_types(observation: Observation, grounding: GroundingResult, T_
             cands = [c for c in cands if valid_actions(*pair(c))] or list(BLOCK_TYPES)
             if action is not None:
                 cands = [c for c in cands if action in valid_actions(*pair(c))] or cands
-        t = measure_type(observation.depth, observation.camera.intrinsics.K, T_wc, roles[i].box_xyxy,
-                         T_wc @ T_cam_rgb[i], cands)
-        if t is not None:
-            types[i], src[i] = t, "depth"
+        measured = measure_type(observation.depth, observation.camera.intrinsics.K, T_wc, roles[i].box_xyxy,
+                                T_wc @ T_cam_rgb[i], cands)
+        if measured is not None:
+            types[i], src[i] = measured, "depth"
     return types, src
 
 
@@ -191,7 +203,7 @@ def fit_model(observation: Observation, box: np.ndarray, plane: Any, block_type:
     from cell.core.depth.fit import fit_on_plane
     from cell.core.depth.segment import segment_block
 
-    found = segment_block(observation.depth, observation.camera.intrinsics.K, box, plane=plane)
+    found = segment_block(_depth(observation, "fit_model"), observation.camera.intrinsics.K, box, plane=plane)
     if found is None:
         return R, t
     best = None
@@ -237,6 +249,11 @@ class LanPoseEstimator(PoseEstimator[LanPoseConfig]):
     """What the shipped weights promise to ``cell plugins check lanpose --conformance`` (on val,
     93 % of object poses are within 0.1 d: weights/MODEL_CARD.md)."""
 
+    model: Any
+    """The network (set up by :meth:`_setup`, None after :meth:`_close`)."""
+    encoder: TextEncoder | None
+    """The frozen text encoder (set up by :meth:`_setup`, None after :meth:`_close`)."""
+
     def _setup(self, context: StageContext) -> None:
         import torch
         from cell.core.text.encoder import TextEncoder, TextEncoderConfig
@@ -275,6 +292,8 @@ class LanPoseEstimator(PoseEstimator[LanPoseConfig]):
         x, rois = prepare_rois(observation.rgb, boxes, model.cfg.input_res, self.config.pad_scale)
         K = torch.from_numpy(observation.camera.intrinsics.K).float()[None].expand(2, 3, 3)
         size = torch.tensor([[W, H]], dtype=torch.float32).expand(2, 2)
+        if self.encoder is None:
+            raise RuntimeError("the lanpose estimator is closed; call setup() first")
         tf = self.encoder.encode([instruction])
         return boxes, rois, K, predict(model, x, rois, K, size, tf.features, tf.mask, base_index=1)
 
@@ -337,8 +356,9 @@ class LanPoseEstimator(PoseEstimator[LanPoseConfig]):
                                                        planes[i]))
         if observation.depth is not None:
             for i in range(2):
-                if axes[i] is not None and types[i] is not None:
-                    R_fit, t_fit = fit_model(observation, boxes[i], planes[i], types[i],
+                type_i = types[i]
+                if axes[i] is not None and type_i is not None:
+                    R_fit, t_fit = fit_model(observation, boxes[i], planes[i], type_i,
                                              Rs[i].double().numpy(), ts[i].double().numpy())
                     Rs[i], ts[i] = torch.from_numpy(R_fit), torch.from_numpy(t_fit)
         if model.cfg.assembly_param != "absolute":  # ΔP composed with the (refined) base pose

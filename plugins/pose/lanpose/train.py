@@ -21,7 +21,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, cast
 
 import numpy as np
 import structlog
@@ -58,11 +58,12 @@ def encode_instructions(texts: list[str], model: str = "minilm", batch: int = 64
     (N×L×D float16, N×L bool)."""
     from cell.core.text.encoder import TextEncoder, TextEncoderConfig
     enc = TextEncoder(TextEncoderConfig(model=model))
-    feats, masks = [], []
+    feats: list[torch.Tensor] = []
+    masks: list[torch.Tensor] = []
     for i in range(0, len(texts), batch):
         tf = enc.encode(list(texts[i:i + batch]))
-        feats.append(tf.features)
-        masks.append(tf.mask)
+        feats.append(cast(torch.Tensor, tf.features))  # TokenFeatures holds torch tensors, typed object
+        masks.append(cast(torch.Tensor, tf.mask))
     L = max(f.shape[1] for f in feats)
     F_ = torch.zeros(len(texts), L, feats[0].shape[2], dtype=torch.float16)
     M = torch.zeros(len(texts), L, dtype=torch.bool)
@@ -511,7 +512,7 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
                     b = batcher.images(rng.choice(split["train_imgs"], tcfg.batch), rng)
                     b = {k2: v[lo:hi] for k2, v in b.items()}
                 L = net(ddp.to_device(b, dev) if dev.type != "cpu" else b)
-            loss = sum(L.values())
+            loss: torch.Tensor = sum(L.values())
             run["loss"] += float(loss.item())
             run["n"] += 1
             return loss, {k2: float(v.item()) for k2, v in L.items()}
@@ -522,6 +523,8 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
             if not main:  # rank 0 validates and writes; mirror quick_val's model.train()
                 model.train()
                 return
+            if wr is None or fcsv is None:
+                raise RuntimeError("rank 0 validates without its training log open")
             v = quick_val(model, batcher, split["val_imgs"] if stage == 2 else split["val_inst"], stage,
                           device=dev, val_imgs=split["val_imgs"])
             wr.writerow([stage, st.step, f"{st.lr:.3g}", f"{train_loss:.5f}", f"{v['val_loss']:.5f}",
@@ -550,7 +553,8 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
             (ck / "state.json").write_text(json.dumps(state))
     if not main:
         return summary
-    fcsv.close()
+    if fcsv is not None:  # rank 0 opened it above
+        fcsv.close()
     summary.update({"images": int(len(data.A["img_K"])), "val_images": int(len(split["val_imgs"])),
                     "train_instances": int(len(split["train_inst"])),
                     "wall_minutes": round((time.time() - t_start) / 60, 1)})

@@ -108,12 +108,13 @@ class ImageGenerator:
                 log.debug("scene seed rejected", seed=seed, error=str(exc))
         else:
             raise DatagenError(f"no valid scene for image {index} after {MAX_SCENE_TRIES} seeds")
-        rgbd = w.last_render
+        rgbd, scene = w.last_render, w.scene
+        if rgbd is None or scene is None:  # reset() builds a scene and renders it, or raises
+            raise RuntimeError(f"image {index}: the world was reset without a scene or a render")
         T_world_cam = np.asarray(w.last_render_pose)
         rgb = rgbd.rgb.copy()
         depth = rgbd.depth.copy()
         seg = rgbd.segmentation.copy()
-        scene = w.scene
         composite_background(rgb, depth, seg, self.K, T_world_cam, w.lighting, rng, cfg.background)
         tint_region(rgb, seg == scene.plane_body, rng, cfg.photometric.plane_tint)
         bodies = [scene.bodies[b.id] for b in scene.spec.blocks]
@@ -273,7 +274,7 @@ def _prepare_root(root: Path, split: str, images: int, seed: int, cfg: DatagenCo
         root.mkdir(parents=True, exist_ok=True)
         if not os.access(root, os.W_OK):
             raise PermissionError(13, "Permission denied", str(root))
-        meta = bop.read_json(meta_path) if meta_path.exists() else {"format": bop.FORMAT, "splits": {}}
+        meta: dict[str, Any] = bop.read_json(meta_path) if meta_path.exists() else {"format": bop.FORMAT, "splits": {}}
         if meta.get("format") != bop.FORMAT:
             raise DatagenError(f"{meta_path} has format {meta.get('format')!r}, expected {bop.FORMAT!r}")
         want = bop.read_json_roundtrip({"seed": int(seed), "images": int(images), "config": cfg.to_dict()})

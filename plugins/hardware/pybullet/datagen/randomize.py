@@ -30,7 +30,8 @@ def sample_lighting(rng: np.random.Generator, cfg: LightConfig):  # type: ignore
     el = np.deg2rad(rng.uniform(*cfg.elevation_deg))
     az = rng.uniform(-np.pi, np.pi)
     direction = (float(np.cos(el) * np.cos(az)), float(np.cos(el) * np.sin(az)), float(np.sin(el)))
-    color = tuple(float(c) for c in rng.uniform(1.0 - cfg.color_jitter, 1.0, size=3))
+    c = rng.uniform(1.0 - cfg.color_jitter, 1.0, size=3)
+    color = (float(c[0]), float(c[1]), float(c[2]))
     return Lighting(direction=direction, color=color, distance=2.0,
                     ambient=float(rng.uniform(*cfg.ambient)), diffuse=float(rng.uniform(*cfg.diffuse)),
                     specular=float(rng.uniform(*cfg.specular)), shadow=bool(rng.uniform() < cfg.p_shadow))
@@ -41,7 +42,10 @@ def _textures() -> tuple[np.ndarray, ...]:
     from cell.plugins.hardware.pybullet.textures import texture_paths
     out = []
     for p in texture_paths():
-        img = cv2.cvtColor(cv2.imread(str(p), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB).astype(np.float32) / 255.0
+        bgr = cv2.imread(str(p), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise OSError(f"cannot read the texture image {p}")
+        img = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB).astype(np.float32) / 255.0
         out.append(img / max(float(img.mean()), 1e-3))  # unit mean: a pattern to tint
     return tuple(out)
 
@@ -188,7 +192,8 @@ def photometric(rgb: np.ndarray, rng: np.random.Generator, cfg: PhotometricConfi
     if sigma > 0:
         cv2.setRNGSeed(noise_seed)
         noise = np.empty(img.shape, np.int16)
-        cv2.randn(noise, 0, float(sigma))
+        # the opencv stubs type mean and stddev as arrays; cv2 takes scalars for them too
+        cv2.randn(noise, 0, float(sigma))  # type: ignore[call-overload]
         img = cv2.add(img.astype(np.int16), noise)
         img = np.clip(img, 0, 255).astype(np.uint8)
     if blur:
