@@ -366,5 +366,5 @@ class GraspEvaluator:
                                    T_world_tcp=ik_fail_pose)
             raise NoGraspFound(f"no feasible grasp of the {scene.target.type} out of {len(cands)} candidates: {summary}")
         found.sort(key=lambda pg: -pg.score)
-        log.debug("grasps ranked", n=len(found), best=round(found[0].score, 3), kind=found[0].kind)
+        log.debug("grasps ranked", n=len(found), best=round(float(found[0].score), 3), kind=found[0].kind)
         return found
