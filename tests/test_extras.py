@@ -47,6 +47,12 @@ def test_a_stage_without_its_extra_names_the_install_command(tmp_path: Path) -> 
     assert 'pip install "cell-assembly[motion]"' in res["error"]
 
 
+def test_a_recorder_without_its_extra_names_the_install_command(tmp_path: Path) -> None:
+    r = _cell("plugins", "check", "rerun", cwd=tmp_path)
+    assert r.returncode != 0
+    assert 'pip install "cell-assembly[rerun]"' in r.stdout + r.stderr, r.stdout + r.stderr
+
+
 def test_missing_dependency_hint() -> None:
     assert missing_dependency_hint(ModuleNotFoundError("x", name="torch.nn")) == \
         ' (install it with: pip install "cell-assembly[learning]")'
