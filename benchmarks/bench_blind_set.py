@@ -4,6 +4,9 @@ first survey view, and grounded with the written instruction (the survey search 
 this scores one look). A scene counts as understood when both boxes hit the true blocks
 (IoU ≥ 0.5) and the action is the one asked for; a refusal is a miss.
 
+Prints the rates, the refusals by error type (``refused_by``) and, of the grounded instructions,
+how many got each part wrong (``wrong``).
+
 With ``--refusals`` it also grounds the inputs that must be refused (nonsense, questions,
 unsupported and impossible requests) and reports how many are refused. With a pose plugin in
 ``--plugins`` (``mdetr,lanpose,pybullet``) a grounded refusal-set input goes on to pose
@@ -25,14 +28,6 @@ from pathlib import Path
 HERE = Path(__file__).parent / "blind_set"
 
 
-def _iou(a, b) -> float:  # type: ignore[no-untyped-def]
-    x1, y1 = max(a[0], b[0]), max(a[1], b[1])
-    x2, y2 = min(a[2], b[2]), min(a[3], b[3])
-    inter = max(0.0, x2 - x1) * max(0.0, y2 - y1)
-    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
-    return inter / union if union > 0 else 0.0
-
-
 def _load(path: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
@@ -47,6 +42,7 @@ def main() -> int:
     args = ap.parse_args()
     from tqdm import tqdm
 
+    from cell.core.data.grounding import box_iou
     from cell.core.errors import CellError
     from cell.core.logs import configure_logging
     from cell.core.session import open_session
@@ -97,10 +93,11 @@ def main() -> int:
             g = understood(obs, it["instruction"])
         except CellError as exc:
             row.update(refused=True, error=f"{type(exc).__name__}: {exc}")
+            counts[f"refused by {type(exc).__name__}"] += 1
             g = None
         if g is not None:
-            row.update(refused=False, target=bool(_iou(g.target.box_xyxy, truth.target.box_xyxy) >= 0.5),
-                       base=bool(_iou(g.base.box_xyxy, truth.base.box_xyxy) >= 0.5), action=g.action == it["action"],
+            row.update(refused=False, target=bool(box_iou(g.target.box_xyxy, truth.target.box_xyxy) >= 0.5),
+                       base=bool(box_iou(g.base.box_xyxy, truth.base.box_xyxy) >= 0.5), action=g.action == it["action"],
                        action_read=g.action)
             row["all"] = bool(row["target"] and row["base"] and row["action"])
         for k in ("target", "base", "action", "all", "refused"):
@@ -114,7 +111,9 @@ def main() -> int:
            "target_right": counts["target"] / n, "base_right": counts["base"] / n,
            "action_right": counts["action"] / n, "all_right": counts["all"] / n,
            "refused": counts["refused"] / n, "not_in_first_view": counts["not_in_first_view"],
-           "all_right_per_writer": {k: round(v["all"] / v["n"], 3) for k, v in sorted(per_part.items())}}
+           "all_right_per_writer": {k: round(v["all"] / v["n"], 3) for k, v in sorted(per_part.items())},
+           "refused_by": {k[len("refused by "):]: v for k, v in sorted(counts.items()) if k.startswith("refused by ")},
+           "wrong": {k: sum(1 for r in rows if r.get("refused") is False and not r.get(k)) for k in ("target", "base", "action")}}
     if args.refusals:
         ref = _load(HERE / "refusals.jsonl")
         kinds: dict[str, Counter] = {}
