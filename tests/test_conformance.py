@@ -190,3 +190,45 @@ def test_grasp_and_driver_suites_catch_their_defects(tmp_path):
     assert by[("TestWide", "check_valid_grasps_on_scenes")] == "fail"
     assert by[("TestUnguarded", "check_refuses_limit_violation_without_moving")] == "fail"
     # the shipped pinocchio grasp passes these checks in tests/test_first_party_conformance.py
+
+
+def test_view_and_clearance_checks_catch_their_defects(tmp_path):
+    """A pose estimator whose error is fixed in the camera frame (3 cm along its x and y axes)
+    and a planner whose plan dives 8 cm below the grasp, through the support plane, are each
+    rejected by the check meant for them; the dive passes the safety guard, so only the
+    clearance check sees it, and the truth agrees with itself across the two views. The shipped
+    lanpose estimator and pinocchio planner pass the same checks in
+    tests/test_first_party_conformance.py."""
+    _run_suite(tmp_path, '''
+        import pytest
+        from cell.core.testing import MotionConformance, PoseConformance
+        from cell.plugins.pose.oracle import OraclePose
+        from toy_cell import defective as d
+
+        class TestTruthAcrossViews(PoseConformance):
+            @pytest.fixture
+            def stage_factory(self):
+                return OraclePose
+
+        class TestViewDependent(PoseConformance):
+            @pytest.fixture
+            def stage_factory(self):
+                return d.CameraFrameOffsetPose
+
+        class TestDive(MotionConformance):
+            @pytest.fixture
+            def stage_factory(self):
+                return d.DivesThroughTable
+        ''', "-k", "agrees_across_views or stay_clear or respect_limits")
+    report = {(r["suite"], r["check"]): r for r in json.loads((tmp_path / "report.json").read_text())}
+    truth = report[("TestTruthAcrossViews", "check_world_pose_agrees_across_views")]
+    agreed, compared = (int(v) for v in truth["properties"]["views_agree"].split("/"))
+    assert truth["status"] == "pass" and agreed == compared >= 2
+    assert truth["properties"]["view_disagreement_mm"] < 1.0
+    shifted = report[("TestViewDependent", "check_world_pose_agrees_across_views")]
+    assert shifted["status"] == "fail" and shifted["properties"]["views_agree"] == f"0/{compared}"
+    assert shifted["properties"]["view_disagreement_mm"] > 25.0  # 2·sin(22.5°)·42 mm ≈ 32 mm
+    assert report[("TestDive", "check_plans_respect_limits")]["status"] == "pass"
+    dive = report[("TestDive", "check_plans_stay_clear_of_plane_and_base")]
+    assert dive["status"] == "fail" and "dive at t =" in dive["message"]
+    assert dive["properties"]["gripper_above_plane_mm"] < -50.0

@@ -1,10 +1,12 @@
-"""Helpers the suites share: IoU, input fingerprints, timing (the metrics: :mod:`cell.core.metrics`)."""
+"""Helpers the suites share: IoU, input fingerprints, timing, the robot model (the metrics:
+:mod:`cell.core.metrics`)."""
 
 from __future__ import annotations
 
 import hashlib
 import statistics
 import time
+from functools import lru_cache
 from typing import Any, Callable
 
 
@@ -29,3 +31,13 @@ def median_seconds(fn: Callable[[], Any], repeat: int = 3) -> float:
         fn()
         ts.append(time.perf_counter() - t0)
     return statistics.median(ts)
+
+
+@lru_cache(maxsize=1)
+def robot_model() -> tuple[Any, Any]:
+    """The project robot's Pinocchio arm model (fingers locked; world = robot base, m) and its
+    data, built once per process."""
+    from cell.core.robot.kinematics import load_pinocchio_model
+
+    model = load_pinocchio_model()
+    return model, model.createData()

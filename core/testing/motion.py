@@ -33,8 +33,10 @@ class MotionConformance(StageConformance):
     """Checks for :class:`cell.core.stages.MotionPlanner` implementations on rendered scenes
     with ground-truth poses and a grasp from ``grasp_factory`` (default: the installed
     ``pinocchio`` grasp planner). Every trajectory must pass the shared
-    :class:`SafetyGuard` for ``limits`` (default: iiwa 14 R820) at ``control_period``, and take
-    no longer than a stop-and-go trapezoidal baseline along the same path."""
+    :class:`SafetyGuard` for ``limits`` (default: iiwa 14 R820) at ``control_period``, take
+    no longer than a stop-and-go trapezoidal baseline along the same path, and keep the arm and
+    gripper clear of the support plane and the base block
+    (:mod:`cell.core.testing.clearance`)."""
 
     stage = "motion"
     control_period: ClassVar[float] = 0.005
@@ -111,6 +113,32 @@ class MotionConformance(StageConformance):
         assert ratios, "no trajectory with motion to compare"
         assert max(ratios) <= 1.0, (f"a trajectory takes {max(ratios):.2f}× the time of a stop-and-go trapezoidal "
                                     f"profile along the same path")
+
+    def test_check_plans_stay_clear_of_plane_and_base(self, stage_obj, requests, scenes, record_property) -> None:
+        """Every plan keeps the gripper and the arm links clear of the support plane and of the
+        base block along all its trajectories, checked from the robot model alone
+        (:func:`cell.core.testing.clearance.plan_clearance`: gripper points at least
+        :data:`~cell.core.testing.clearance.GRIPPER_PLANE_MARGIN` above the plane and outside
+        the base block's box except in the final approach and the retreat from the release;
+        arm link origins :data:`~cell.core.testing.clearance.LINK_CLEARANCE` from both), against
+        the true poses of the request."""
+        from cell.core.testing.clearance import plan_clearance
+
+        found = []
+        for req in requests:
+            plan = stage_obj.plan_motion(req)
+            w = req.context.world_poses
+            case = scenes.case_of(req.context.observation)
+            tt = req.context.poses.target_type or (case.target_type if case else None)
+            bt = req.context.poses.base_type or (case.base_type if case else None)
+            assert tt is not None and bt is not None, "the request names no block types to check against"
+            found.append(plan_clearance(plan, w["T_world_base"], bt, w["T_world_target"], tt))
+        assert found, "no request to plan"
+        record_property("gripper_above_plane_mm", round(1000 * min(c.gripper_plane for c in found), 1))
+        record_property("gripper_from_base_mm", round(1000 * min(c.gripper_base for c in found), 1))
+        record_property("links_clearance_mm", round(1000 * min(min(c.link_plane, c.link_base) for c in found), 1))
+        bad = [c.violation for c in found if c.violation is not None]
+        assert not bad, f"{len(bad)} of {len(found)} plans hit the support plane or the base block: {bad[0]}"
 
     def test_check_latency(self, stage_obj, requests, record_property) -> None:
         s = median_seconds(lambda: stage_obj.plan_motion(requests[0]))

@@ -9,7 +9,7 @@ import pytest
 
 from cell.core.blocks.catalog import get_block
 from cell.core.data import GroundedPhrase, GroundingResult, PoseResult
-from cell.core.metrics import add_s
+from cell.core.metrics import add_s, rotation_error_deg
 from cell.core.testing._util import fingerprint, median_seconds
 from cell.core.testing.base import StageConformance, call_typed
 from cell.core.testing.grounding import METAMORPHIC_FLOOR
@@ -40,6 +40,16 @@ def empty_table_box(case: SceneCase, size_px: float = 60.0) -> np.ndarray | None
     return best
 
 
+VIEW_TRANSLATION_TOL = 0.2
+"""Largest distance (fraction of the block's diameter) between the world positions of one block
+estimated from two views: twice the suite's accuracy bar (ADD-S 0.1 · d), two errors within the
+bar in opposite directions."""
+
+VIEW_ROTATION_TOL_DEG = 10.0
+"""Largest angle (°, up to the block's symmetries) between the world orientations of one block
+estimated from two views: twice the 5° of the 5°5cm criterion."""
+
+
 class PoseConformance(StageConformance):
     """Checks for :class:`cell.core.stages.PoseEstimator` implementations, fed ground-truth
     boxes of rendered scenes.
@@ -50,8 +60,10 @@ class PoseConformance(StageConformance):
 
     Metamorphic checks (the output must depend on the boxes): boxes moved by 3 px → poses move
     by less than 0.1 · diameter; target and base exchanged → the poses exchange; a target box on
-    empty table → refused or scored ≤ 0.5. Each holds in at least
-    :data:`~cell.core.testing.grounding.METAMORPHIC_FLOOR` of the cases compared."""
+    empty table → refused or scored ≤ 0.5; the scene seen from a second camera pose → the same
+    world poses (:data:`VIEW_TRANSLATION_TOL`, :data:`VIEW_ROTATION_TOL_DEG`). Each holds in at
+    least :data:`~cell.core.testing.grounding.METAMORPHIC_FLOOR` of the cases compared; none
+    depends on a figure the implementation declares."""
 
     stage = "pose"
     max_add_s: ClassVar[float] = 0.1
@@ -193,6 +205,58 @@ class PoseConformance(StageConformance):
             pytest.skip("no empty table region in the scenes")
         assert caught / n >= METAMORPHIC_FLOOR, (
             f"a box on empty table gave a confident pose in {n - caught} of {n} scenes")
+
+    def test_check_world_pose_agrees_across_views(self, stage_obj, scenes, record_property) -> None:
+        """The same blocks seen from two camera poses → one world pose each.
+
+        Per scene: ``estimate`` with the true boxes in the scene's own view, then in a second
+        view (:meth:`~cell.core.testing.scenes.ConformanceScenes.second_view`: the arm moved
+        through the driver to another survey view with its last joint turned by
+        :data:`~cell.core.testing.scenes.SECOND_VIEW_ROLL_DEG`, target and base both well
+        visible there), each result mapped to the world frame with its capture's
+        ``T_world_cam``. Target and base must each agree: positions within
+        :data:`VIEW_TRANSLATION_TOL` · diameter, orientations within
+        :data:`VIEW_ROTATION_TOL_DEG` up to the block's symmetries. A stage with an error fixed
+        in the camera frame (an offset across the optical axis, a rotation) moves its world
+        poses with the camera and fails. Skipped only when no scene has a second view
+        showing both blocks."""
+        estimated, viewed, compared, agreed = 0, 0, 0, 0
+        worst_mm, worst_deg = 0.0, 0.0
+        for seed in scenes.seeds:
+            case = scenes.activate(seed)
+            a = self._estimate(stage_obj, case, case.grounding, case.task.instruction)
+            if a is None:
+                continue
+            estimated += 1
+            other = scenes.second_view(seed)  # the live scene is now the second view
+            if other is None:
+                continue
+            viewed += 1
+            b = self._estimate(stage_obj, other, other.grounding, case.task.instruction)
+            if b is None:
+                continue
+            compared += 1
+            wa = a.in_world(case.observation.camera.T_world_cam)
+            wb = b.in_world(other.observation.camera.T_world_cam)
+            ok = True
+            for role, typ in (("target", case.target_type), ("base", case.base_type)):
+                Ta, Tb = wa[f"T_world_{role}"], wb[f"T_world_{role}"]
+                dt = float(np.linalg.norm(Ta[:3, 3] - Tb[:3, 3]))
+                dr = rotation_error_deg(Tb[:3, :3], Ta[:3, :3], typ)
+                worst_mm, worst_deg = max(worst_mm, dt * 1000.0), max(worst_deg, dr)
+                ok = ok and dt < VIEW_TRANSLATION_TOL * get_block(typ).diameter and dr < VIEW_ROTATION_TOL_DEG
+            agreed += int(ok)
+        record_property("views_agree", f"{agreed}/{compared}")
+        record_property("view_disagreement_mm", round(worst_mm, 2))
+        record_property("view_disagreement_deg", round(worst_deg, 2))
+        assert estimated, "no pose was estimated for the scenes' own boxes: the check cannot tell"
+        if not viewed:
+            pytest.skip("no second camera pose shows both target and base in any scene")
+        assert compared, "no pose was estimated in the second view of any scene"
+        assert agreed / compared >= METAMORPHIC_FLOOR, (
+            f"the world poses of target and base seen from two camera poses differ by more than "
+            f"{VIEW_TRANSLATION_TOL}·d or {VIEW_ROTATION_TOL_DEG}° in {compared - agreed} of {compared} scenes "
+            f"(worst {worst_mm:.1f} mm, {worst_deg:.1f}°)")
 
     def test_check_latency(self, stage_obj, scenes, record_property) -> None:
         case = scenes.first()

@@ -12,7 +12,7 @@ from cell.core.stages import GraspPlanner, Grounder, MotionPlanner
 from cell.plugins.grounding.mdetr.grounder import MdetrGrounder
 from cell.plugins.grounding.oracle import OracleGrounder
 from cell.plugins.hardware.pybullet.driver import PyBulletDriver
-from cell.plugins.motion.pinocchio.plugin import PinocchioGraspPlanner
+from cell.plugins.motion.pinocchio.plugin import PinocchioGraspPlanner, PinocchioMotionPlanner
 from cell.plugins.pose.lanpose.estimator import LanPoseEstimator
 from cell.plugins.pose.oracle import OraclePose
 
@@ -53,6 +53,22 @@ class SkewedRotation(OraclePose):
         return PoseResult(p.T_cam_target, p.T_cam_base, T)
 
 
+class CameraFrameOffsetPose(OraclePose):
+    """The true poses moved 3 cm along the camera's x and y axes: the same error in every view,
+    so its world poses move with the camera."""
+
+    def estimate(self, observation, grounding, instruction):
+        p = super().estimate(observation, grounding, instruction)
+
+        def moved(T):
+            M = np.array(T)
+            M[:3, 3] += [0.03, 0.03, 0.0]
+            return M
+
+        return PoseResult(moved(p.T_cam_target), moved(p.T_cam_base), moved(p.T_cam_assembly),
+                          target_type=p.target_type, base_type=p.base_type)
+
+
 class TopDownGrasp(GraspPlanner):
     """A plain top-down grasp (reference input for motion checks)."""
 
@@ -79,6 +95,30 @@ class PastJointLimits(MotionPlanner):
         from cell.core.data import GripperCommand
         return MotionPlan((PlanStep("bad", trajectory=tr), PlanStep("close", gripper=GripperCommand(0.0)),
                            PlanStep("open", gripper=GripperCommand(0.1))))
+
+
+class DivesThroughTable(PinocchioMotionPlanner):
+    """The shipped pinocchio plan with one more step after the move to the pre-grasp: down to the
+    grasp pose 8 cm lower (through the support plane) and back up, a rest-to-rest joint move
+    inside the limits, so the safety guard accepts it."""
+
+    def plan_motion(self, request):
+        from cell.core.robot.limits import iiwa14_limits
+        from cell.core.robot.moves import joint_move
+
+        steps = list(super().plan_motion(request).steps)
+        k = next(i for i, s in enumerate(steps) if s.label == "to_pregrasp")
+        q_pg = steps[k].trajectory.q[-1]
+        T = np.array(request.grasp.T_world_tcp_grasp)
+        T[2, 3] -= 0.08
+        q_low = self.planning.ik.solve(T, q_pg, name="dive")
+        lim = iiwa14_limits()
+        down = joint_move(q_pg, q_low, lim, dt=self.config.control_period)
+        up = joint_move(q_low, q_pg, lim, dt=self.config.control_period)
+        dive = JointTrajectory(np.concatenate([down.t, down.t[-1] + up.t[1:]]), np.vstack([down.q, up.q[1:]]),
+                               np.vstack([down.qd, up.qd[1:]]), np.vstack([down.qdd, up.qdd[1:]]), down.joint_names)
+        steps.insert(k + 1, PlanStep("dive", trajectory=dive))
+        return MotionPlan(tuple(steps))
 
 
 class LanguageBlind(Grounder):
