@@ -64,10 +64,9 @@ class RerunRecorder:
             log.warning("rerun: recording not opened", path=str(path), error=f"{type(exc).__name__}: {exc}")
 
     @hookimpl
-    def cell_after_stage(self, step: str, plugin: str | None, inputs: dict[str, Any], outputs: Any,
-                         duration_s: float) -> None:
+    def cell_after_stage(self, step: str, plugin: str | None, outputs: Any, duration_s: float) -> None:
         if self.recording is not None:
-            self._safely(self.recording.on_step_done, step, plugin, inputs, outputs, duration_s)
+            self._safely(self.recording.on_step_done, step, plugin, outputs, duration_s)
 
     @hookimpl
     def cell_on_stage_error(self, step: str, plugin: str | None, error: BaseException) -> None:

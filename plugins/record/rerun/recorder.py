@@ -88,8 +88,7 @@ class EpisodeRecording:
             self.tree = None
 
     # -- lifecycle events ----------------------------------------------------------------------
-    def on_step_done(self, step: str, plugin: str | None, inputs: dict[str, Any], outputs: Any,
-                     duration_s: float) -> None:
+    def on_step_done(self, step: str, plugin: str | None, outputs: Any, duration_s: float) -> None:
         """Log what ``step`` produced (observations, boxes, poses, grasp, plan)."""
         rr = self.rr
         self._event(f"{step} done ({plugin or 'orchestrator'}, {duration_s * 1000:.0f} ms)")
