@@ -33,7 +33,7 @@ from cell.core.data import (
 )
 from cell.core.discovery import CellPlugins
 from cell.core.extras import missing_dependency_hint
-from cell.core.errors import CellError, ContractViolation, PluginImportError, ImplausibleResult, InstructionError, NothingGrounded, UsageError, \
+from cell.core.errors import AmbiguousReference, CellError, ContractViolation, PluginImportError, ImplausibleResult, InstructionError, NothingGrounded, UsageError, \
     ValidationError
 from cell.core.oracle import SimOracle
 from cell.core.plausibility import grounding_problem, pose_problem
@@ -69,12 +69,26 @@ class Pipeline:
         return self.stages["driver"]  # type: ignore[return-value]
 
 
+CUT_PX = 2.0
+"""A candidate box this close to the image border (px) shows a block the border may cut."""
+
+
+def _cut_by_border(error: AmbiguousReference, size: tuple[int, int] | None) -> bool:
+    """Whether the image border (``size`` W×H px) cuts one of the refusal's candidate boxes."""
+    if size is None:
+        return False
+    W, H = size
+    return any(x1 <= CUT_PX or y1 <= CUT_PX or x2 >= W - CUT_PX or y2 >= H - CUT_PX
+               for (x1, y1, x2, y2), _ in error.candidates)
+
+
 class Orchestrator:
     """Runs episodes on a :class:`Pipeline`. Use as a context manager: stages are set up on
     enter (driver first, so that the oracle is known to the others) and closed on exit."""
 
     def __init__(self, pipeline: Pipeline) -> None:
         self.p = pipeline
+        self._last_size: tuple[int, int] | None = None
         self._setup_error: tuple[str, CellError] | None = None
 
     # -- lifecycle ---------------------------------------------------------------------------
@@ -222,6 +236,7 @@ class Orchestrator:
         p = self.p
         grounder: Grounder = p.stages["grounding"]  # type: ignore[assignment]
         obs: Observation = self._step("capture", p.driver.capture, {}, Observation, records)
+        self._last_size = (obs.width, obs.height)
         g: GroundingResult = self._step("grounding", lambda: grounder.ground(obs, text),
                                         {"observation": obs, "instruction": text}, GroundingResult, records)
         if g.image_size != (obs.width, obs.height):
@@ -251,13 +266,16 @@ class Orchestrator:
 
     def _look(self, text: str, records: list[StageRecord], extra: dict[str, Any]) -> tuple[Observation, GroundingResult]:
         """Capture and ground at each survey view in turn until the grounder finds both
-        referents; a view is left only for :class:`NothingGrounded` (a refusal for ambiguity
-        or a bad instruction is final). Every move between views is a trajectory through the
-        driver's ``execute`` and its safety guard."""
+        referents. A view is left for :class:`NothingGrounded`, and for an
+        :class:`AmbiguousReference` among candidates of which the image border cuts one (a
+        view that shows them whole may tell them apart; when none does, the first such
+        refusal is reported); any other refusal is final. Every move between views is a
+        trajectory through the driver's ``execute`` and its safety guard."""
         driver = self.p.driver
         views = self._survey_views()
         if not views:
             return self._capture_and_ground(text, records)
+        first_cut: _StepFailed | None = None
         for i, q in enumerate(views):
             extra["survey_view"] = i
             q_now = np.asarray(driver.joint_state().q, dtype=np.float64)
@@ -268,12 +286,18 @@ class Orchestrator:
             try:
                 return self._capture_and_ground(text, records)
             except _StepFailed as f:
-                if f.step != "grounding" or not isinstance(f.error, NothingGrounded):
+                cut = f.step == "grounding" and isinstance(f.error, AmbiguousReference) \
+                    and _cut_by_border(f.error, self._last_size)
+                if f.step != "grounding" or not (isinstance(f.error, NothingGrounded) or cut):
                     raise
+                if cut and first_cut is None:
+                    first_cut = f
                 if i + 1 < len(views):
-                    log.info("referent not in this view; next survey view", view=i + 1, of=len(views),
+                    log.info("referent not settled in this view; next survey view", view=i + 1, of=len(views),
                              reason=str(f.error))
                     continue
+                if first_cut is not None:
+                    raise first_cut from None
                 raise _StepFailed("grounding", NothingGrounded(
                     f"{f.error} (looked from all {len(views)} survey views)")) from None
         raise AssertionError("unreachable")  # pragma: no cover

@@ -256,3 +256,41 @@ def test_an_anchor_that_leaves_two_referents_is_not_the_one_meant() -> None:
     sticks = [(near_stick, where[1]), (far_stick, where[0])]
     assert uniquely_denoting_anchors("left", anchors, sticks, _iou) == {2}
     assert uniquely_denoting_anchors("right", anchors, sticks, _iou) == {2}  # right of the near block: one stick
+
+
+def test_a_block_the_network_missed_takes_the_role_its_colour_names() -> None:
+    """"the white cube": the network proposed boxes on the red and blue blocks only; a depth
+    proposal (score 0) on the white block shows the colour and takes the target role. Without
+    the proposal no box shows white: the colour verdict is False (a refusal)."""
+    text = "put the white cube on the blue bar"
+    dec = {"target": RoleDecision(_cand(0, RED, 0.9), (), (4, 18), pool=(_cand(0, RED, 0.9), _cand(1, BLUE, 0.1))),
+           "base": RoleDecision(_cand(1, BLUE, 0.8), (), (22, 34), pool=(_cand(1, BLUE, 0.8), _cand(0, RED, 0.1)))}
+    m = DepthStub()
+    missed = _cand(7, WHITE, 0.0)
+    out = verify_colors(dec, _image(), text, _iou, measure=m, extra=(missed,))
+    assert out["target"].best.query == 7 and out["target"].color_fit is True
+    assert out["base"].best.query == 1
+    alone = verify_colors(dec, _image(), text, _iou, measure=m)
+    assert alone["target"].color_fit is False
+
+
+def test_a_missed_block_takes_no_role_its_phrase_says_nothing_checkable_about() -> None:
+    """"the piece" names neither colour nor type: a depth proposal has nothing to show, so the
+    network's choice stands even when depth finds no block in its box."""
+    text = "put the piece on the blue bar"
+    dec = {"target": RoleDecision(_cand(0, RED, 0.9), (), (4, 13)),
+           "base": RoleDecision(_cand(1, BLUE, 0.8), (), (17, 29))}
+    out = verify_colors(dec, _image(), text, _iou, measure=DepthStub(), extra=(_cand(7, WHITE, 0.0),))
+    assert out["target"].best.query == 0
+
+
+def test_a_colour_shown_only_by_blocks_of_another_type_is_not_in_view() -> None:
+    """"the white tongue": the chosen box is red, and the only white block measures as a cube:
+    no block in view is a white tongue (colour verdict False), rather than the red box kept."""
+    text = "put the white tongue on the blue bar"
+    measured = {0: "tongue", 1: "bar", 2: "cube"}
+    dec = {"target": RoleDecision(_cand(0, RED, 0.9), (_cand(2, WHITE, 0.3),), (4, 20)),
+           "base": RoleDecision(_cand(1, BLUE, 0.8), (), (24, 36))}
+    m = DepthStub(fits=lambda c, t: measured[c.query] == t)
+    out = verify_colors(dec, _image(), text, _iou, measure=m)
+    assert out["target"].color_fit is False

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from cell.core.data import GroundingResult, Observation
-from cell.core.errors import NothingGrounded
+from cell.core.errors import AmbiguousReference, NothingGrounded
 from cell.core.geometry import invert
 from cell.core.orchestrator import Orchestrator, Pipeline
 from cell.core.stages import Grounder
@@ -107,20 +107,24 @@ def test_training_views_are_drawn_per_image_and_show_both_referents(world):
 
 class _BlindUntil(Grounder):
     """A grounder double that finds nothing until it has been asked ``n`` times, then returns the
-    oracle's boxes; it records the camera pose of every observation."""
+    oracle's boxes; it records the camera pose of every observation. ``ambiguous``: instead of
+    finding nothing it refuses as ambiguous between two candidates, one of them at ``box``."""
 
-    def __init__(self, oracle, n: int) -> None:  # type: ignore[no-untyped-def]
+    def __init__(self, oracle, n: int, ambiguous: tuple | None = None) -> None:  # type: ignore[no-untyped-def]
         super().__init__()
-        self.oracle, self.n, self.poses = oracle, n, []
+        self.oracle, self.n, self.poses, self.ambiguous = oracle, n, [], ambiguous
 
     def ground(self, observation: Observation, instruction: str) -> GroundingResult:
         self.poses.append(np.array(observation.camera.T_world_cam))
         if len(self.poses) <= self.n:
+            if self.ambiguous is not None:
+                raise AmbiguousReference("the base phrase 'the tab' fits 2 blocks", role="base",
+                                         candidates=[((100.0, 100.0, 150.0, 140.0), 0.8), (self.ambiguous, 0.7)])
             raise NothingGrounded("no block in view matches the target phrase")
         return self.oracle.true_grounding((observation.width, observation.height))
 
 
-def _pipeline(n_blind: int, views=None):  # type: ignore[no-untyped-def]
+def _pipeline(n_blind: int, views=None, ambiguous=None):  # type: ignore[no-untyped-def]
     from cell.plugins.hardware.pybullet.driver import PyBulletDriver
     from cell.plugins.hardware.pybullet.oracle import PyBulletOracle
     from cell.plugins.motion.pinocchio.plugin import PinocchioGraspPlanner, PinocchioMotionPlanner
@@ -132,7 +136,7 @@ def _pipeline(n_blind: int, views=None):  # type: ignore[no-untyped-def]
 
     d = Driver()
     oracle = PyBulletOracle(d)
-    g = _BlindUntil(oracle, n_blind)
+    g = _BlindUntil(oracle, n_blind, ambiguous)
     stages = {"driver": d, "grounding": g, "pose": OraclePose(), "grasp": PinocchioGraspPlanner(),
               "motion": PinocchioMotionPlanner()}
     names = {"driver": "pybullet", "grounding": "blind", "pose": "oracle-pose", "grasp": "pinocchio",
@@ -177,4 +181,26 @@ def test_a_survey_view_outside_the_limits_is_refused_by_the_guard_as_data():
         res = orch.run_episode(seed=3)
     assert not res.success and res.failure_stage == "survey"
     assert res.error_type == "SafetyViolation"
+    assert len(g.poses) == 1
+
+
+def test_an_ambiguity_among_blocks_the_border_cuts_is_looked_at_again():
+    """Two candidates, one cut by the image's bottom edge: the next survey view may show it
+    whole, so the episode moves on; when no view settles it, the first refusal is reported."""
+    pipe, g = _pipeline(1, ambiguous=(500.0, 440.0, 560.0, 480.0))
+    with Orchestrator(pipe) as orch:
+        res = orch.run_episode(seed=3)
+    assert res.success, res.error
+    assert res.extra["survey_view"] == 1 and len(g.poses) == 2
+    pipe, g = _pipeline(99, ambiguous=(500.0, 440.0, 560.0, 480.0))
+    with Orchestrator(pipe) as orch:
+        res = orch.run_episode(seed=3)
+    assert not res.success and res.error_type == "AmbiguousReference" and len(g.poses) == 5
+
+
+def test_an_ambiguity_between_whole_blocks_is_final():
+    pipe, g = _pipeline(1, ambiguous=(300.0, 200.0, 360.0, 250.0))
+    with Orchestrator(pipe) as orch:
+        res = orch.run_episode(seed=3)
+    assert not res.success and res.failure_stage == "grounding" and res.error_type == "AmbiguousReference"
     assert len(g.poses) == 1

@@ -4,7 +4,9 @@ A block resting upright on the table has three free coordinates left: where it s
 plane and its yaw about the plane's normal. Starting from an estimated pose ``T_cam_block``,
 an iterative closest point fit moves it within those three: each measured point (camera frame)
 is paired with the nearest point of the block's surface (area-uniform samples of the catalogue
-mesh, with their face normals), pairs farther than ``trim`` × the median distance (and than
+mesh, ``sample_spacing`` apart on average whatever the block's size, with their face normals;
+a sparser sampling would add its own spacing to every distance, and more for a large block than
+for a small one), pairs farther than ``trim`` × the median distance (and than
 ``max_pair``) are dropped, and a Gauss-Newton step solves for the small rotation about the
 normal and the move along the plane that minimise the point-to-plane distances of the pairs
 (fast on the side faces, which fix the block in the plane) plus ``point_weight`` × their
@@ -29,7 +31,7 @@ class PlanarFitConfig:
     """Settings of :func:`fit_on_plane` (m, counts, fractions)."""
 
     iterations: int = 15
-    samples: int = 3000
+    sample_spacing: float = 0.0007
     trim: float = 4.0
     point_weight: float = 0.1
     max_pair: float = 0.008
@@ -74,6 +76,22 @@ def surface_samples(block_type: str, n: int = 3000, seed: int = 0) -> tuple[np.n
     return pts, normals
 
 
+def samples_for(block_type: str, spacing: float) -> int:
+    """How many surface samples put them ``spacing`` m apart on average over the block's mesh."""
+    from cell.core.blocks.catalog import get_block
+
+    return max(500, int(np.ceil(float(get_block(block_type).mesh.face_areas.sum()) / spacing ** 2)))
+
+
+@lru_cache(maxsize=16)
+def _surface_tree(block_type: str, spacing: float) -> tuple[np.ndarray, np.ndarray, object]:
+    """(samples, normals, their KD-tree) of ``block_type`` at ``spacing`` (cached)."""
+    from scipy.spatial import cKDTree
+
+    model, normals = surface_samples(block_type, samples_for(block_type, spacing))
+    return model, normals, cKDTree(model)
+
+
 def _about(n: np.ndarray, theta: float) -> np.ndarray:
     """Rotation by ``theta`` rad about the unit axis ``n``."""
     K = np.array([[0, -n[2], n[1]], [n[2], 0, -n[0]], [-n[1], n[0], 0]])
@@ -85,16 +103,13 @@ def fit_on_plane(points: np.ndarray, T_cam_block: np.ndarray, block_type: str, p
     """The pose of ``block_type`` best fitting ``points`` (N×3 m, camera frame; the block's
     measured surface) reached from ``T_cam_block`` by a rotation about ``plane``'s normal and a
     move along the plane; None when the fit is not trusted (see the module docstring)."""
-    from scipy.spatial import cKDTree
-
     cfg = config or PlanarFitConfig()
     P = np.asarray(points, float)
     if len(P) < cfg.min_points:
         return None
     if len(P) > cfg.max_points:
         P = P[np.linspace(0, len(P) - 1, cfg.max_points).astype(int)]
-    model, normals = surface_samples(block_type, cfg.samples)
-    tree = cKDTree(model)
+    model, normals, tree = _surface_tree(block_type, float(cfg.sample_spacing))
     n = np.asarray(plane.n, float)
     e1, e2 = plane_basis(n)
     R0, t0 = np.asarray(T_cam_block, float)[:3, :3], np.asarray(T_cam_block, float)[:3, 3]

@@ -14,7 +14,7 @@ parser cannot read, is not verified.
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import Any, Protocol
+from typing import Any, Protocol, Sequence
 
 import numpy as np
 
@@ -153,7 +153,8 @@ class BlockMeasure(Protocol):
 
 
 def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, min_fraction: float = MIN_FRACTION,
-                  min_score: float = 0.02, top_k: int = 8, measure: BlockMeasure | None = None) -> dict:
+                  min_score: float = 0.02, top_k: int = 8, measure: BlockMeasure | None = None,
+                  extra: Sequence[Any] = ()) -> dict:
     """Re-decide target and base of one image (``roles.RoleDecision``; boxes normalised xyxy)
     jointly, with the colours their phrases name as constraints.
 
@@ -193,6 +194,14 @@ def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, mi
       in which a block stands needs no mention score to take the colour its box shows.
     - *colour on the block*: a colour is read on the block's own pixels
       (:func:`pixel_color_fraction`) rather than on its box.
+    - *blocks the network missed*: ``extra`` candidates (score 0, e.g. the boxes of
+      :func:`cell.core.depth.proposals.block_proposals`) join every role's pool and the anchors
+      of a relation whose anchor names a colour or type. Having no network score, such a
+      candidate satisfies a role only when its phrase names a colour or a type for it to show.
+
+    ``color_fit`` is False too when the chosen box does not show the named colour and every
+    candidate that does is ruled out by what depth measures (a type it cannot be, a relation it
+    breaks, no block in its box): no block in view is what the phrase says.
     """
     H, W = rgb.shape[:2]
     scale = np.array([W, H, W, H], float)
@@ -212,7 +221,7 @@ def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, mi
     related: dict = {"target": {}, "base": {}}
     for role in ("target", "base"):
         d = decisions[role]
-        pools[role] = list(d.candidates())[:top_k]
+        pools[role] = list(d.candidates())[:top_k] + list(extra)
         phrase = instruction[d.span[0]:d.span[1]] if d.span else ""
         colors[role] = phrase_color(phrase)
         c = colors[role]
@@ -229,7 +238,8 @@ def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, mi
             if rel is None:
                 continue
             kind, a_type, a_color = rel
-            anchors = [a for a in everyone.values()
+            named = list(extra) if (a_type is not None or a_color is not None) else []
+            anchors = [a for a in [*everyone.values(), *named]
                        if (a_color is None or fraction(a, a_color) >= min_fraction)
                        and (a_type is None or fits is None or fits(a, a_type) is not False)]
             maybe_located = [(a, locate(a)) for a in anchors]
@@ -264,12 +274,18 @@ def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, mi
     def cok(role: str, x) -> bool:  # type: ignore[no-untyped-def]
         return shows[role][id(x)] and (colors[role] is None or enough(x))
 
-    def ok(role: str, x) -> bool:  # type: ignore[no-untyped-def]
+    extra_ids = {id(x) for x in extra}
+
+    def allowed(role: str, x) -> bool:  # type: ignore[no-untyped-def]
+        """Neither depth nor the phrase rules ``x`` out, its colour aside."""
         if typed[role][id(x)] is False or related[role].get(id(x)) is False:
             return False
         if is_block is not None and not is_block(x):
             return False
-        return shows[role][id(x)] and (colors[role] is None or enough(x))
+        return id(x) not in extra_ids or colors[role] is not None or types[role] is not None
+
+    def ok(role: str, x) -> bool:  # type: ignore[no-untyped-def]
+        return allowed(role, x) and shows[role][id(x)] and (colors[role] is None or enough(x))
 
     def as_sure(role: str, x, chosen) -> bool:  # type: ignore[no-untyped-def]
         if typed[role][id(chosen)] is True and typed[role][id(x)] is not True:
@@ -296,7 +312,7 @@ def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, mi
         if color is not None:
             if cok(role, chosen):
                 fit = True
-            elif not any(shows[role][id(x)] for x in [chosen, *rest]):
+            elif not any(shows[role][id(x)] and allowed(role, x) for x in [chosen, *rest]):
                 fit = False
         if ok(role, chosen) and (color is not None or types[role] is not None or rels[role] is not None):
             # other colours and types are no referents, nor rivals; nor is a block of which depth

@@ -125,7 +125,7 @@ class MdetrGrounder(Grounder[MdetrConfig]):
         from cell.plugins.grounding.mdetr.attributes import verify_colors
         decisions = verify_colors(decisions, rgb, instruction, lambda a, b: box_iou(np.asarray(a), np.asarray(b)),
                                   min_score=self.config.color_min_score,
-                                  measure=meas)
+                                  measure=meas, extra=missed_blocks(decisions, meas) if meas is not None else ())
         if meas is not None:
             from dataclasses import replace
             decisions = {r: replace(d, measured=meas.single_block(d.best),
@@ -376,6 +376,36 @@ class DepthMeasure:
         """The centre (camera frame, m) of the candidate's block pixels, or None."""
         region = self._region(c)
         return None if region is None else region.points.mean(axis=0)
+
+
+PROPOSAL_QUERY = 1_000_000
+"""Query index of the first depth proposal among a role's candidates (:func:`missed_blocks`):
+far beyond any network query."""
+PROPOSAL_IOU = 0.3
+"""A depth proposal overlapping a network candidate by this IoU or more is that candidate's
+block, not a missed one."""
+
+
+def missed_blocks(decisions: dict[str, Any], meas: "DepthMeasure") -> tuple:
+    """Candidates (score 0, normalised xyxy) for the blocks depth shows and the network proposed
+    no box for: the boxes of :func:`cell.core.depth.proposals.block_proposals` that overlap no
+    candidate of either role by :data:`PROPOSAL_IOU` and whose pixels measure as one block of
+    some type (:meth:`DepthMeasure.single_block`: not the edge of a second surface, not blocks
+    piled or touching). They let the colour and type checks find a block the detector missed
+    (:func:`~cell.plugins.grounding.mdetr.attributes.verify_colors`)."""
+    from cell.core.data.grounding import box_iou
+    from cell.core.depth.proposals import block_proposals
+    from cell.plugins.grounding.mdetr.roles import RoleCandidate
+
+    known = [c.box_xyxy * meas.scale for d in decisions.values() for c in d.candidates()]
+    out = []
+    for box in block_proposals(meas.depth, meas.K):
+        if any(box_iou(box, k) >= PROPOSAL_IOU for k in known):
+            continue
+        c = RoleCandidate(PROPOSAL_QUERY + len(out), box / meas.scale, 0.0)
+        if meas.single_block(c):
+            out.append(c)
+    return tuple(out)
 
 
 PEER_COLOR_FRACTION = 0.4
