@@ -162,13 +162,21 @@ def test_measured_sizes_fit_each_blocks_own_type(sensor: str) -> None:
 
 
 def test_find_block_says_why_nothing_was_refined() -> None:
-    """``find_block`` reports the reason: only table → no_block, no depth → no_plane, a box
-    far from the region its pixels belong to → mismatch; a found block lists its image pixels."""
+    """``find_block`` reports the reason: only table → no_block, no depth in the box →
+    no_depth, depth in the box but none around it → no_plane, a box far from the region its
+    pixels belong to → mismatch; a found block lists its image pixels."""
     from cell.core.depth.segment import find_block
 
     depth, truth = table_with_blocks()
     assert find_block(depth, K, np.array([500.0, 350, 560, 400])).status == "no_block"
-    assert find_block(np.zeros((H, W), np.float32), K, truth["a"]).status == "no_plane"
+    assert find_block(np.zeros((H, W), np.float32), K, truth["a"]).status == "no_depth"
+    mostly_holes = depth.copy()
+    rows = np.arange(195, 265)
+    mostly_holes[rows[rows % 4 != 0], 295:365] = 0.0  # 3 of 4 rows lost
+    assert find_block(mostly_holes, K, truth["a"]).status == "no_depth"
+    island = np.zeros((H, W), np.float32)
+    island[200:260, 300:360] = depth[200:260, 300:360]
+    assert find_block(island, K, truth["a"]).status == "no_plane"
     wide = find_block(depth, K, np.array([290.0, 190, 420, 270]), BoxRefineConfig(min_iou=0.9))
     assert wide.status == "mismatch" and wide.region is None
     found = find_block(depth, K, truth["c"] + np.array([-3.0, -2, 3, 2]))

@@ -294,3 +294,22 @@ def test_a_colour_shown_only_by_blocks_of_another_type_is_not_in_view() -> None:
     m = DepthStub(fits=lambda c, t: measured[c.query] == t)
     out = verify_colors(dec, _image(), text, _iou, measure=m)
     assert out["target"].color_fit is False
+
+
+def test_a_box_without_depth_is_undecided_not_empty() -> None:
+    """A candidate whose box has no depth (nearer than the camera's minimum range) is a block of
+    undecidable type for the checks, its colour read on the box; a box of measured empty table
+    holds no block."""
+    from cell.plugins.grounding.mdetr.grounder import DepthMeasure
+
+    K = np.array([[300.0, 0, W / 2], [0, 300.0, H / 2], [0, 0, 1]])
+    depth = np.full((H, W), 0.5, np.float32)
+    depth[:, :100] = 0.0  # the left half: no depth
+    m = DepthMeasure(depth, K)
+    blind, table = _cand(0, RED, 0.9), _cand(1, BLUE, 0.9)
+    assert m.unmeasured(blind) and m.is_block(blind) and m.fits(blind, "cube") is None
+    assert not m.unmeasured(table) and not m.is_block(table) and m.fits(table, "cube") is False
+    text = "put the red cube on the blue bar"
+    dec = {"target": RoleDecision(blind, (), (4, 16)), "base": RoleDecision(_cand(2, WHITE, 0.8), (), (20, 32))}
+    out = verify_colors(dec, _image(), text, _iou, measure=m)
+    assert out["target"].best.query == 0 and out["target"].color_fit is True

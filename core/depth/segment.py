@@ -47,6 +47,7 @@ class BoxRefineConfig:
     min_pixels: int = 30
     min_iou: float = 0.2
     min_overlap: float = 0.6
+    min_valid: float = 0.3
     inside_fraction: float = 0.85
     ring_margin: float = 1.0
     plane_points: int = 1200
@@ -71,7 +72,9 @@ class BlockRegion:
 @dataclass(frozen=True)
 class BlockFind:
     """What :func:`find_block` found in a box. ``status``: ``"found"`` (``box`` and ``region``
-    set), ``"no_plane"`` (no table plane around the box), ``"no_block"`` (fewer than
+    set), ``"no_plane"`` (no table plane around the box), ``"no_depth"`` (fewer than
+    ``min_valid`` of the box's pixels have a depth: closer than the camera's minimum range, dark,
+    or otherwise unmeasured; depth cannot say what is there), ``"no_block"`` (fewer than
     ``min_pixels`` pixels inside the box stand out of the table), or ``"mismatch"`` (pixels stand
     out, but their region is not the box's block: it overlaps the box too little, e.g. merged
     with a touching neighbour)."""
@@ -166,6 +169,12 @@ def find_block(depth: np.ndarray, K: np.ndarray, box_xyxy: np.ndarray, config: B
     box = np.asarray(box_xyxy, float)
     if not (box[2] > box[0] and box[3] > box[1]):
         return BlockFind("no_block")
+    H, W = depth.shape
+    x1, y1 = int(np.clip(np.floor(box[0]), 0, W)), int(np.clip(np.floor(box[1]), 0, H))
+    x2, y2 = int(np.clip(np.ceil(box[2]), 0, W)), int(np.clip(np.ceil(box[3]), 0, H))
+    inside = depth[y1:y2, x1:x2]
+    if inside.size == 0 or float(np.mean(np.isfinite(inside) & (inside > 0.05))) < cfg.min_valid:
+        return BlockFind("no_depth")
     if plane is None:
         plane = fit_plane(ring_points(depth, K, box, margin=cfg.ring_margin, max_points=cfg.plane_points),
                           iterations=cfg.plane_iterations)

@@ -311,11 +311,20 @@ class DepthMeasure:
             self._size[c.query] = measure_region(region)
         return self._size[c.query]
 
+    def unmeasured(self, c: Any) -> bool:
+        """Whether depth cannot say what the candidate's box holds: most of its pixels have no
+        depth (:class:`~cell.core.depth.segment.BlockFind` ``no_depth``: nearer than the camera's
+        minimum range, dark surfaces). Such a box counts as holding a block of undecidable
+        type, its colour read on the box."""
+        return self.find(c).status == "no_depth"
+
     def fits(self, c: Any, type_name: str) -> bool | None:
         """Whether the candidate's block can be a ``type_name`` (None: undecidable); False for a
         box in which depth shows no block."""
         from cell.core.blocks.identify import size_fits_type
 
+        if self.unmeasured(c):
+            return None
         if self._region(c) is None:
             return False  # no block stands out of the table in this box: it is no block of any type
         fit = size_fits_type(self._measured(c), type_name)
@@ -369,8 +378,9 @@ class DepthMeasure:
                 and not any(size_fits_type(size, t) is True for t in BLOCK_TYPES if t != type_name))
 
     def is_block(self, c: Any) -> bool:
-        """Whether the candidate's box holds a block standing out of the table."""
-        return self._region(c) is not None
+        """Whether the candidate's box holds a block standing out of the table (True where
+        depth cannot tell, :meth:`unmeasured`)."""
+        return self._region(c) is not None or self.unmeasured(c)
 
     def locate(self, c: Any) -> np.ndarray | None:
         """The centre (camera frame, m) of the candidate's block pixels, or None."""
