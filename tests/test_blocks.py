@@ -314,3 +314,48 @@ def test_bop_models_written(tmp_path) -> None:
         assert np.allclose(V.max(0) - V.min(0), np.array(spec.size) * 1000, atol=1e-4)
     write_models_info(tmp_path / "mi.json", units="mm")
     assert json.loads((tmp_path / "mi.json").read_text()) == data
+
+
+def test_ply_with_normals_is_flat_shaded(tmp_path) -> None:
+    """Every face gets its own three vertices carrying the face's outward normal."""
+    mesh = get_block("cube").mesh
+    ply = mesh.write_ply(tmp_path / "c.ply", units="mm", normals=True)
+    text = ply.read_text().splitlines()
+    start = text.index("end_header") + 1
+    rows = np.array([[float(v) for v in l.split()] for l in text[start:start + 3 * len(mesh.faces)]])
+    assert "property float nx" in text and f"element vertex {3 * len(mesh.faces)}" in text
+    np.testing.assert_allclose(rows[:, :3], mesh.triangles.reshape(-1, 3) * 1000, atol=1e-5)
+    np.testing.assert_allclose(rows[:, 3:6], np.repeat(mesh.face_normals, 3, axis=0), atol=1e-6)
+    np.testing.assert_allclose(read_ply_vertices(ply), rows[:, :3])
+
+
+def test_models_eval_give_the_projects_adi_to_a_bop_style_adi(tmp_path) -> None:
+    """An ADI computed as BOP's pose_error does (mean distance from each true-pose model point to
+    the nearest estimated-pose model point) on ``models_eval`` agrees with cell's ADI (exact
+    point-to-mesh distance) within 0.35 mm; on the mesh vertices of ``models`` (a cube's 8
+    corners ×3) it reads over a millimetre high."""
+    from scipy.spatial import cKDTree
+
+    from cell.core.metrics import adi
+
+    write_bop_models(tmp_path / "models")
+    rng = np.random.default_rng(7)
+    worst, corners = 0.0, []
+    for oid, block_type in enumerate(BLOCK_TYPES, start=1):
+        P = read_ply_vertices(tmp_path / "models_eval" / f"obj_{oid:06d}.ply") * MM
+        V = read_ply_vertices(tmp_path / "models" / f"obj_{oid:06d}.ply") * MM
+        for _ in range(3):
+            R = rot_z(rng.normal(0, np.radians(3)))[:3, :3] @ rot_x(rng.normal(0, np.radians(2)))[:3, :3]
+            t_gt, t = np.array([0, 0, 0.6]), np.array([0, 0, 0.6]) + rng.normal(0, 0.002, 3)
+
+            def bop_adi(pts: np.ndarray) -> float:
+                return float(cKDTree(pts @ R.T + t).query(pts + t_gt)[0].mean())
+
+            ours = adi(R, t, np.eye(3), t_gt, block_type)
+            worst = max(worst, abs(bop_adi(P) - ours))
+            if block_type == "cube":
+                corners.append(bop_adi(V) - ours)
+    assert worst < 0.35 * MM
+    assert min(corners) > 1.0 * MM
+    assert json.loads((tmp_path / "models_eval" / "models_info.json").read_text()) == \
+        json.loads((tmp_path / "models" / "models_info.json").read_text())

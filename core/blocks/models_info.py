@@ -55,13 +55,25 @@ def write_models_info(path: str | Path, units: str = "mm") -> Path:
     return path
 
 
-def write_bop_models(models_dir: str | Path, *, color: str | None = None) -> Path:
-    """Write ``obj_XXXXXX.ply`` (mm, optional vertex colour from
-    :data:`~cell.core.blocks.vocabulary.COLORS`) and ``models_info.json`` into ``models_dir``."""
+MODELS_EVAL_SPACING = 0.001
+"""Spacing (m) of the ``models_eval`` points: area-uniform surface samples about 1 mm apart (an ADI computed on them as BOP does, nearest point to nearest point, agrees with :func:`cell.core.metrics.adi` within 0.35 mm on poses a few millimetres off; on the 2 mm spacing it read 0.4–0.7 mm high)."""
+
+
+def write_bop_models(models_dir: str | Path, *, color: str | None = None, eval_dir: str | Path | None = None) -> Path:
+    """Write ``obj_XXXXXX.ply`` (mm, flat-shaded with vertex normals, optional vertex colour
+    from :data:`~cell.core.blocks.vocabulary.COLORS`) and ``models_info.json`` into
+    ``models_dir``; and into ``eval_dir`` (default: ``models_eval`` beside it) the same surfaces
+    resampled to points about :data:`MODELS_EVAL_SPACING` apart, with their ``models_info.json``:
+    the models BOP's ``pose_error`` computes ADD and ADI on (on the 8 corners of a box, ADI
+    matches corners only and overstates the error)."""
     d = Path(models_dir)
     d.mkdir(parents=True, exist_ok=True)
+    ev = Path(eval_dir) if eval_dir is not None else d.parent / "models_eval"
+    ev.mkdir(parents=True, exist_ok=True)
     rgb = COLORS[check_color(color)] if color is not None else None
     for spec in all_blocks():
-        spec.mesh.write_ply(d / f"obj_{spec.type_id:06d}.ply", units="mm", color=rgb)
+        spec.mesh.write_ply(d / f"obj_{spec.type_id:06d}.ply", units="mm", color=rgb, normals=True)
+        spec.mesh.write_point_ply(ev / f"obj_{spec.type_id:06d}.ply", MODELS_EVAL_SPACING, units="mm", seed=spec.type_id)
     write_models_info(d / "models_info.json", units="mm")
+    write_models_info(ev / "models_info.json", units="mm")
     return d

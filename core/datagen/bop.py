@@ -4,7 +4,8 @@ Layout (BOP, one shard = one scene folder)::
 
     DIR/dataset.json                   cell metadata: format, per split seed / images / config
     DIR/camera.json                    BOP camera (fx, fy, cx, cy, width, height, depth_scale)
-    DIR/models/obj_XXXXXX.ply          block meshes in mm, models_info.json (diameter, extents, symmetries)
+    DIR/models/obj_XXXXXX.ply          block meshes in mm with vertex normals, models_info.json (diameter, extents, symmetries)
+    DIR/models_eval/obj_XXXXXX.ply     the surfaces as points 1 mm apart (what ADD / ADI are computed on)
     DIR/<split>/<scene:06d>/rgb/<im:06d>.jpg|png
     DIR/<split>/<scene:06d>/depth/<im:06d>.png     uint16, depth_mm = value · depth_scale
     DIR/<split>/<scene:06d>/mask_visib/<im:06d>_<gt:06d>.png

@@ -1,7 +1,7 @@
 """``cell datagen check``: validate a dataset folder and list every problem found.
 
 Checks: ``dataset.json`` and ``camera.json`` present and well-formed; ``models/`` with
-``models_info.json`` for every obj_id; per scene folder the three BOP JSON files with the same
+``models_info.json`` and ``models_eval/`` for every obj_id; per scene folder the three BOP JSON files with the same
 image ids, every rgb / depth / mask_visib file present and of the image size; boxes inside the
 image; rotations orthonormal with det +1, translations in front of the camera; visible masks
 agree with ``bbox_visib`` and ``px_count_visib``; ``visib_fract`` in [0, 1]; the grounding file:
@@ -62,8 +62,9 @@ def check_dataset(root: str | Path, *, max_images: int | None = None, check_mask
             e = info.get(str(i))
             if e is None or not e.get("diameter", 0) > 0:
                 probs.append(f"models/models_info.json: obj_id {i} missing or without diameter")
-            if not (root / "models" / f"obj_{i:06d}.ply").exists():
-                probs.append(f"models/obj_{i:06d}.ply: missing")
+            for folder in ("models", "models_eval"):
+                if not (root / folder / f"obj_{i:06d}.ply").exists():
+                    probs.append(f"{folder}/obj_{i:06d}.ply: missing")
     except Exception as exc:  # noqa: BLE001
         probs.append(f"models/models_info.json: missing or malformed ({exc})")
     if not isinstance(splits, dict):

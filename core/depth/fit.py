@@ -58,19 +58,10 @@ class PlanarFit:
 @lru_cache(maxsize=16)
 def surface_samples(block_type: str, n: int = 3000, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """``n`` points spread uniformly over the catalogue mesh of ``block_type`` and their outward
-    unit normals (block frame, m)."""
+    unit normals (block frame, m; :meth:`cell.core.blocks.mesh.Mesh.sample_surface`)."""
     from cell.core.blocks.catalog import get_block
 
-    mesh = get_block(block_type).mesh
-    tri = mesh.triangles
-    area = mesh.face_areas
-    rng = np.random.default_rng(seed)
-    f = rng.choice(len(tri), size=n, p=area / area.sum())
-    r1, r2 = rng.random(n), rng.random(n)
-    s = np.sqrt(r1)
-    a, b, c = tri[f, 0], tri[f, 1], tri[f, 2]
-    pts = (1 - s)[:, None] * a + (s * (1 - r2))[:, None] * b + (s * r2)[:, None] * c
-    normals = np.array(mesh.face_normals[f])
+    pts, normals = get_block(block_type).mesh.sample_surface(n, seed)
     pts.setflags(write=False)
     normals.setflags(write=False)
     return pts, normals

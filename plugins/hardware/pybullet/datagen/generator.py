@@ -292,7 +292,7 @@ def _prepare_root(root: Path, split: str, images: int, seed: int, cfg: DatagenCo
             bop.write_json(meta_path, meta, indent=1)
         K = intrinsics_for(cfg).K
         bop.write_json(root / "camera.json", bop.camera_json(K, cfg.width, cfg.height, cfg.depth_scale_mm), indent=1)
-        if not (root / "models" / "models_info.json").exists():
+        if not (root / "models_eval" / "models_info.json").exists():
             from cell.core.blocks.models_info import write_bop_models
             write_bop_models(root / "models")
         (root / split).mkdir(exist_ok=True)
