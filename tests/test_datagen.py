@@ -219,3 +219,29 @@ def test_d435i_sensor_data_has_realistic_depth_and_exact_annotations(ds: Path, t
         assert (real == 0).mean() > 0.003 and (ideal == 0).mean() < 0.001
         v = (real > 0) & (ideal > 0)
         assert 2e-4 < np.median(np.abs(real[v] - ideal[v])) < 5e-3
+
+
+def test_px_count_all_counts_the_part_beyond_the_image_border() -> None:
+    """BOP's ``px_count_all`` is the whole silhouette, what the image border cuts off included:
+    a cube centred on the image's left edge, unoccluded, is about half visible."""
+    from cell.core.datagen.annotate import instance_gt, silhouette
+
+    W, H = 320, 240
+    K = np.array([[300.0, 0, W / 2], [0, 300.0, H / 2], [0, 0, 1]])
+    x_edge = (0.0 - K[0, 2]) / K[0, 0] * 0.5  # camera x (m) of the left border at 0.5 m
+    T = np.eye(4)
+    T[:3, 3] = [x_edge, 0.0, 0.5]
+    whole, _ = silhouette("cube", T, K, W, H, margin=(W, H))
+    inside = whole[H:2 * H, W:2 * W]
+    seg = np.where(inside, 5, 0)  # the renderer's visible mask: the in-image half
+    gt = instance_gt(1, "cube", "red", T, seg, np.ones((H, W), np.float32), 5, K)
+    assert gt.px_count_visib == int(inside.sum())
+    assert gt.px_count_all == int(whole.sum()) and gt.px_count_all > 1.8 * gt.px_count_visib
+    assert 0.4 < gt.visib_fract < 0.55
+    assert gt.bbox_obj[0] < 0 < gt.bbox_obj[0] + gt.bbox_obj[2]  # the unclipped box reaches past the border
+    centred = T.copy()
+    centred[0, 3] = 0.0
+    whole_c, _ = silhouette("cube", centred, K, W, H, margin=(W, H))
+    gt_c = instance_gt(1, "cube", "red", centred, np.where(whole_c[H:2 * H, W:2 * W], 5, 0),
+                       np.ones((H, W), np.float32), 5, K)
+    assert gt_c.visib_fract == 1.0

@@ -22,8 +22,10 @@ class InstanceGT:
 
     ``block_id``: scene id; ``obj_id``: BOP object id (type index + 1); ``T_cam_block`` 4×4 m;
     ``mask_visib`` H×W bool; ``bbox_obj`` / ``bbox_visib`` [x, y, w, h] px ([-1]*4 when empty);
-    ``px_count_all`` (silhouette pixels inside the image), ``px_count_valid`` (those with a depth
-    measurement), ``px_count_visib``; ``visib_fract`` = visib / all (0 when all = 0).
+    ``px_count_all`` (silhouette pixels, the part the image border cuts off included, as BOP
+    counts them on an image grown to three times its size), ``px_count_valid`` (silhouette pixels
+    inside the image with a depth measurement), ``px_count_visib``; ``visib_fract`` = visib / all
+    (0 when all = 0), so a block half outside the image is half visible.
     """
 
     block_id: int
@@ -48,13 +50,16 @@ def mask_bbox(mask: np.ndarray) -> list[int]:
     return [int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1)]
 
 
-def silhouette(block_type: str, T_cam_block: np.ndarray, K: np.ndarray, width: int, height: int
-               ) -> tuple[np.ndarray, list[int]]:
-    """Full (amodal) silhouette of a block (H×W bool, clipped to the image) and its unclipped
-    box [x, y, w, h] from the projected mesh vertices. Points behind the camera are ignored."""
+def silhouette(block_type: str, T_cam_block: np.ndarray, K: np.ndarray, width: int, height: int,
+               margin: tuple[int, int] = (0, 0)) -> tuple[np.ndarray, list[int]]:
+    """Full (amodal) silhouette of a block (bool, the image grown by ``margin`` = (mx, my) px
+    on every side: (H + 2·my) × (W + 2·mx), image pixel (u, v) at (u + mx, v + my)) and its
+    unclipped box [x, y, w, h] in image pixels, from the projected mesh. Points behind the camera
+    are ignored."""
     mesh = get_block(block_type).mesh
+    mx, my = int(margin[0]), int(margin[1])
     V = mesh.vertices @ T_cam_block[:3, :3].T + T_cam_block[:3, 3]
-    mask = np.zeros((height, width), np.uint8)
+    mask = np.zeros((height + 2 * my, width + 2 * mx), np.uint8)
     if np.any(V[:, 2] <= 1e-3):
         return mask.astype(bool), [-1, -1, -1, -1]
     uv = (V @ K.T)[:, :2] / V[:, 2:3]
@@ -64,7 +69,7 @@ def silhouette(block_type: str, T_cam_block: np.ndarray, K: np.ndarray, width: i
     area = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
     front = tri[area > 0] if np.any(area > 0) else tri
     # pixel centres at (i + 0.5): shift by −0.5 so cv2's integer grid samples centres; 4 bits subpixel
-    pts = np.round((front - 0.5) * 16).astype(np.int32)
+    pts = np.round((front + np.array([mx, my]) - 0.5) * 16).astype(np.int32)
     for t in pts:
         cv2.fillConvexPoly(mask, t, 1, lineType=cv2.LINE_8, shift=4)
     x0, y0 = np.floor(uv.min(axis=0)).astype(int)
@@ -78,9 +83,11 @@ def instance_gt(block_id: int, block_type: str, color: str, T_cam_block: np.ndar
     from cell.core.blocks.vocabulary import type_id
     H, W = seg.shape
     visib = seg == body
-    full, bbox_obj = silhouette(block_type, T_cam_block, K, W, H)
-    full |= visib  # rasterisation and renderer may disagree by a pixel at edges
-    n_all = int(np.count_nonzero(full))
+    grown, bbox_obj = silhouette(block_type, T_cam_block, K, W, H, margin=(W, H))  # BOP: 3× the image
+    inner = grown[H:2 * H, W:2 * W]
+    missed = visib & ~inner  # rasterisation and renderer may disagree by a pixel at edges
+    full = inner | visib
+    n_all = int(np.count_nonzero(grown)) + int(np.count_nonzero(missed))
     n_vis = int(np.count_nonzero(visib))
     n_valid = int(np.count_nonzero(full & (depth > 0)))
     return InstanceGT(block_id=int(block_id), obj_id=type_id(block_type), type=block_type, color=color,

@@ -26,7 +26,9 @@ from typing import Any
 import cv2
 import numpy as np
 
-FORMAT = "cell-datagen/1"
+FORMAT = "cell-datagen/2"
+"""The format written into ``dataset.json`` (this layout, ``px_count_all`` over the whole silhouette as
+BOP counts it); generation resumes only a folder of this format."""
 DATASET_FILE = "dataset.json"
 
 
