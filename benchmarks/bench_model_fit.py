@@ -1,14 +1,17 @@
 """Model fit sampling, side by side: the pose stage as shipped (catalogue surface sampled at a
-fixed spacing, :data:`cell.core.depth.fit.PlanarFitConfig.sample_spacing`) against the same
-stage with a fixed number of samples per block (3,000 whatever its size, the earlier rule), on
-one dataset, in one run, through ``estimate`` with ground-truth boxes and the reader's action
-(Table II's system row).
+fixed spacing, :data:`cell.core.depth.fit.PlanarFitConfig.sample_spacing`, pairs trimmed no
+closer than ``min_trim`` = 3 mm) against the same stage with the earlier rule (3,000 samples per
+block whatever its size, trimmed no closer than 1 mm) and with the spacing alone (1 mm trim
+floor), on one dataset, in one run, through ``estimate`` with ground-truth boxes and the
+reader's action (Table II's system row).
 
     python benchmarks/bench_model_fit.py --data data/val_d435i [--max-images 300]
 
 A sparse sampling adds its own spacing to every point's distance, more for a large block (a
 hole block's 3,000 samples lie 2.5 mm apart, a peg's 1.1 mm), so the fit's residual test
-rejects good fits of the large blocks and the network's pose is kept. Prints one JSON object:
+rejects good fits of the large blocks and the network's pose is kept; with the spacing removed
+the median distance shrinks, and a 1 mm trim floor then drops the pairs of a start a few
+millimetres off. Prints one JSON object:
 per variant the mean ADD(-S) 0.02d / 0.1d and 2°2cm of object and assembly poses, the 0.02d of
 the hole and slot blocks, and the share of fits kept.
 """
@@ -23,7 +26,9 @@ from pathlib import Path
 from typing import Any
 
 
-def _run(data: Path, max_images: int, fixed: bool) -> dict[str, Any]:
+def _run(data: Path, max_images: int, fixed: bool, min_trim: float | None = None) -> dict[str, Any]:
+    import dataclasses
+
     import structlog
 
     import cell.core.depth.fit as fit
@@ -41,9 +46,14 @@ def _run(data: Path, max_images: int, fixed: bool) -> dict[str, Any]:
         raise structlog.DropEvent
 
     structlog.configure(processors=[count], wrapper_class=structlog.make_filtering_bound_logger(0))
-    original = fit.samples_for
+    original, original_cfg = fit.samples_for, fit.PlanarFitConfig
     if fixed:
         fit.samples_for = lambda block_type, spacing: 3000  # type: ignore[assignment]
+    if min_trim is not None:
+        fields = {f.name: f.default for f in dataclasses.fields(original_cfg)}
+        fit.PlanarFitConfig = dataclasses.make_dataclass(  # type: ignore[misc]
+            "PlanarFitConfig", [(n, type(v), dataclasses.field(default=min_trim if n == "min_trim" else v))
+                                for n, v in fields.items()], frozen=True)
     fit._surface_tree.cache_clear()
     try:
         session = open_session(plugins="lanpose", needed=["pose"])
@@ -54,7 +64,7 @@ def _run(data: Path, max_images: int, fixed: bool) -> dict[str, Any]:
         res = evaluate(data, est, max_images=max_images, progress=True, read_action=True)
         est.close()
     finally:
-        fit.samples_for = original  # type: ignore[assignment]
+        fit.samples_for, fit.PlanarFitConfig = original, original_cfg  # type: ignore[misc]
         fit._surface_tree.cache_clear()
     o, a = res["object"], res["assembly"]
     n = kept["fit"] + kept["rejected"]
@@ -71,8 +81,9 @@ def main() -> int:
     ap.add_argument("--max-images", type=int, default=300)
     args = ap.parse_args()
     out = {"data": str(args.data),
-           "shipped (spacing)": _run(args.data, args.max_images, fixed=False),
-           "fixed 3000 samples": _run(args.data, args.max_images, fixed=True)}
+           "shipped (0.7 mm spacing, 3 mm trim floor)": _run(args.data, args.max_images, fixed=False),
+           "earlier (3000 samples, 1 mm trim floor)": _run(args.data, args.max_images, fixed=True, min_trim=0.001),
+           "0.7 mm spacing, 1 mm trim floor": _run(args.data, args.max_images, fixed=False, min_trim=0.001)}
     sys.stdout.write(json.dumps(out, indent=1) + "\n")
     return 0
 

@@ -6,8 +6,8 @@ an iterative closest point fit moves it within those three: each measured point 
 is paired with the nearest point of the block's surface (area-uniform samples of the catalogue
 mesh, ``sample_spacing`` apart on average whatever the block's size, with their face normals;
 a sparser sampling would add its own spacing to every distance, and more for a large block than
-for a small one), pairs farther than ``trim`` × the median distance (and than
-``max_pair``) are dropped, and a Gauss-Newton step solves for the small rotation about the
+for a small one), pairs farther than ``trim`` × the median distance (but never closer than ``min_trim``, which
+keeps the pairs of a start a few millimetres off; and than ``max_pair``) are dropped, and a Gauss-Newton step solves for the small rotation about the
 normal and the move along the plane that minimise the point-to-plane distances of the pairs
 (fast on the side faces, which fix the block in the plane) plus ``point_weight`` × their
 point-to-point distances (which hold the directions no visible face constrains). The fit is
@@ -33,6 +33,7 @@ class PlanarFitConfig:
     iterations: int = 15
     sample_spacing: float = 0.0007
     trim: float = 4.0
+    min_trim: float = 0.003
     point_weight: float = 0.1
     max_pair: float = 0.008
     max_residual: float = 0.0015
@@ -110,7 +111,7 @@ def fit_on_plane(points: np.ndarray, T_cam_block: np.ndarray, block_type: str, p
         Q = (P - t) @ R  # measured points in the block frame
         dist, j = tree.query(Q)
         med = float(np.median(dist))
-        keep = (dist <= max(cfg.trim * med, 0.001)) & (dist <= cfg.max_pair)
+        keep = (dist <= max(cfg.trim * med, cfg.min_trim)) & (dist <= cfg.max_pair)
         if keep.sum() < cfg.min_points:
             return None
         A = model[j[keep]] @ R.T + t  # their model partners, camera frame
@@ -135,7 +136,7 @@ def fit_on_plane(points: np.ndarray, T_cam_block: np.ndarray, block_type: str, p
     Q = (P - t) @ R
     dist, _ = tree.query(Q)
     med = float(np.median(dist))
-    inl = float(np.mean(dist <= max(cfg.trim * med, 0.001)))
+    inl = float(np.mean(dist <= max(cfg.trim * med, cfg.min_trim)))
     shift = float(np.linalg.norm(t - t0))
     turn = float(np.arccos(np.clip((np.trace(R0.T @ R) - 1) / 2, -1.0, 1.0)))
     if med > cfg.max_residual or inl < cfg.min_inliers or shift > cfg.max_shift \
