@@ -114,3 +114,20 @@ def test_local_workers_give_the_rows_of_one_process(finished: Path, tmp_path: Pa
     strip = ("stages", "wall_s")
     assert [{k: v for k, v in x.items() if k not in strip} for x in two] == \
         [{k: v for k, v in x.items() if k not in strip} for x in one]
+
+
+def test_workers_share_the_cores_out() -> None:
+    """Each of N local workers runs torch on cores // N threads (at least one), the OpenMP and MKL
+    variables saying the same; torch's default would give every worker all cores."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import os, torch; from cell.core.cli.eval_cmd import share_cores; n = share_cores(int(os.environ['W'])); "
+            "print(n, torch.get_num_threads(), os.environ['OMP_NUM_THREADS'], os.environ['MKL_NUM_THREADS'])")
+    cores = os.cpu_count() or 1
+    for workers in (1, 2, cores + 3):
+        out = subprocess.run([sys.executable, "-c", code], env={**os.environ, "W": str(workers)},
+                             capture_output=True, text=True, check=True).stdout.split()
+        want = str(max(cores // workers, 1))
+        assert out == [want] * 4, (workers, out)

@@ -233,9 +233,29 @@ _LOCAL_ORCH: list[Orchestrator] = []
 """The orchestrator of a local worker process (``--workers N`` without Ray)."""
 
 
-def _local_init(plugins: str | None, stages: list[str], sets: list[str], config: str | None, seed: int) -> None:
+def share_cores(workers: int) -> int:
+    """Intra-op threads for each of ``workers`` processes on this machine's cores (at least 1),
+    applied to this process (OpenMP/MKL variables and torch): several processes each running
+    torch's default of one thread per core oversubscribe the cores and run many times slower
+    (``benchmarks/bench_workers.py``)."""
+    import os
+
+    n = max((os.cpu_count() or 1) // max(int(workers), 1), 1)
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[var] = str(n)
+    try:
+        import torch
+    except ImportError:  # pragma: no cover - torch is a dependency; a stripped install still runs
+        return n
+    torch.set_num_threads(n)
+    return n
+
+
+def _local_init(plugins: str | None, stages: list[str], sets: list[str], config: str | None, seed: int,
+                workers: int = 1) -> None:
     from cell.core.logs import configure_logging
     configure_logging(level="error")
+    share_cores(workers)
     session = open_session(plugins=plugins, stages=stages, sets=sets, config_path=config)
     orch = Orchestrator(session.pipeline())
     orch.setup(seed=seed)
@@ -266,7 +286,7 @@ def run_episodes_parallel(plugins: str | None, n: int, seed: int, workers: int, 
         from tqdm import tqdm
         bar = tqdm(total=len(todo), desc=f"episodes ({workers} processes)", unit="ep")
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_local_init,
-                             initargs=(plugins, list(stages or []), list(sets or []), config, int(seed))) as pool:
+                             initargs=(plugins, list(stages or []), list(sets or []), config, int(seed), int(workers))) as pool:
         futs = {pool.submit(_local_job, (plugins, int(seed), i, instructions[i] if instructions else None)): i
                 for i in todo}
         try:
