@@ -123,9 +123,14 @@ class MdetrGrounder(Grounder[MdetrConfig]):
         meas = DepthMeasure(depth, K) if depth is not None and K is not None else None
         from cell.core.data.grounding import box_iou
         from cell.plugins.grounding.mdetr.attributes import verify_colors
-        decisions = verify_colors(decisions, rgb, instruction, lambda a, b: box_iou(np.asarray(a), np.asarray(b)),
-                                  min_score=self.config.color_min_score,
-                                  measure=meas, extra=missed_blocks(decisions, meas) if meas is not None else ())
+        def iou(a: Any, b: Any) -> float:
+            return box_iou(np.asarray(a), np.asarray(b))
+
+        checked = verify_colors(decisions, rgb, instruction, iou, min_score=self.config.color_min_score, measure=meas)
+        if meas is not None and any(unsatisfied(d) for d in checked.values()):
+            checked = verify_colors(decisions, rgb, instruction, iou, min_score=self.config.color_min_score,
+                                    measure=meas, extra=missed_blocks(decisions, meas))
+        decisions = checked
         if meas is not None:
             from dataclasses import replace
             decisions = {r: replace(d, measured=meas.single_block(d.best),
@@ -394,6 +399,15 @@ far beyond any network query."""
 PROPOSAL_IOU = 0.3
 """A depth proposal overlapping a network candidate by this IoU or more is that candidate's
 block, not a missed one."""
+
+
+def unsatisfied(d: Any) -> bool:
+    """Whether a checked role decision's chosen box fails what its phrase names: a colour it
+    does not show, a type depth measures it is not, or a type no candidate is. Only then are
+    the blocks the network missed looked for (:func:`missed_blocks`; finding them costs about
+    60 ms of a 640×480 image)."""
+    return ((d.color is not None and d.color_fit is not True) or d.type_fit is False
+            or d.type_in_view is False)
 
 
 def missed_blocks(decisions: dict[str, Any], meas: "DepthMeasure") -> tuple:
