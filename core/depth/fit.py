@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 
@@ -76,7 +77,7 @@ def samples_for(block_type: str, spacing: float) -> int:
 
 
 @lru_cache(maxsize=16)
-def _surface_tree(block_type: str, spacing: float) -> tuple[np.ndarray, np.ndarray, object]:
+def _surface_tree(block_type: str, spacing: float) -> tuple[np.ndarray, np.ndarray, Any]:
     """(samples, normals, their KD-tree) of ``block_type`` at ``spacing`` (cached)."""
     from scipy.spatial import cKDTree
 

@@ -422,7 +422,7 @@ def missed_blocks(decisions: dict[str, Any], meas: "DepthMeasure") -> tuple:
     from cell.plugins.grounding.mdetr.roles import RoleCandidate
 
     known = [c.box_xyxy * meas.scale for d in decisions.values() for c in d.candidates()]
-    out = []
+    out: list[Any] = []
     for box in block_proposals(meas.depth, meas.K):
         if any(box_iou(box, k) >= PROPOSAL_IOU for k in known):
             continue
