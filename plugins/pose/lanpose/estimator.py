@@ -50,7 +50,7 @@ def check_blocks_in_boxes(observation: Observation, boxes: Sequence[np.ndarray])
     """Refuse (:class:`PoseEstimationFailed`) a target or base box in which the depth image
     shows no block standing out of the table around it (:func:`cell.core.depth.segment.find_block`
     status ``no_block``): there is nothing there to estimate. Undecidable boxes (no table plane
-    around them, a region merged with a neighbour) pass."""
+    around them, most of their pixels without depth, a region merged with a neighbour) pass."""
     from cell.core.depth.segment import find_block
 
     depth = _depth(observation, "check_blocks_in_boxes")
