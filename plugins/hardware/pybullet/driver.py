@@ -4,6 +4,10 @@ It streams joint position commands at the controller period through the shared
 :class:`cell.core.safety.SafetyGuard`, drives a 2F-140-like gripper with object detection, and
 captures RGB + metric depth from the eye-in-hand camera posed by forward kinematics and the
 hand-eye transform. Ground truth is not part of this class: see :mod:`.oracle`.
+
+Set up, it puts itself in its stage context's ``extras["driver"]`` (the context the lifecycle
+hooks receive for the driver's steps), so that an observer can subscribe to
+:attr:`PyBulletDriver.step_listeners` and read the simulated cell.
 """
 
 from __future__ import annotations
@@ -130,9 +134,9 @@ class PyBulletDriver(Driver[PyBulletConfig]):
         self._captures = 0
         self._capture_scene: object = None
         self.step_listeners: list = []
-        """Callables ``fn(driver)`` run after every control cycle of :meth:`execute` and after
-        each gripper motion (observers such as the episode recorder; they must not move the
-        robot)."""
+        """Callables ``fn(driver)`` run after every control cycle of :meth:`execute`, once per
+        control period while the gripper moves and once after each gripper motion (observers
+        such as the episode recorders; they must not move the robot)."""
         self.current_step: str | None = None
         """Label of the plan step :meth:`run_plan` is executing (None outside a plan)."""
 
@@ -148,6 +152,10 @@ class PyBulletDriver(Driver[PyBulletConfig]):
         self.world = PyBulletWorld(gui=self.config.gui, intrinsics=self.config.intrinsics(),
                                    T_flange_cam=self.config.T_flange_cam(), scene_config=self.config.scene_config(),
                                    physics_dt=self.config.physics_dt)
+        # the stage context the lifecycle hooks receive for the driver's steps (survey, capture,
+        # execute): observers that sample the simulated cell (the lerobot recorder) find the
+        # driver, its world and its step_listeners here
+        context.extras["driver"] = self
 
     def _close(self) -> None:
         if self.world is not None:
@@ -223,7 +231,18 @@ class PyBulletDriver(Driver[PyBulletConfig]):
     def gripper(self, command: GripperCommand) -> bool:
         """Move the fingers; True when they stopped on an object."""
         robot = self._require_world().robot
-        res = robot.move_gripper(command.width, command.speed, command.force)
+        n_sub = max(int(round(self.config.control_period / self.config.physics_dt)), 1)
+        steps = 0
+
+        def cycle() -> None:  # the listeners once per control period, as while executing
+            nonlocal steps
+            steps += 1
+            if steps % n_sub == 0:
+                for fn in self.step_listeners:
+                    fn(self)
+
+        res = robot.move_gripper(command.width, command.speed, command.force,
+                                 on_step=cycle if self.step_listeners else None)
         self.holding = bool(res.object_detected)
         for fn in self.step_listeners:
             fn(self)

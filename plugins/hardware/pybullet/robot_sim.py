@@ -18,6 +18,7 @@ Frames: world poses are 4×4 arrays ``T_world_<frame>`` (metres); see
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 import pybullet as p
@@ -205,6 +206,12 @@ class RobotSim:
         """The last arm position command (rad)."""
         return self._q_cmd.copy()
 
+    @property
+    def commanded_gripper_width(self) -> float:
+        """The last gripper opening command (m, clipped to the stroke): the opening the fingers
+        are driven towards, whether or not they got there."""
+        return 2.0 * float(self._finger_target)
+
     def finger_positions(self) -> np.ndarray:
         """Left and right finger joint positions (m, half the opening each)."""
         states = p.getJointStates(self.body, self.finger_joints, physicsClientId=self.client)
@@ -283,12 +290,14 @@ class RobotSim:
             p.setCollisionFilterGroupMask(self.body, j, 1, -1, physicsClientId=self.client)
 
     def move_gripper(self, width: float, speed: float = 0.1, force: float = 20.0, *,
-                     timeout: float | None = None, width_tolerance: float = 1e-3) -> GripperResult:
+                     timeout: float | None = None, width_tolerance: float = 1e-3,
+                     on_step: Callable[[], None] | None = None) -> GripperResult:
         """Move the pads to an opening of ``width`` (m) at ``speed`` (m/s, pads relative to each
         other) squeezing with at most ``force`` (N); the arm holds its last command meanwhile.
         Speed and force are clipped to the 2F-140's ranges. Returns once the fingers stop:
         at the width (within ``width_tolerance`` m) or blocked (``object_detected``). The force
-        stays applied afterwards, like the real gripper."""
+        stays applied afterwards, like the real gripper. ``on_step``, when given, is called after
+        every physics step of the motion (an observer; it must not move the robot)."""
         width = float(np.clip(width, 0.0, grip.STROKE))
         self.refresh_pad_contacts()
         speed = float(np.clip(speed, grip.SPEED_MIN, grip.SPEED_MAX))
@@ -309,6 +318,8 @@ class RobotSim:
         while t < limit:
             self.step(1)
             t += dt
+            if on_step is not None:
+                on_step()
             w = self.gripper_width()
             still = still + 1 if abs(w - w_prev) < 0.002 * dt else 0   # pads slower than 2 mm/s
             w_prev = w
