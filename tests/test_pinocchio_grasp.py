@@ -14,7 +14,7 @@ from cell.core.data import Camera, CameraIntrinsics, GraspRequest, GroundedPhras
 from cell.core.errors import IKInfeasible, NoGraspFound
 from cell.core.geometry import invert, make_transform, rot_z
 from cell.core.robot import gripper as g
-from cell.plugins.motion.pinocchio.collision import Box, Plane, boxes_overlap, box_plane_distance
+from cell.plugins.motion.pinocchio.shapes import Box, Plane, boxes_overlap, box_plane_distance
 from cell.plugins.motion.pinocchio.config import PinocchioConfig
 from cell.plugins.motion.pinocchio.grasp import candidates
 from cell.plugins.motion.pinocchio.plugin import PinocchioGraspPlanner

@@ -22,7 +22,8 @@ from cell.core.data import Grasp
 from cell.core.errors import IKInfeasible, NoGraspFound
 from cell.core.geometry import invert, make_transform
 from cell.core.robot import gripper as g
-from cell.plugins.motion.pinocchio.collision import CollisionChecker, block_boxes
+from cell.plugins.motion.pinocchio.collision import CollisionChecker
+from cell.plugins.motion.pinocchio.shapes import block_boxes, box_plane_distance, signed_distance
 from cell.plugins.motion.pinocchio.config import PinocchioConfig
 from cell.plugins.motion.pinocchio.ik import IKSolver
 from cell.plugins.motion.pinocchio.model import RobotModel
@@ -207,6 +208,10 @@ def place_clearance(chk: CollisionChecker, T_wp: np.ndarray, extent: float, open
     return hit, 0.0
 
 
+ASSEMBLY_PENETRATION = 0.0015
+"""How far (m) the target at its assembly pose may sink into the base or the support plane
+before the pose counts as impossible (estimated poses are a millimetre or so off)."""
+
 FIT_AXIS_BONUS = 0.1
 """Score added to a grasp of a sinking fit (insert, combine) that closes across the target's
 thinnest horizontal side."""
@@ -245,19 +250,21 @@ class GraspEvaluator:
                                 plane_margin=self.cfg.collision_margin, block_margin=self.cfg.collision_margin)
 
     def check_assembly_pose(self, scene: SceneEstimate) -> None:
-        """Raise :class:`NoGraspFound` when the assembly pose puts the target inside the base
-        or below the support plane (by more than 1.5 mm; 6 mm for the block boxes, whose round
-        primitives are approximated by octagons)."""
+        """Raise :class:`NoGraspFound` when the assembly pose puts the target inside the base or
+        below the support plane by more than :data:`ASSEMBLY_PENETRATION` (exact shapes: the
+        catalogue's boxes and cylinders, penetration depth from coal)."""
         tb = block_boxes(scene.target, scene.T_world_assembly, "target at assembly")
         chk = self.checker(scene)
         for b in tb:
-            from cell.plugins.motion.pinocchio.collision import box_plane_distance, boxes_overlap
-            if box_plane_distance(b, scene.plane) < -0.0015:
+            below = -box_plane_distance(b, scene.plane)
+            if below > ASSEMBLY_PENETRATION:
                 raise NoGraspFound(f"the assembly pose is in collision: {b.name} is "
-                                   f"{-box_plane_distance(b, scene.plane) * 1000:.1f} mm below the support plane")
+                                   f"{below * 1000:.1f} mm below the support plane")
             for o in chk.obstacles:
-                if boxes_overlap(b, o, -0.003):
-                    raise NoGraspFound(f"the assembly pose is in collision: {b.name} overlaps {o.name}")
+                depth = -signed_distance(b, o)
+                if depth > ASSEMBLY_PENETRATION:
+                    raise NoGraspFound(f"the assembly pose is in collision: {b.name} is "
+                                       f"{depth * 1000:.1f} mm inside {o.name}")
 
     def place_symmetries(self, scene: SceneEstimate) -> list[np.ndarray]:
         """Symmetries S of the target (identity first) giving equivalent place poses."""

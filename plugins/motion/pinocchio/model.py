@@ -32,6 +32,18 @@ class RobotModel:
     tcp_id: int
     flange_id: int
     frame_ids: dict[str, int] = field(default_factory=dict)
+    T_flange_cam: np.ndarray | None = None
+    """The hand-eye transform the model was built with (None: the default mount)."""
+    _shapes: tuple | None = field(default=None, repr=False)
+
+    def link_shapes(self) -> tuple:
+        """The robot's convex collision shapes
+        (:func:`cell.plugins.motion.pinocchio.link_geometry.load_link_shapes`), loaded once."""
+        if self._shapes is None:
+            from cell.plugins.motion.pinocchio.link_geometry import load_link_shapes
+
+            self._shapes = load_link_shapes(self.T_flange_cam)
+        return self._shapes
 
     @property
     def nq(self) -> int:
@@ -96,5 +108,5 @@ def load_robot_model(T_flange_cam: np.ndarray | None = None, finger_width: float
     model.velocityLimit = np.array(lim.velocity, dtype=np.float64)
     data = model.createData()
     rm = RobotModel(model=model, data=data, limits=lim, tcp_id=int(model.getFrameId(desc.TCP)),
-                    flange_id=int(model.getFrameId(desc.FLANGE)))
+                    flange_id=int(model.getFrameId(desc.FLANGE)), T_flange_cam=T_flange_cam)
     return rm

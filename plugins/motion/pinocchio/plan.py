@@ -3,8 +3,9 @@ pre-assembly → slow straight final approach along the action's direction → o
 
 Straight segments are solved by IK at ``cartesian_step`` intervals (each seeded by the last, so
 the elbow never flips); free segments are straight lines in joint space, checked for
-collisions of the arm spheres, the gripper and the held block against the support plane and
-the known blocks, with a raised via point when the direct line collides. Every trajectory is
+collisions of the arm's link meshes, the gripper and the held block against the support plane,
+the known blocks and the arm itself (:mod:`.collision`, pinocchio + coal), with a raised via
+point when the direct line collides. Every trajectory is
 time-parameterised by TOPP-RA (:mod:`.timing`) and the whole plan is validated with the
 driver's :class:`SafetyGuard` before it is returned: nothing infeasible reaches a driver.
 """
@@ -21,7 +22,8 @@ from cell.core.errors import IKInfeasible, SafetyViolation, TrajectoryInfeasible
 from cell.core.geometry import invert
 from cell.core.robot import gripper as g
 from cell.core.safety.guard import SafetyGuard
-from cell.plugins.motion.pinocchio.collision import Box, CollisionChecker, block_boxes
+from cell.plugins.motion.pinocchio.collision import CollisionChecker
+from cell.plugins.motion.pinocchio.shapes import Box, block_boxes
 from cell.plugins.motion.pinocchio.config import PinocchioConfig
 from cell.plugins.motion.pinocchio.ik import IKSolver, posture_for
 from cell.plugins.motion.pinocchio.model import RobotModel

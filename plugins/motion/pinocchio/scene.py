@@ -19,7 +19,7 @@ from cell.core.blocks.vocabulary import BLOCK_TYPES
 from cell.core.data import GraspRequest
 from cell.core.errors import NoGraspFound
 from cell.core.blocks.identify import canonical_pose, measure_type, type_from_phrase
-from cell.plugins.motion.pinocchio.collision import Plane
+from cell.plugins.motion.pinocchio.shapes import Plane
 
 log = structlog.get_logger(__name__)
 
