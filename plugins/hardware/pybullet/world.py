@@ -12,7 +12,10 @@ import numpy as np
 import pybullet as p
 import structlog
 
+from cell.core.assembly.catalog import SIDE_ACTIONS
+from cell.core.assembly.stability import tips_over
 from cell.core.assembly.transforms import plan_assembly
+from cell.core.blocks.catalog import get_block
 from cell.core.data import CameraIntrinsics
 from cell.core.errors import DriverFault
 from cell.core.geometry import invert
@@ -29,6 +32,9 @@ from cell.plugins.hardware.pybullet.scene import BuiltScene, SceneConfig, SceneS
 log = structlog.get_logger(__name__)
 
 MAX_ATTEMPTS = 25
+RESTING_ACTIONS = frozenset(SIDE_ACTIONS) | {"stack"}
+"""Actions that leave the target resting on a face (the plane or the base's top), free to tip;
+insert and combine hold it in the base's hole or slot."""
 MIN_VISIBLE_PX = 250
 VIEW_TRIES = 40
 
@@ -138,7 +144,9 @@ class PyBulletWorld:
         pixels, and the instruction is phrased in that view.
 
         Rejects and resamples (deterministically) layouts where a block did not settle
-        upright or no unique referring expression exists. Raises :class:`DriverFault` after
+        upright, no unique referring expression exists, or the target would tip over where the
+        task leaves it (:func:`cell.core.assembly.stability.tips_over`: a tongue standing on a
+        slope steeper than it can stand on across its thin side). Raises :class:`DriverFault` after
         too many attempts.
         """
         if self.scene is not None:
@@ -173,6 +181,12 @@ class PyBulletWorld:
             plan = plan_assembly(spec.block(spec.base_id).type, spec.block(spec.target_id).type, spec.action,
                                  T_world_base, T_world_cam[:3, 2], cam_right_ref=T_world_cam[:3, 0],
                                  up_ref=spec.T_world_plane[:3, 2])
+            if spec.action in RESTING_ACTIONS and tips_over(get_block(spec.block(spec.target_id).type), plan.T_ref_assembly):
+                log.debug("task rejected: the target would tip over at its assembly pose", seed=seed, attempt=attempt,
+                          target=spec.block(spec.target_id).type, action=spec.action)
+                scene.remove(self.client)
+                self.scene = None
+                continue
             task = Task(ins.text, spec.target_id, spec.base_id, spec.action, ins.target_span, ins.base_span,
                         ins.template_id)
             self.sim_task = SimTask(task, T_world_cam, plan.T_ref_assembly, plan.face)
