@@ -208,6 +208,7 @@ class Orchestrator:
                 stage, err = self._setup_error
                 self._setup_error = None
                 records.append(StageRecord(stage, p.plugin_names.get(stage), 0.0, False))
+                extra["setup_failed"] = True
                 raise _StepFailed(stage, err)
             verification = self._pipeline(text, records, extra)
             result = EpisodeResult(
@@ -243,7 +244,7 @@ class Orchestrator:
             raise _StepFailed("grounding", ContractViolation(
                 f"plugin {p.plugin_names['grounding']!r} (grounding) returned boxes for a {g.image_size} image, "
                 f"the observation is {(obs.width, obs.height)}", plugin=p.plugin_names["grounding"], stage="grounding"))
-        why = grounding_problem(g, obs.camera.intrinsics)
+        why = grounding_problem(g, obs.camera.intrinsics, obs.depth)
         if why is not None:
             records[-1] = dataclasses.replace(records[-1], ok=False)
             raise _StepFailed("grounding", ImplausibleResult(f"{p.plugin_names['grounding']!r} (grounding): {why}"))
@@ -321,7 +322,7 @@ class Orchestrator:
                 log.warning("oracle identify raised", error=str(exc))
         poses: PoseResult = self._step("pose", lambda: poser.estimate(obs, g, text),
                                        {"observation": obs, "grounding": g, "instruction": text}, PoseResult, records)
-        why = pose_problem(poses)
+        why = pose_problem(poses, obs.camera.T_world_cam)
         if why is not None:
             records[-1] = dataclasses.replace(records[-1], ok=False)
             raise _StepFailed("pose", ImplausibleResult(f"{p.plugin_names.get('pose')!r} (pose): {why}"))

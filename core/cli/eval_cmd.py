@@ -73,7 +73,7 @@ def _task_types(orch: Orchestrator) -> tuple[str | None, str | None]:
     try:
         t = o.task
         types = {b.id: b.type for b in o.scene_blocks(np.eye(4))}
-    except NotImplementedError:
+    except (NotImplementedError, CellError):  # no scene built: the episode failed before (setup)
         return None, None
     return types.get(t.target_id), types.get(t.base_id)
 
@@ -89,6 +89,7 @@ def episode_row(res: EpisodeResult, target_type: str | None, base_type: str | No
         "action": task.get("action", res.extra.get("action")), "success": bool(res.success),
         "assembly_error_mm": res.assembly_error_mm, "failure_stage": res.failure_stage, "error": res.error,
         "grounded": grounded, "stages": _step_seconds(res), "survey_view": res.extra.get("survey_view"),
+        **({"setup_failed": True} if res.extra.get("setup_failed") else {}),
     }
 
 
@@ -300,6 +301,11 @@ def run_episodes_parallel(plugins: str | None, n: int, seed: int, workers: int, 
         except BaseException:
             for f in futs:
                 f.cancel()
+            # an interrupt: do not wait for the episodes in progress (their rows would be thrown
+            # away); the executor has no public way to stop its workers
+            for proc in list(getattr(pool, "_processes", {}).values()):
+                proc.terminate()
+            pool.shutdown(wait=False, cancel_futures=True)
             raise
         finally:
             if bar is not None:
@@ -458,8 +464,13 @@ def cmd_eval_episodes(args: argparse.Namespace) -> int:
     todo = [i for i in range(args.episodes) if args.seed + i not in done]
     if done:
         say(f"resuming: {args.episodes - len(todo)} of {args.episodes} episodes already in {args.out}")
+    def add(row: dict[str, Any]) -> None:
+        if row.get("setup_failed"):  # not an episode, and every one would fail the same way: stop, naming the cause
+            raise CellError(f"the {row.get('failure_stage')} stage could not be set up: {row.get('error')}")
+        folder.add(row)
+
     common = dict(stages=args.stage, sets=args.sets, config=args.config, progress=not args.no_progress,
-                  instructions=said, indices=todo, on_row=folder.add)
+                  instructions=said, indices=todo, on_row=add)
     try:
         if not todo:
             pass

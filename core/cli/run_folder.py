@@ -115,7 +115,7 @@ class RunFolder:
         self._write_summary()
 
     def _write_summary(self) -> None:
-        if self.summarize is not None and self.rows:
+        if self.summarize is not None:
             write_atomic(self.out / SUMMARY_FILE, json.dumps(self.summarize(self.rows), indent=2) + "\n")
 
     def finish(self, order: Callable[[dict[str, Any]], Any] | None = None) -> list[dict[str, Any]]:

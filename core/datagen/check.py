@@ -18,6 +18,15 @@ import numpy as np
 
 from cell.core.blocks.vocabulary import BLOCK_TYPES
 from cell.core.datagen import bop
+from cell.core.datagen.fields import (
+    GROUNDING_ANNOTATION,
+    GROUNDING_FILE,
+    GROUNDING_IMAGE,
+    SCENE_CAMERA,
+    SCENE_GT,
+    SCENE_GT_INFO,
+    missing_fields,
+)
 
 ROT_TOL = 1e-4
 
@@ -125,8 +134,15 @@ def _check_split(root: Path, split: str, sm: dict[str, Any], W: int, H: int, max
         for k in bad_keys:
             probs.append(f"{rel}/scene_gt.json: image id {k!r} is not an integer")
         n_images += len(gts) - len(bad_keys)
+        if not (sd / "scene_grounding.json").exists():
+            probs.append(f"{rel}/scene_grounding.json: missing (the scene's part of the grounding file)")
         for key in sorted((k for k in gts if str(k).isdigit()), key=int):
             im = int(key)
+            bad = _record_problems(rel, key, cams, gts, infos)
+            if bad:
+                probs += bad
+                n_checked += 1
+                continue
             try:
                 probs += _check_image(sd, rel, key, im, cams, gts, infos, bop_gt, W, H, check_masks,
                                       files=max_images is None or n_checked < max_images)
@@ -136,6 +152,19 @@ def _check_split(root: Path, split: str, sm: dict[str, Any], W: int, H: int, max
     if n_images != sm.get("images") and sm.get("complete"):
         probs.append(f"{split}: dataset.json says {sm.get('images')} images, found {n_images}")
     probs += _check_grounding(root, split, bop_gt, W, H)
+    return probs
+
+
+def _record_problems(rel: str, key: str, cams: dict, gts: dict, infos: dict) -> list[str]:
+    """Missing or ill-typed fields of one image's records in the three BOP files, each naming
+    its file, image, instance and field."""
+    probs = missing_fields(cams.get(key), SCENE_CAMERA, f"{rel}/scene_camera.json", f"image {key}")
+    for name, recs, rules in (("scene_gt.json", gts.get(key), SCENE_GT), ("scene_gt_info.json", infos.get(key), SCENE_GT_INFO)):
+        if not isinstance(recs, list):
+            probs.append(f"{rel}/{name} image {key}: is a {type(recs).__name__}, not a list of instances")
+            continue
+        for g, rec in enumerate(recs):
+            probs += missing_fields(rec, rules, f"{rel}/{name}", f"image {key} gt {g}")
     return probs
 
 
@@ -215,11 +244,23 @@ def _check_grounding(root: Path, split: str, bop_gt: dict, W: int, H: int) -> li
     path = root / f"grounding_{split}.json"
     try:
         g = bop.read_json(path)
-        images, anns = g["images"], g["annotations"]
-        cats = {c["id"] for c in g["categories"]}
     except Exception as exc:  # noqa: BLE001
         return [f"{path.name}: missing or malformed ({exc})"]
+    top = missing_fields(g, GROUNDING_FILE, path.name)
+    if top:
+        return top
     probs: list[str] = []
+    images = [im for im in g["images"] if not missing_fields(im, GROUNDING_IMAGE, path.name)]
+    needed = {k: GROUNDING_ANNOTATION[k] for k in ("id", "image_id", "category_id", "bbox", "role")}
+    anns = [a for a in g["annotations"] if not missing_fields(a, needed, path.name)]
+    for k, im in enumerate(g["images"]):
+        probs += missing_fields(im, GROUNDING_IMAGE, path.name, f"image {im.get('id', k) if isinstance(im, dict) else k}")
+    for k, a in enumerate(g["annotations"]):  # segmentation and area are checked below, with the mask
+        probs += missing_fields(a, needed, path.name, f"annotation {a.get('id', k) if isinstance(a, dict) else k}")
+    try:
+        cats = {c["id"] for c in g["categories"]}
+    except Exception as exc:  # noqa: BLE001
+        return probs + [f"{path.name}: categories malformed ({type(exc).__name__}: {exc})"]
     ids = [im["id"] for im in images]
     if len(set(ids)) != len(ids):
         probs.append(f"{path.name}: duplicate image ids")

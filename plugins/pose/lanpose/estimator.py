@@ -46,6 +46,19 @@ def _depth(observation: Observation, what: str) -> np.ndarray:
     return observation.depth
 
 
+def check_box_sizes(observation: Observation, boxes: Sequence[np.ndarray]) -> None:
+    """Refuse (:class:`PoseEstimationFailed`) a target or base box no block can fill: smaller
+    than the thinnest block part or larger than the largest block at any depth of the camera's
+    working range, or, with a depth image, at the depths measured around the box
+    (:func:`cell.core.plausibility.box_problem`)."""
+    from cell.core.plausibility import box_problem
+
+    for role, box in zip(("target", "base"), boxes):
+        why = box_problem(box, observation.camera.intrinsics, observation.depth)
+        if why is not None:
+            raise PoseEstimationFailed(f"the {role} box {np.round(box, 1).tolist()}: {why}; no block to estimate")
+
+
 def check_blocks_in_boxes(observation: Observation, boxes: Sequence[np.ndarray]) -> None:
     """Refuse (:class:`PoseEstimationFailed`) a target or base box in which the depth image
     shows no block standing out of the table around it (:func:`cell.core.depth.segment.find_block`
@@ -286,6 +299,7 @@ class LanPoseEstimator(PoseEstimator[LanPoseConfig]):
             raise InstructionError("the instruction is empty")
         W, H = observation.width, observation.height
         boxes = [check_box(grounding.target.box_xyxy, "target", W, H), check_box(grounding.base.box_xyxy, "base", W, H)]
+        check_box_sizes(observation, boxes)
         if observation.depth is not None:
             check_blocks_in_boxes(observation, boxes)
         model = self.model
