@@ -58,7 +58,8 @@ def test_missing_dependency_hint() -> None:
         ' (install it with: pip install "cell-assembly[learning]")'
     assert missing_dependency_hint(ModuleNotFoundError("x", name="someone_elses")) == ""
     assert missing_dependency_hint(ValueError("torch")) == ""
-    assert set(EXTRA_OF_MODULE.values()) <= {"learning", "motion", "robot", "ray", "realsense", "rerun", "lerobot"}
+    assert set(EXTRA_OF_MODULE.values()) <= {"learning", "motion", "robot", "ray", "realsense", "rerun", "lerobot",
+                                              "photoreal"}
 
 
 def test_the_hint_table_follows_pyproject() -> None:

@@ -35,6 +35,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sensor", choices=["ideal", "d435i"], default=None,
                    help="camera model: exact depth and render colours (ideal, default) or what a RealSense D435i "
                         "delivers (d435i: depth noise, holes, registration error, colour noise; docs/simulation.md)")
+    p.add_argument("--renderer", choices=["tinyrenderer", "blender"], default=None,
+                   help="images: PyBullet's TinyRenderer (default) or Blender's Cycles path tracer (photoreal; "
+                        "the same scenes, poses and annotations; needs cell-assembly[photoreal]; docs/datagen.md)")
+    p.add_argument("--samples", type=int, default=None, help="blender: Cycles samples per pixel (default 16)")
+    p.add_argument("--denoise", action=argparse.BooleanOptionalAction, default=None,
+                   help="blender: Open Image Denoise on every image (default on)")
+    p.add_argument("--blender-device", choices=["CPU", "CUDA", "OPTIX", "HIP", "ONEAPI", "METAL"], default=None,
+                   help="blender: Cycles device (default CPU; a rerun may change it)")
+    p.add_argument("--blender-threads", type=int, default=None,
+                   help="blender: Cycles CPU threads per worker (default: the cores shared out between the workers)")
     p.add_argument("--force", action="store_true", help="write into an existing non-dataset folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
@@ -79,6 +89,7 @@ def cmd_datagen(args: argparse.Namespace) -> int:
         cfg = dataclasses.replace(cfg, language_split=args.language_split)
     if args.sensor is not None:
         cfg = dataclasses.replace(cfg, sensor=args.sensor)
+    cfg = _with_renderer(cfg, args)
     if args.images < 1 or args.workers < 1:
         raise UsageError("--images and --workers must be ≥ 1")
     rep = generate_dataset(args.out, images=args.images, split=args.split, seed=args.seed, workers=args.workers,
@@ -92,6 +103,25 @@ def cmd_datagen(args: argparse.Namespace) -> int:
     else:
         sys.stdout.write("\n".join(_summary_lines(rep)) + "\n")
     return 0
+
+
+def _with_renderer(cfg, args: argparse.Namespace):  # type: ignore[no-untyped-def]
+    """``cfg`` with ``--renderer`` and the Blender options applied (the options need the blender renderer)."""
+    import dataclasses
+    if args.renderer is not None:
+        cfg = dataclasses.replace(cfg, renderer=args.renderer)
+    options = {"samples": args.samples, "denoise": args.denoise, "device": args.blender_device,
+               "threads": args.blender_threads}
+    given = {k: v for k, v in options.items() if v is not None}
+    if not given:
+        return cfg
+    if cfg.renderer != "blender":
+        raise UsageError("--samples, --denoise, --blender-device and --blender-threads need --renderer blender")
+    from cell.core.errors import ValidationError
+    try:
+        return dataclasses.replace(cfg, blender=dataclasses.replace(cfg.blender, **given))
+    except ValidationError as exc:
+        raise UsageError(str(exc)) from exc
 
 
 def cmd_check(args: argparse.Namespace) -> int:

@@ -99,6 +99,79 @@ class PhotometricConfig:
     plane_tint: float = 0.2
 
 
+RENDERERS: tuple[str, ...] = ("tinyrenderer", "blender")
+"""Renderers of ``cell datagen``: PyBullet's TinyRenderer (default) or Blender's Cycles (photoreal)."""
+
+BLENDER_DEVICES: tuple[str, ...] = ("CPU", "CUDA", "OPTIX", "HIP", "ONEAPI", "METAL")
+"""Cycles compute devices (``CPU``, or a GPU backend that Blender's build and the machine support)."""
+
+
+@dataclass(frozen=True)
+class BlenderConfig:
+    """The photoreal renderer (``renderer="blender"``): Cycles path tracing of the same scene.
+
+    Cost per image: ``samples`` (paths per pixel), ``denoise`` (Open Image Denoise on the
+    result), ``max_bounces`` (light bounces); the resolution is the camera's. ``filter_width``:
+    pixel filter width (px). Randomisation, drawn per image from the image's seed: ``sun_strength``
+    (W/m², the sun shines from the scene's light direction in the light's colour),
+    ``sun_angle_deg`` (its angular diameter: shadow softness), ``area_power`` (W) and
+    ``area_size`` (m) of a square area light ``area_height`` (m) above the table, tilted up to
+    ``area_tilt_deg`` and offset up to ``area_offset`` (m) sideways, ``ambient`` (world
+    background strength, a grey tinted by up to ``ambient_tint``); ``exposure`` (stops). Blocks:
+    hue ± ``block_hue_deg``, saturation and value × [1 − x, 1 + x] around the catalogue colour,
+    ``block_roughness``, clear-coat weight ``block_coat`` and roughness ``block_coat_roughness``,
+    a fraction ``p_plastic`` smoother and without the wood grain.
+
+    ``device`` (``CPU`` or a GPU backend of :data:`BLENDER_DEVICES`) and ``threads`` (Cycles CPU
+    threads per worker; 0: the cores shared out between the workers) change how fast, not what,
+    is rendered: a rerun may change them.
+    """
+
+    samples: int = 16
+    denoise: bool = True
+    max_bounces: int = 4
+    filter_width: float = 1.5
+    sun_strength: tuple[float, float] = (0.8, 2.4)
+    sun_angle_deg: tuple[float, float] = (0.5, 10.0)
+    area_power: tuple[float, float] = (1.0, 8.0)
+    area_size: tuple[float, float] = (0.3, 1.0)
+    area_height: tuple[float, float] = (0.8, 1.6)
+    area_tilt_deg: tuple[float, float] = (0.0, 35.0)
+    area_offset: float = 0.6
+    ambient: tuple[float, float] = (0.08, 0.3)
+    ambient_tint: float = 0.1
+    exposure: tuple[float, float] = (-0.3, 0.3)
+    block_hue_deg: float = 2.5
+    block_saturation: float = 0.06
+    block_value: float = 0.08
+    block_roughness: tuple[float, float] = (0.3, 0.6)
+    block_coat: tuple[float, float] = (0.05, 0.35)
+    block_coat_roughness: tuple[float, float] = (0.05, 0.3)
+    p_plastic: float = 0.3
+    device: str = "CPU"
+    threads: int = 0
+
+    def __post_init__(self) -> None:
+        if self.samples < 1:
+            raise ValidationError("samples must be ≥ 1", field="samples", value=self.samples)
+        if self.max_bounces < 0:
+            raise ValidationError("max_bounces must be ≥ 0", field="max_bounces", value=self.max_bounces)
+        if self.filter_width <= 0:
+            raise ValidationError("filter_width must be > 0", field="filter_width", value=self.filter_width)
+        if self.threads < 0:
+            raise ValidationError("threads must be ≥ 0 (0: automatic)", field="threads", value=self.threads)
+        if self.device not in BLENDER_DEVICES:
+            raise ValidationError(f"device must be one of {', '.join(BLENDER_DEVICES)}, got {self.device!r}",
+                                  field="device", value=self.device)
+        if not 0.0 <= self.p_plastic <= 1.0:
+            raise ValidationError("p_plastic must be in [0, 1]", field="p_plastic", value=self.p_plastic)
+
+
+RUNTIME_FIELDS: tuple[tuple[str, str], ...] = (("blender", "device"), ("blender", "threads"))
+"""Settings that change the speed, not the content, of a dataset: ignored when a rerun is compared
+with the configuration a split was started with."""
+
+
 @dataclass(frozen=True)
 class DatagenConfig:
     """Configuration of ``cell datagen``.
@@ -110,7 +183,9 @@ class DatagenConfig:
     (``train``, ``held_out`` or ``novel``; both dataset splits train / val use ``train`` by default);
     ``views``: where the camera looks from (drawn without the task, see :mod:`cell.core.survey`);
     ``sensor``: ``ideal`` (exact depth, the render's colours) or ``d435i`` (the depth and colour a
-    RealSense D435i delivers, :mod:`cell.core.sensor`; annotations stay exact).
+    RealSense D435i delivers, :mod:`cell.core.sensor`; annotations stay exact); ``renderer``: the
+    images' renderer, ``tinyrenderer`` (PyBullet, default) or ``blender`` (Cycles, photoreal, set
+    up by ``blender``; the scenes, poses, annotations and splits are the same for a given seed).
     """
 
     width: int = 640
@@ -120,12 +195,14 @@ class DatagenConfig:
     depth_scale_mm: float = 0.1
     language_split: str = "train"
     sensor: str = "ideal"
+    renderer: str = "tinyrenderer"
     scene: Any = field(default_factory=_scene_config_default)
     views: Any = field(default_factory=_views_default)
     light: LightConfig = LightConfig()
     background: BackgroundConfig = BackgroundConfig()
     occlusion: OcclusionConfig = OcclusionConfig()
     photometric: PhotometricConfig = PhotometricConfig()
+    blender: BlenderConfig = BlenderConfig()
 
     def __post_init__(self) -> None:
         if self.width < 32 or self.height < 32:
@@ -140,6 +217,9 @@ class DatagenConfig:
         if self.sensor not in SENSORS:
             raise ValidationError(f"sensor must be one of {', '.join(SENSORS)}, got {self.sensor!r}", field="sensor",
                                   value=self.sensor)
+        if self.renderer not in RENDERERS:
+            raise ValidationError(f"renderer must be one of {', '.join(RENDERERS)}, got {self.renderer!r}",
+                                  field="renderer", value=self.renderer)
         from cell.core.language.templates import SPLITS
         if self.language_split not in SPLITS:
             raise ValidationError(f"language_split must be one of {', '.join(repr(s) for s in SPLITS)}, "
@@ -167,8 +247,15 @@ class DatagenConfig:
 
         d = dict(d)
         sub = {"scene": SceneConfig, "views": ViewDistribution, "light": LightConfig, "background": BackgroundConfig,
-               "occlusion": OcclusionConfig, "photometric": PhotometricConfig}
+               "occlusion": OcclusionConfig, "photometric": PhotometricConfig, "blender": BlenderConfig}
         for k, klass in sub.items():
             if k in d:
                 d[k] = build(klass, d[k])
         return build(cls, d)
+
+    def identity(self) -> dict[str, Any]:
+        """:meth:`to_dict` without :data:`RUNTIME_FIELDS`: what a resumed split must match."""
+        d = self.to_dict()
+        for section, key in RUNTIME_FIELDS:
+            d.get(section, {}).pop(key, None)
+        return d

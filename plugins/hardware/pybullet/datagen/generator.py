@@ -9,10 +9,15 @@ worker count never changes the result.
 Resumability: a shard is written into ``<split>/.tmp-<scene>-<pid>/`` and renamed to
 ``<split>/<scene>/`` when complete (an atomic rename on one file system); a rerun skips the
 finished scene folders and removes stale temporary ones.
+
+Renderers: the scene, the camera pose, the domain randomisation and every annotation come from
+the simulator's TinyRenderer pass whatever the renderer; ``renderer="blender"`` then re-shoots
+the same scene with Cycles (:mod:`.blender`) and only the rgb and depth images change.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import multiprocessing as mp
 import os
 import shutil
@@ -27,8 +32,9 @@ import structlog
 
 from cell.core.datagen import bop, coco
 from cell.core.datagen.annotate import InstanceGT, instance_gt
-from cell.plugins.hardware.pybullet.datagen.config import DatagenConfig
+from cell.plugins.hardware.pybullet.datagen.config import DatagenConfig, RUNTIME_FIELDS
 from cell.core.datagen.errors import DatagenError, describe_os_error
+from cell.core.errors import CellError
 from cell.plugins.hardware.pybullet.datagen.randomize import (add_occluders, composite_background, photometric, sample_lighting,
                                          tint_region)
 from cell.core.geometry import invert
@@ -73,7 +79,10 @@ class ImageSample:
 
 
 class ImageGenerator:
-    """Owns one PyBullet world and renders annotated images from (dataset seed, index)."""
+    """Owns one PyBullet world (and, for ``renderer="blender"``, a Blender renderer) and renders
+    annotated images from (dataset seed, index). After :meth:`generate`, ``last_reference`` holds
+    the simulator pass the annotations were made from (rgb before colour jitter, depth, segmentation;
+    occluder cards included) and ``last_photo`` the Blender render (None for the TinyRenderer)."""
 
     def __init__(self, cfg: DatagenConfig) -> None:
         import pybullet as p
@@ -86,6 +95,12 @@ class ImageGenerator:
         # The floor is composited analytically (randomised, half the render time saved);
         # invisible bodies are skipped by the TinyRenderer. Physics is unchanged.
         p.changeVisualShape(self.world.floor, -1, rgbaColor=[1, 1, 1, 0], physicsClientId=self.world.client)
+        self.photo: Any = None
+        if cfg.renderer == "blender":
+            from cell.plugins.hardware.pybullet.datagen.blender.renderer import BlenderRenderer
+            self.photo = BlenderRenderer(cfg.blender)
+        self.last_reference: Any = None
+        self.last_photo: Any = None
 
     def close(self) -> None:
         """Disconnect the world."""
@@ -119,18 +134,42 @@ class ImageGenerator:
         tint_region(rgb, seg == scene.plane_body, rng, cfg.photometric.plane_tint)
         bodies = [scene.bodies[b.id] for b in scene.spec.blocks]
         occ = add_occluders(rgb, depth, seg, bodies, rng, cfg.occlusion)
-        rgb = photometric(rgb, rng, cfg.photometric)
+        from cell.plugins.hardware.pybullet.camera import RGBD
+        self.last_reference = RGBD(rgb=rgb, depth=depth, segmentation=seg)
+        out_rgb, out_depth = rgb, depth
+        if self.photo is not None:
+            out_rgb, out_depth = self._photoreal(dataset_seed, index, T_world_cam, occ)
+        out_rgb = photometric(out_rgb, rng, cfg.photometric)
         T_cam_world = invert(T_world_cam)
+        # annotations from the simulator pass, whatever the renderer (the same geometry and camera)
         instances = [instance_gt(b.id, b.type, b.color, T_cam_world @ scene.T_world_block(w.client, b.id), seg, depth,
                                  scene.bodies[b.id], self.K) for b in scene.spec.blocks]
         if cfg.sensor == "d435i":  # what the camera delivers; the annotations stay exact
             from cell.core.sensor import d435i_color, d435i_depth
             srng = np.random.default_rng([int(dataset_seed), int(index), 0x435])
-            depth = d435i_depth(depth, srng, (self.K[0, 0], self.K[1, 1], self.K[0, 2], self.K[1, 2]), rgb=rgb)
-            rgb = d435i_color(rgb, srng)
+            out_depth = d435i_depth(out_depth, srng, (self.K[0, 0], self.K[1, 1], self.K[0, 2], self.K[1, 2]),
+                                    rgb=out_rgb)
+            out_rgb = d435i_color(out_rgb, srng)
         T_cam_asm = T_cam_world @ st.T_world_assembly
-        return ImageSample(rgb=rgb, depth=depth, instances=instances, task=st.task, K=self.K, T_world_cam=T_world_cam,
-                           T_cam_assembly=T_cam_asm, face=st.face, seed=seed, n_occluders=len(occ))
+        return ImageSample(rgb=out_rgb, depth=out_depth, instances=instances, task=st.task, K=self.K,
+                           T_world_cam=T_world_cam, T_cam_assembly=T_cam_asm, face=st.face, seed=seed,
+                           n_occluders=len(occ))
+
+    def _photoreal(self, dataset_seed: int, index: int, T_world_cam: np.ndarray,
+                   occluders: list) -> tuple[np.ndarray, np.ndarray]:
+        """Cycles' rgb and depth of the current scene, with the simulator pass's occluder cards
+        pasted in (their pixels and depths, as the annotations have them). The render's own
+        randomisation has its own stream, so the shared one is drawn exactly as without it."""
+        from cell.plugins.hardware.pybullet.datagen.blender.scene import photo_scene_from_world
+        prng = np.random.default_rng([int(dataset_seed), int(index), 0xB1E])
+        shot = self.photo.render(photo_scene_from_world(self.world, T_world_cam), prng)
+        self.last_photo = shot
+        ref = self.last_reference
+        rgb, depth = shot.rgb.copy(), shot.depth.copy()
+        for o in occluders:
+            rgb[o.mask] = ref.rgb[o.mask]
+            depth[o.mask] = ref.depth[o.mask]
+        return rgb, depth
 
 
 def _count(sample: ImageSample, c: dict[str, Counter]) -> None:
@@ -281,7 +320,8 @@ def _prepare_root(root: Path, split: str, images: int, seed: int, cfg: DatagenCo
         have = meta["splits"].get(split)
         if have is not None:
             for k in ("seed", "images", "config"):
-                if have.get(k) != want[k]:
+                same = _same_config(have.get(k), cfg) if k == "config" else have.get(k) == want[k]
+                if not same:
                     raise DatagenError(f"split {split!r} of {root} was generated with a different {k} "
                                        f"({have.get(k) if k != 'config' else '…'}); use another --out or split")
         else:
@@ -298,6 +338,33 @@ def _prepare_root(root: Path, split: str, images: int, seed: int, cfg: DatagenCo
         (root / split).mkdir(exist_ok=True)
     except OSError as exc:
         raise describe_os_error(exc, str(root)) from exc
+
+
+def _same_config(stored: Any, cfg: DatagenConfig) -> bool:
+    """Whether the configuration stored for a split (``dataset.json``) is ``cfg``, apart from the
+    :data:`RUNTIME_FIELDS` (a split written before a field existed reads as that field's default)."""
+    if not isinstance(stored, dict):
+        return False
+    d = bop.read_json_roundtrip(stored)
+    for section, key in RUNTIME_FIELDS:
+        if isinstance(d.get(section), dict):
+            d[section].pop(key, None)
+    try:
+        have = DatagenConfig.from_dict(d).identity()
+    except (CellError, TypeError, ValueError):
+        return False
+    return bop.read_json_roundtrip(have) == bop.read_json_roundtrip(cfg.identity())
+
+
+def _runtime_config(cfg: DatagenConfig, workers: int) -> DatagenConfig:
+    """``cfg`` with the automatic Cycles thread count resolved: the cores shared out between the workers."""
+    if cfg.renderer != "blender" or cfg.blender.threads > 0:
+        return cfg
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cores = os.cpu_count() or 1
+    return dataclasses.replace(cfg, blender=dataclasses.replace(cfg.blender, threads=max(1, cores // max(1, workers))))
 
 
 def _check_space(root: Path, n_images: int) -> None:
@@ -324,8 +391,12 @@ def generate_dataset(out: str | Path, *, images: int, split: str, seed: int, wor
         raise DatagenError("--workers must be ≥ 1")
     if not split or "/" in split or split.startswith("."):
         raise DatagenError(f"bad split name {split!r}")
+    if config.renderer == "blender":  # before anything is written: the install command when bpy is missing
+        from cell.plugins.hardware.pybullet.datagen.blender.runtime import require_bpy
+        require_bpy()
     root = Path(out)
     _prepare_root(root, split, images, seed, config, force)
+    run_cfg = _runtime_config(config, workers)
     split_dir = root / split
     for stale in split_dir.glob(".tmp-*"):
         shutil.rmtree(stale, ignore_errors=True)
@@ -336,7 +407,7 @@ def generate_dataset(out: str | Path, *, images: int, split: str, seed: int, wor
     for s in range(n_shards):
         if bop.scene_name(s) in done:
             continue
-        jobs.append((str(root), split, s, min(size, images - s * size), int(seed), config.to_dict()))
+        jobs.append((str(root), split, s, min(size, images - s * size), int(seed), run_cfg.to_dict()))
     todo_images = sum(j[3] for j in jobs)
     if todo_images:
         _check_space(root, todo_images)
@@ -352,7 +423,7 @@ def generate_dataset(out: str | Path, *, images: int, split: str, seed: int, wor
                        on_result=lambda i, _r: bar.update(jobs[i][3]) if bar is not None else None)
         elif len(jobs) <= 1:
             for j in jobs:
-                render_shard(Path(j[0]), j[1], j[2], j[3], j[4], config, tick=(bar.update if bar else None))
+                render_shard(Path(j[0]), j[1], j[2], j[3], j[4], run_cfg, tick=(bar.update if bar else None))
         elif jobs:
             _run_pool(jobs, workers, bar)
     except OSError as exc:
