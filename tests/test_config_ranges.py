@@ -26,6 +26,33 @@ def test_out_of_range_values_are_usage_errors(setting: str, words: str) -> None:
     assert r.returncode == 2 and words in r.stderr and "Traceback" not in r.stderr, r.stderr
 
 
+@pytest.mark.parametrize("setting, words", [
+    ("mdetr.ambiguity_ratio=1.5", "ambiguity_ratio must be in (0, 1]"),
+    ("mdetr.min_score=-0.1", "min_score must be in [0, 1]"),
+    ("mdetr.num_threads=-2", "num_threads must be 0"),
+])
+def test_grounding_values_out_of_range_are_usage_errors(setting: str, words: str) -> None:
+    r = subprocess.run([sys.executable, "-m", "cell.core.cli.main", "run", "--plugins",
+                        "mdetr,oracle-pose,pinocchio,pybullet", "--set", setting],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and words in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+@pytest.mark.parametrize("field, value, words", [
+    ("velocity_scale", 1.5, "velocity_scale must be in (0, 1]"),
+    ("position_margin", -0.01, "position_margin must be ≥ 0"),
+    ("frame_timeout", 0.0, "frame_timeout must be positive"),
+    ("robotiq_id", 0, "robotiq_id must be a Modbus unit id"),
+    ("sim_port", 70000, "sim_port 70000 out of range"),
+])
+def test_the_iiwa_driver_refuses_values_out_of_range(field: str, value: float, words: str) -> None:
+    from cell.plugins.hardware.iiwa.driver import IiwaConfig
+
+    IiwaConfig().validate()
+    with pytest.raises(ConfigError, match=words.replace("(", r"\(").replace(")", r"\)").replace("[", r"\[")):
+        IiwaConfig(**{field: value}).validate()
+
+
 def test_the_defaults_and_edges_are_accepted() -> None:
     PyBulletConfig()
     PyBulletConfig(velocity_scale=1.0, settle_time=0.0, min_blocks=2, max_blocks=2, physics_dt=0.005)

@@ -118,6 +118,23 @@ class MdetrConfig:
     aspect_tolerance: float = 0.02
     color_min_score: float = 0.02
 
+    def __post_init__(self) -> None:
+        from cell.core.errors import ConfigError
+
+        def unit(name: str, v: float, lo_open: bool) -> None:
+            ok = (0.0 < v <= 1.0) if lo_open else (0.0 <= v <= 1.0)
+            if not ok:
+                raise ConfigError(f"[mdetr] {name} must be in {'(0' if lo_open else '[0'}, 1], got {v!r}")
+
+        if self.min_score is not None:
+            unit("min_score", self.min_score, False)
+        unit("ambiguity_ratio", self.ambiguity_ratio, True)
+        unit("color_min_score", self.color_min_score, False)
+        if not 0 <= self.num_threads <= 256:
+            raise ConfigError(f"[mdetr] num_threads must be 0 (torch's default) to 256, got {self.num_threads!r}")
+        if not 0.0 <= self.aspect_tolerance < 1.0:
+            raise ConfigError(f"[mdetr] aspect_tolerance must be in [0, 1), got {self.aspect_tolerance!r}")
+
 
 @dataclass
 class TrainConfig:

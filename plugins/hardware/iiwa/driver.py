@@ -171,8 +171,23 @@ class IiwaConfig:
         if not is_loopback(self.host) and not self.bind_host:
             raise ConfigError("[iiwa] a real controller needs bind_host: the PC's address on the KONI network "
                               "(e.g. 192.170.10.1); the client never binds all interfaces by default")
-        if not 0 <= self.port <= 65535:
-            raise ConfigError(f"[iiwa] port {self.port} out of range")
+        for name in ("port", "controller_port", "sim_port"):
+            if not 0 <= getattr(self, name) <= 65535:
+                raise ConfigError(f"[iiwa] {name} {getattr(self, name)} out of range 0–65535")
+        for name in ("velocity_scale", "acceleration_scale"):
+            if not 0.0 < getattr(self, name) <= 1.0:
+                raise ConfigError(f"[iiwa] {name} must be in (0, 1] of the limit table, got {getattr(self, name)}")
+        for name in ("frame_timeout", "connect_timeout", "overlay_timeout", "settle_tolerance", "settle_timeout",
+                     "sim_timeout", "success_threshold_mm"):
+            if not 0.0 < getattr(self, name) < float("inf"):
+                raise ConfigError(f"[iiwa] {name} must be positive and finite, got {getattr(self, name)}")
+        for name in ("position_margin", "receive_timeout", "settle_time"):
+            if not 0.0 <= getattr(self, name) < float("inf"):
+                raise ConfigError(f"[iiwa] {name} must be ≥ 0 and finite, got {getattr(self, name)}")
+        if not 1 <= self.robotiq_id <= 247:
+            raise ConfigError(f"[iiwa] robotiq_id must be a Modbus unit id 1–247, got {self.robotiq_id}")
+        if not 0 <= self.realtime_priority <= 99:
+            raise ConfigError(f"[iiwa] realtime_priority must be 0 (none) to 99, got {self.realtime_priority}")
         for what, addr in (("host", self.host), ("bind_host", self.bind_host)):
             if addr:
                 fri_address(addr, f"[iiwa] {what}")
