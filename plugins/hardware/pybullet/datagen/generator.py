@@ -262,9 +262,12 @@ def render_shard(root: Path, split: str, shard: int, n_images: int, dataset_seed
 _TICKS: Any = None
 
 
-def _init_worker(q: Any) -> None:
+def _init_worker(q: Any, logging_settings: dict | None = None) -> None:
     global _TICKS
     _TICKS = q
+    if logging_settings:  # a worker from the fork server logs as the parent was told to
+        from cell.core.logs import configure_logging
+        configure_logging(**logging_settings)  # type: ignore[arg-type]
 
 
 def _tick() -> None:
@@ -443,11 +446,20 @@ def generate_dataset(out: str | Path, *, images: int, split: str, seed: int, wor
 
 
 def _run_pool(jobs: list[tuple], workers: int, bar: Any) -> None:
-    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context("spawn")
+    # workers start from a fork server, not by forking this process: the pool forks a new worker
+    # per shard from its own handler thread, and a fork taken while other threads hold locks (the
+    # pool's, an imported library's thread pool) can leave the child stuck before it runs
+    if "forkserver" in mp.get_all_start_methods():
+        ctx = mp.get_context("forkserver")
+        ctx.set_forkserver_preload([__name__])
+    else:
+        ctx = mp.get_context("spawn")
     q = ctx.Queue()
     # one process per shard: PyBullet does not return the memory of removed bodies / closed
     # clients to the OS (≈ 1–2 MB per image), so long-lived workers would grow without bound
-    with ctx.Pool(processes=min(workers, len(jobs)), initializer=_init_worker, initargs=(q,),
+    from cell.core.logs import current_logging
+
+    with ctx.Pool(processes=min(workers, len(jobs)), initializer=_init_worker, initargs=(q, current_logging()),
                   maxtasksperchild=1) as pool:
         res = pool.map_async(_shard_job, jobs, chunksize=1)
         while True:
