@@ -449,6 +449,7 @@ def _run_pool(jobs: list[tuple], workers: int, bar: Any) -> None:
     # workers start from a fork server, not by forking this process: the pool forks a new worker
     # per shard from its own handler thread, and a fork taken while other threads hold locks (the
     # pool's, an imported library's thread pool) can leave the child stuck before it runs
+    ctx: Any
     if "forkserver" in mp.get_all_start_methods():
         ctx = mp.get_context("forkserver")
         ctx.set_forkserver_preload([__name__])
