@@ -27,7 +27,7 @@ def test_out_of_range_values_are_usage_errors(setting: str, words: str) -> None:
 
 
 @pytest.mark.parametrize("setting, words", [
-    ("mdetr.ambiguity_ratio=1.5", "ambiguity_ratio must be in (0, 1]"),
+    ("mdetr.ambiguity_ratio=0", "ambiguity_ratio must be positive"),
     ("mdetr.min_score=-0.1", "min_score must be in [0, 1]"),
     ("mdetr.num_threads=-2", "num_threads must be 0"),
 ])

@@ -95,7 +95,8 @@ class MdetrConfig:
     not in view (:class:`NothingGrounded`); None → the threshold calibrated on validation data
     and stored in the weights' metadata (``min_score``), else 0.3; ``ambiguity_ratio``: a second, non-overlapping
     candidate scoring at least this fraction of the best one (and ≥ ``min_score``) makes the
-    reference ambiguous; ``num_threads``: torch intra-op threads (0 = leave torch's default);
+    reference ambiguous (above 1 nothing is, which analyses use to see every decision);
+    ``num_threads``: torch intra-op threads (0 = leave torch's default);
     ``resize``: resize images of another size with the same aspect ratio (else refuse);
     ``aspect_tolerance``: how far (relative) an image's aspect ratio may differ from the
     network input's to be resized; ``color_min_score``: the mention score a candidate whose box
@@ -121,15 +122,15 @@ class MdetrConfig:
     def __post_init__(self) -> None:
         from cell.core.errors import ConfigError
 
-        def unit(name: str, v: float, lo_open: bool) -> None:
-            ok = (0.0 < v <= 1.0) if lo_open else (0.0 <= v <= 1.0)
-            if not ok:
-                raise ConfigError(f"[mdetr] {name} must be in {'(0' if lo_open else '[0'}, 1], got {v!r}")
+        def unit(name: str, v: float) -> None:
+            if not 0.0 <= v <= 1.0:
+                raise ConfigError(f"[mdetr] {name} must be in [0, 1], got {v!r}")
 
         if self.min_score is not None:
-            unit("min_score", self.min_score, False)
-        unit("ambiguity_ratio", self.ambiguity_ratio, True)
-        unit("color_min_score", self.color_min_score, False)
+            unit("min_score", self.min_score)
+        if not 0.0 < self.ambiguity_ratio < float("inf"):  # above 1 no rival is ever close enough: the rule is off
+            raise ConfigError(f"[mdetr] ambiguity_ratio must be positive and finite, got {self.ambiguity_ratio!r}")
+        unit("color_min_score", self.color_min_score)
         if not 0 <= self.num_threads <= 256:
             raise ConfigError(f"[mdetr] num_threads must be 0 (torch's default) to 256, got {self.num_threads!r}")
         if not 0.0 <= self.aspect_tolerance < 1.0:
