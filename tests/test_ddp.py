@@ -70,7 +70,9 @@ def _start(kind: str, data: Path, out: Path, seed: int = 0, nproc: int = 1) -> s
 def _wait(p: subprocess.Popen, timeout: float = 600) -> list[dict]:
     so, se = p.communicate(timeout=timeout)
     assert p.returncode == 0, se[-4000:]
-    return [json.loads(line.split("RESULT ", 1)[1]) for line in so.splitlines() if "RESULT " in line]
+    # the ranks share stdout: another rank's log line can follow a RESULT object on its line
+    dec = json.JSONDecoder()
+    return [dec.raw_decode(line.split("RESULT ", 1)[1])[0] for line in so.splitlines() if "RESULT " in line]
 
 
 def _pose_curve(out: Path) -> list[float]:
