@@ -12,28 +12,21 @@ from cell.core.errors import ConfigError
 from cell.plugins.hardware.pybullet.driver import PyBulletConfig
 
 
-@pytest.mark.parametrize("setting, words", [
-    ("pybullet.physics_dt=0", "physics_dt must be in (0"),
-    ("pybullet.settle_time=-5", "settle_time must be ≥ 0"),
-    ("pybullet.velocity_scale=5", "velocity_scale must be in (0, 1]"),
-    ("pybullet.min_blocks=9", "min_blocks ≤ max_blocks"),
-    ("pybullet.sensor='d415'", "sensor must be one of"),
-])
-def test_out_of_range_values_are_usage_errors(setting: str, words: str) -> None:
-    r = subprocess.run([sys.executable, "-m", "cell.core.cli.main", "run", "--plugins",
-                        "oracle-grounding,oracle-pose,pinocchio,pybullet", "--set", setting],
-                       capture_output=True, text=True, timeout=120)
-    assert r.returncode == 2 and words in r.stderr and "Traceback" not in r.stderr, r.stderr
+SIM = "oracle-grounding,oracle-pose,pinocchio,pybullet"
 
 
-@pytest.mark.parametrize("setting, words", [
-    ("mdetr.ambiguity_ratio=0", "ambiguity_ratio must be positive"),
-    ("mdetr.min_score=-0.1", "min_score must be in [0, 1]"),
-    ("mdetr.num_threads=-2", "num_threads must be 0"),
+@pytest.mark.parametrize("plugins, setting, words", [
+    (SIM, "pybullet.physics_dt=0", "physics_dt must be in (0"),
+    (SIM, "pybullet.settle_time=-5", "settle_time must be ≥ 0"),
+    (SIM, "pybullet.velocity_scale=5", "velocity_scale must be in (0, 1]"),
+    (SIM, "pybullet.min_blocks=9", "min_blocks ≤ max_blocks"),
+    (SIM, "pybullet.sensor='d415'", "sensor must be one of"),
+    ("mdetr,oracle-pose,pinocchio,pybullet", "mdetr.ambiguity_ratio=0", "ambiguity_ratio must be positive"),
+    ("mdetr,oracle-pose,pinocchio,pybullet", "mdetr.min_score=-0.1", "min_score must be in [0, 1]"),
+    ("mdetr,oracle-pose,pinocchio,pybullet", "mdetr.num_threads=-2", "num_threads must be 0"),
 ])
-def test_grounding_values_out_of_range_are_usage_errors(setting: str, words: str) -> None:
-    r = subprocess.run([sys.executable, "-m", "cell.core.cli.main", "run", "--plugins",
-                        "mdetr,oracle-pose,pinocchio,pybullet", "--set", setting],
+def test_out_of_range_values_are_usage_errors(plugins: str, setting: str, words: str) -> None:
+    r = subprocess.run([sys.executable, "-m", "cell.core.cli.main", "run", "--plugins", plugins, "--set", setting],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and words in r.stderr and "Traceback" not in r.stderr, r.stderr
 

@@ -245,12 +245,6 @@ class CollisionChecker:
                 best, name = float(res.min_distance), f"{self._names[pair.first]} vs {self._names[pair.second]}"
         return best, name
 
-    def hand_boxes(self, T_world_tcp: np.ndarray, width: float) -> list[Box]:
-        """Gripper body, pads, knuckles (fingers at ``width`` m) and the camera housing at TCP
-        pose ``T_world_tcp`` (4×4, m)."""
-        names, T_local, half = self._hand_local(width)
-        return [Box(T_world_tcp @ T, h, n) for n, T, h in zip(names, T_local, half)]
-
     def _hand_local(self, width: float) -> tuple[list[str], np.ndarray, np.ndarray]:
         key = round(float(width), 9)
         hit = self._hand_cache.get(key)

@@ -134,8 +134,3 @@ def gripper_boxes(T_world_tcp: np.ndarray, width: float) -> list[Box]:
         boxes.append(Box(_offset(T_world_tcp, (0.0, y_k, z_knuckle)),
                          np.array([px, kt, g.KNUCKLE_LENGTH]) / 2.0, f"knuckle_{name}"))
     return boxes
-
-
-def finger_boxes(T_world_tcp: np.ndarray, width: float) -> list[Box]:
-    """Only the pads and knuckles of :func:`gripper_boxes`."""
-    return [b for b in gripper_boxes(T_world_tcp, width) if b.name.startswith(("pad", "knuckle"))]
