@@ -61,12 +61,19 @@ def simulated(tmp_path_factory) -> Path:
     return out
 
 
-def _annotation_bytes(root: Path) -> dict[str, bytes]:
-    """Every annotation file of a dataset (BOP json, visible masks, the grounding file) by path."""
-    files = {"grounding_train.json": (root / "grounding_train.json").read_bytes()}
-    for scene in bop.split_scenes(root, "train"):
+PBR = "train_pbr"
+"""The folder of a ``--split train`` rendered by Cycles: BOP's name for physically-based training images."""
+
+
+def _annotation_bytes(root: Path, folder: str) -> dict[str, bytes]:
+    """Every annotation file of a dataset (BOP json, visible masks, the grounding file) by path,
+    with the split's folder name in file paths and captions read as ``train``."""
+    def read(path: Path) -> bytes:
+        return path.read_bytes().replace(folder.encode(), b"train")
+    files = {"grounding_train.json": read(root / f"grounding_{folder}.json")}
+    for scene in bop.split_scenes(root, folder):
         for name in ANNOTATION_FILES:
-            files[f"{scene.name}/{name}"] = (scene / name).read_bytes()
+            files[f"{scene.name}/{name}"] = read(scene / name)
         for m in sorted((scene / "mask_visib").iterdir()):
             files[f"{scene.name}/mask_visib/{m.name}"] = m.read_bytes()
     return files
@@ -74,20 +81,23 @@ def _annotation_bytes(root: Path) -> dict[str, bytes]:
 
 @needs_bpy
 def test_cli_renders_a_valid_dataset(photoreal: Path, capsys) -> None:
-    meta = json.loads((photoreal / "dataset.json").read_text())["splits"]["train"]
+    meta = json.loads((photoreal / "dataset.json").read_text())["splits"][PBR]
     assert meta["complete"] and meta["config"]["renderer"] == "blender"
     assert meta["config"]["blender"]["samples"] == 1 and meta["config"]["blender"]["denoise"] is False
     assert main(["datagen", "check", str(photoreal)]) == 0
     assert "ok" in capsys.readouterr().out
-    rgb = bop.read_rgb(photoreal / "train" / "000000" / "rgb" / "000000.jpg")
+    rgb = bop.read_rgb(photoreal / PBR / "000000" / "rgb" / "000000.jpg")
     assert rgb.shape == (120, 160, 3)
+    assert not (photoreal / "train").exists()
+    params = json.loads((photoreal / "dataset_params.json").read_text())["splits"][PBR]
+    assert (params["split"], params["split_type"], params["rgb_ext"]) == ("train", "pbr", ".jpg")
 
 
 @needs_bpy
 def test_annotations_equal_the_tinyrenderer_ones(photoreal: Path, simulated: Path) -> None:
     """Scenes, poses, boxes, visible masks, pixel counts, captions and splits come from the
     simulator pass for both renderers: every annotation file is byte-identical."""
-    a, b = _annotation_bytes(photoreal), _annotation_bytes(simulated)
+    a, b = _annotation_bytes(photoreal, PBR), _annotation_bytes(simulated, "train")
     assert sorted(a) == sorted(b) and len(a) > 2 * N
     assert [k for k in a if a[k] != b[k]] == []
     cam = json.loads((photoreal / "camera.json").read_text())
@@ -98,10 +108,10 @@ def test_annotations_equal_the_tinyrenderer_ones(photoreal: Path, simulated: Pat
 def test_images_are_blenders_and_depth_agrees(photoreal: Path, simulated: Path) -> None:
     for im in range(N):
         scene = bop.scene_name(im)
-        ra = bop.read_rgb(photoreal / "train" / scene / "rgb" / "000000.jpg").astype(np.float32)
+        ra = bop.read_rgb(photoreal / PBR / scene / "rgb" / "000000.jpg").astype(np.float32)
         rb = bop.read_rgb(simulated / "train" / scene / "rgb" / "000000.jpg").astype(np.float32)
         assert float(np.abs(ra - rb).mean()) > 8.0  # another renderer, not the TinyRenderer image again
-        da = bop.read_depth(photoreal / "train" / scene / "depth" / "000000.png", 0.1)
+        da = bop.read_depth(photoreal / PBR / scene / "depth" / "000000.png", 0.1)
         db = bop.read_depth(simulated / "train" / scene / "depth" / "000000.png", 0.1)
         assert not np.array_equal(da, db)
         both = (da > 0) & (db > 0)
@@ -119,18 +129,18 @@ def test_killed_run_resumes_with_identical_files(photoreal: Path, tmp_path: Path
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             env=dict(os.environ, OMP_NUM_THREADS="1"))
     t0 = time.time()
-    while time.time() - t0 < 120 and not (out / "train" / "000000").exists():
+    while time.time() - t0 < 120 and not (out / PBR / "000000").exists():
         time.sleep(0.05)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    assert 1 <= len(bop.split_scenes(out, "train")) <= N
+    assert 1 <= len(bop.split_scenes(out, PBR)) <= N
     r = _cli("--out", str(out), *COMMON, *BLENDER, "--workers", "1", "--blender-threads", "1")
     assert r.returncode == 0, r.stderr[-3000:]
-    assert not list((out / "train").glob(".tmp-*"))
-    a, b = _annotation_bytes(out), _annotation_bytes(photoreal)
+    assert not list((out / PBR).glob(".tmp-*"))
+    a, b = _annotation_bytes(out, PBR), _annotation_bytes(photoreal, PBR)
     assert sorted(a) == sorted(b) and [k for k in a if a[k] != b[k]] == []
-    for s in bop.split_scenes(out, "train"):
-        assert (s / "rgb" / "000000.jpg").read_bytes() == (photoreal / "train" / s.name / "rgb" / "000000.jpg").read_bytes()
+    for s in bop.split_scenes(out, PBR):
+        assert (s / "rgb" / "000000.jpg").read_bytes() == (photoreal / PBR / s.name / "rgb" / "000000.jpg").read_bytes()
 
 
 

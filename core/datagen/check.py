@@ -6,7 +6,8 @@ image ids, every rgb / depth / mask_visib file present and of the image size; bo
 image; rotations orthonormal with det +1, translations in front of the camera; visible masks
 agree with ``bbox_visib`` and ``px_count_visib``; ``visib_fract`` in [0, 1]; the grounding file:
 unique ids, files present, spans inside captions, one target and one base box per image
-matching the BOP instance, valid 4×4 assembly poses.
+matching the BOP instance, valid 4×4 assembly poses; a physically-based training split named
+``train_pbr``; ``dataset_params.json`` (the bop_toolkit entry) agreeing with the files.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from cell.core.blocks.vocabulary import BLOCK_TYPES
-from cell.core.datagen import bop
+from cell.core.datagen import bop, bop_params
 from cell.core.datagen.fields import (
     GROUNDING_ANNOTATION,
     GROUNDING_FILE,
@@ -86,6 +87,12 @@ def check_dataset(root: str | Path, *, max_images: int | None = None, check_mask
             probs += _check_split(root, split, sm, W, H, max_images, check_masks)
         except Exception as exc:  # noqa: BLE001 - a malformed dataset is reported, never a traceback
             probs.append(f"{split}: malformed ({type(exc).__name__}: {exc})")
+        cfg = sm.get("config")
+        renderer = cfg.get("renderer") if isinstance(cfg, dict) else None
+        pbr_name = bop_params.split_folder(split, physically_based=True)
+        if renderer == "blender" and pbr_name != split:
+            probs.append(f"{split}: rendered physically based, so BOP tools look for it in {pbr_name}/")
+    probs += bop_params.params_problems(root)
     return probs
 
 

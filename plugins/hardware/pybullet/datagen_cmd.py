@@ -21,7 +21,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                    "`cell datagen check DIR` validates, `cell datagen show DIR` draws one image.")
     p.add_argument("--out", metavar="DIR", type=Path, help="dataset folder (created; a rerun resumes)")
     p.add_argument("--images", type=int, default=1000, help="number of images (default 1000)")
-    p.add_argument("--split", default="train", help="split name, e.g. train or val (default train)")
+    p.add_argument("--split", default="train",
+                   help="split name, e.g. train or val (default train); a training split rendered by "
+                        "--renderer blender is written as BOP's train_pbr")
     p.add_argument("--seed", type=int, default=0, help="dataset seed; use different seeds for train and val")
     p.add_argument("--workers", type=int, default=1, help="worker processes (default 1); CPUs of a local Ray")
     p.add_argument("--executor", choices=["local", "ray"], default="local",
@@ -49,7 +51,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.set_defaults(func=cmd_datagen)
-    ds = p.add_subparsers(dest="datagen_command", metavar="{check,show}")
+    ds = p.add_subparsers(dest="datagen_command", metavar="{check,show,params}")
     c = ds.add_parser("check", help="validate a dataset; exit 1 listing problems")
     c.add_argument("dir", type=Path)
     c.add_argument("--max-images", type=int, default=None, help="check the files of at most this many images per split")
@@ -60,6 +62,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--split", default=None, help="split (default: the first one)")
     s.add_argument("--out", type=Path, required=True, help="PNG file to write")
     s.set_defaults(func=cmd_show)
+    bp = ds.add_parser("params", help="print the dataset's entry for bop_toolkit's dataset_params.py",
+                       description="Print the lines to add to bop_toolkit_lib/dataset_params.py for this dataset "
+                                   "(object ids, symmetric objects, per split image size, scene ids and the "
+                                   "measured distance / azimuth / elevation ranges), measured from its files; "
+                                   "docs/datagen.md, 'Reading the data with bop_toolkit'.")
+    bp.add_argument("dir", type=Path)
+    bp.add_argument("--name", default=None, help="the dataset name bop_toolkit will use (default: the folder's name)")
+    bp.add_argument("--json", action="store_true", help="print the entry as one JSON object instead")
+    bp.set_defaults(func=cmd_params)
 
 
 def _summary_lines(rep) -> list[str]:  # type: ignore[no-untyped-def]
@@ -144,4 +155,19 @@ def cmd_show(args: argparse.Namespace) -> int:
     from cell.core.datagen.show import write_show
     out = write_show(args.dir, args.index, args.out, args.split)
     sys.stdout.write(f"wrote {out}\n")
+    return 0
+
+
+def cmd_params(args: argparse.Namespace) -> int:
+    """Print the bop_toolkit ``dataset_params.py`` entry of a dataset."""
+    from cell.core.datagen import bop
+    from cell.core.datagen.bop_params import dataset_params, python_entry
+    if not (args.dir / bop.DATASET_FILE).exists():
+        raise UsageError(f"{args.dir} is not a cell dataset (no {bop.DATASET_FILE})")
+    params = dataset_params(args.dir, args.name)
+    if args.json:
+        from cell.core.cli.output import emit_json
+        emit_json(params)
+    else:
+        sys.stdout.write(python_entry(params))
     return 0

@@ -30,7 +30,7 @@ from typing import Any, Callable, TextIO
 import numpy as np
 import structlog
 
-from cell.core.datagen import bop, coco
+from cell.core.datagen import bop, bop_params, coco
 from cell.core.datagen.annotate import InstanceGT, instance_gt
 from cell.plugins.hardware.pybullet.datagen.config import DatagenConfig, RUNTIME_FIELDS
 from cell.core.datagen.errors import DatagenError, describe_os_error
@@ -397,6 +397,10 @@ def generate_dataset(out: str | Path, *, images: int, split: str, seed: int, wor
     if config.renderer == "blender":  # before anything is written: the install command when bpy is missing
         from cell.plugins.hardware.pybullet.datagen.blender.runtime import require_bpy
         require_bpy()
+    folder = bop_params.split_folder(split, physically_based=config.renderer == "blender")
+    if folder != split:
+        log.info("a physically-based training split is written as BOP names it", split=split, folder=folder)
+        split = folder
     root = Path(out)
     _prepare_root(root, split, images, seed, config, force)
     run_cfg = _runtime_config(config, workers)
@@ -498,4 +502,5 @@ def finalize_split(root: Path, split: str, images: int) -> dict[str, dict[str, i
     meta["splits"][split]["complete"] = n == images
     meta["splits"][split]["images_written"] = n
     bop.write_json(meta_path, meta, indent=1)
+    bop_params.write_dataset_params(root)
     return {k: dict(sorted(v.items())) for k, v in total.items()}
