@@ -318,3 +318,67 @@ def test_cli_device_choices_follow_the_config() -> None:
     opts = {o: a for a in sub._actions for o in a.option_strings}
     assert tuple(opts["--blender-device"].choices) == BLENDER_DEVICES
     assert tuple(opts["--renderer"].choices) == RENDERERS
+
+
+CAPTURE_PROBE = r'''
+import json, sys
+import numpy as np
+from cell.core.stages import StageContext
+from cell.plugins.hardware.pybullet.driver import PyBulletConfig, PyBulletDriver
+
+def capture(renderer, sensor="ideal"):
+    d = PyBulletDriver(PyBulletConfig(renderer=renderer, blender_samples=1, blender_threads=1, sensor=sensor,
+                                      width=160, height=120, fx=152.5, fy=152.5, cx=80.0, cy=60.0))
+    d.setup(StageContext())
+    d.world.reset(int(sys.argv[1]))
+    d.world.robot.reset_joints(d.world.survey_q[0])
+    o = d.capture()
+    body = d.world.robot.body
+    d.close()
+    return o
+
+ras, photo, again = capture("tinyrenderer"), capture("blender"), capture("blender")
+real = capture("blender", "d435i")
+both = (ras.depth > 0) & (photo.depth > 0)
+out = {"shape": list(photo.rgb.shape), "dtype": str(photo.rgb.dtype),
+       "rgb_diff": float(np.abs(photo.rgb.astype(float) - ras.rgb.astype(float)).mean()),
+       "depth_dz": float(np.median(np.abs(photo.depth[both] - ras.depth[both]))), "both": float(both.mean()),
+       "repeat": bool(np.array_equal(photo.rgb, again.rgb) and np.array_equal(photo.depth, again.depth)),
+       "pose_same": bool(np.allclose(photo.camera.T_world_cam, ras.camera.T_world_cam)),
+       "d435i_holes": float((real.depth == 0).mean()),
+       "d435i_mm": bool(np.allclose(real.depth[real.depth > 0] * 1000, np.round(real.depth[real.depth > 0] * 1000),
+                                    atol=1e-3))}
+print("RESULT " + json.dumps(out))
+'''
+
+
+@needs_bpy
+def test_driver_captures_photoreal_images_of_the_same_scene() -> None:
+    """``[pybullet] renderer = "blender"``: an episode's capture is Cycles' image of the scene the
+    rasteriser sees, from the same pose, with depth agreeing, repeatable, and the D435i model on top."""
+    r = subprocess.run([sys.executable, "-c", CAPTURE_PROBE, "3"], capture_output=True, text=True, timeout=300,
+                       env=dict(os.environ, OMP_NUM_THREADS="1"))
+    assert r.returncode == 0, r.stderr[-3000:]
+    res = json.loads(next(ln for ln in r.stdout.splitlines() if ln.startswith("RESULT "))[7:])
+    assert res["shape"] == [120, 160, 3] and res["dtype"] == "uint8"
+    assert res["rgb_diff"] > 8.0 and res["pose_same"] and res["repeat"]
+    assert res["both"] > 0.9 and res["depth_dz"] < 0.002
+    assert 0.0 < res["d435i_holes"] < 0.5 and res["d435i_mm"]
+
+
+def test_driver_renderer_settings_are_checked() -> None:
+    from cell.core.errors import ConfigError
+    from cell.plugins.hardware.pybullet.driver import PyBulletConfig
+    for bad in ({"renderer": "cycles"}, {"blender_samples": 0}, {"blender_threads": -1}):
+        with pytest.raises(ConfigError, match=next(iter(bad))):
+            PyBulletConfig(**bad)
+
+
+def test_photoreal_episodes_without_bpy_name_the_install_command(tmp_path: Path) -> None:
+    r = subprocess.run([sys.executable, "-m", "cell.core.cli.main", "run", "--plugins",
+                        "oracle-grounding,oracle-pose,pybullet", "--seed", "3", "--set", "pybullet.renderer=blender"],
+                       capture_output=True, text=True, timeout=300,
+                       env=dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH=str(BLOCKER)))
+    assert r.returncode != 0
+    assert 'pip install "cell-assembly[photoreal]"' in r.stdout + r.stderr, r.stdout[-2000:] + r.stderr[-2000:]
+    assert "Traceback" not in r.stderr

@@ -33,6 +33,9 @@ if TYPE_CHECKING:
 log = structlog.get_logger(__name__)
 
 
+CAPTURE_RENDERERS: tuple[str, ...] = ("tinyrenderer", "blender")
+"""What :meth:`PyBulletDriver.capture` can render with (``[pybullet] renderer``)."""
+
 MAX_SCENE_BLOCKS = 12
 """The most blocks a simulated scene is built with (the plane holds no more without piling)."""
 
@@ -51,7 +54,12 @@ class PyBulletConfig:
     instruction split (``train``, ``held_out`` or ``novel``). ``sensor``: the camera model,
     ``ideal`` (exact depth, render colours) or ``d435i`` (the depth and colour a RealSense D435i
     delivers: noise growing with z², holes, 1 mm units, registration error, colour noise; see
-    :mod:`cell.core.sensor`).
+    :mod:`cell.core.sensor`). ``renderer``: how a capture's image is made, ``tinyrenderer``
+    (PyBullet's rasteriser, ≈ 60 ms) or ``blender`` (Cycles path tracing of the same blocks,
+    table and floor with the photoreal materials and lights of ``cell datagen --renderer
+    blender``; needs ``cell-assembly[photoreal]``; ``blender_samples`` paths per pixel,
+    ``blender_threads`` CPU threads, 0: Blender's count; ≈ 25 s a 640×480 capture at 16 samples
+    on 2 cores). The sensor model applies to either.
     """
 
     gui: bool = False
@@ -74,6 +82,9 @@ class PyBulletConfig:
     max_gradient_deg: float = 15.0
     split: str = "train"
     sensor: str = "ideal"
+    renderer: str = "tinyrenderer"
+    blender_samples: int = 16
+    blender_threads: int = 0
 
     def __post_init__(self) -> None:
         def need(ok: bool, what: str) -> None:
@@ -97,6 +108,10 @@ class PyBulletConfig:
         need(self.split in ("train", "held_out", "novel"), f"split must be train, held_out or novel, got {self.split!r}")
         from cell.core.sensor import SENSORS
         need(self.sensor in SENSORS, f"sensor must be one of {', '.join(SENSORS)}, got {self.sensor!r}")
+        need(self.renderer in CAPTURE_RENDERERS,
+             f"renderer must be one of {', '.join(CAPTURE_RENDERERS)}, got {self.renderer!r}")
+        need(self.blender_samples >= 1, f"blender_samples must be ≥ 1, got {self.blender_samples}")
+        need(self.blender_threads >= 0, f"blender_threads must be ≥ 0 (0: Blender's count), got {self.blender_threads}")
 
     def intrinsics(self) -> CameraIntrinsics:
         """The configured camera intrinsics."""
@@ -133,6 +148,7 @@ class PyBulletDriver(Driver[PyBulletConfig]):
         self.holding = False
         self._captures = 0
         self._capture_scene: object = None
+        self._photo: object = None  # the Cycles renderer, made at the first photoreal capture
         self.step_listeners: list = []
         """Callables ``fn(driver)`` run after every control cycle of :meth:`execute`, once per
         control period while the gripper moves and once after each gripper motion (observers
@@ -147,6 +163,9 @@ class PyBulletDriver(Driver[PyBulletConfig]):
         from cell.core.sensor import SENSORS
         if self.config.sensor not in SENSORS:
             raise ConfigError(f"[pybullet] sensor must be one of {', '.join(SENSORS)}, got {self.config.sensor!r}")
+        if self.config.renderer == "blender":  # at set-up: the install command when bpy is missing
+            from cell.plugins.hardware.pybullet.datagen.blender.runtime import require_bpy
+            require_bpy()
         if self.config.gui and not os.environ.get("DISPLAY"):
             raise DriverFault("the pybullet GUI needs a display (DISPLAY is not set); run headless without --gui")
         self.world = PyBulletWorld(gui=self.config.gui, intrinsics=self.config.intrinsics(),
@@ -176,26 +195,46 @@ class PyBulletDriver(Driver[PyBulletConfig]):
 
     def capture(self) -> Observation:
         """Render RGB and metric depth from the camera at its FK pose, through the configured
-        sensor model (the ``d435i`` noise is drawn from the scene's seed and the capture's
-        count, so an episode repeats exactly)."""
+        sensor model (the ``d435i`` noise and the photoreal render's materials and lights are
+        drawn from the scene's seed and the capture's count, so an episode repeats exactly)."""
         world = self._require_world()
         rgbd = world.render()
         if world.last_render_pose is None:  # render() records the pose it rendered from
             raise RuntimeError("the simulated camera rendered without a pose")
         cam = Camera(self.config.intrinsics(), world.last_render_pose)
         rgb, depth = rgbd.rgb, rgbd.depth
+        scene = world.scene
+        if scene is not self._capture_scene:  # a new scene: its captures count from 0
+            self._capture_scene, self._captures = scene, 0
+        spec = scene.spec if scene is not None else None
+        key = [spec.seed if spec else 0, spec.attempt if spec else 0, self._captures]
+        if self.config.renderer == "blender" and scene is not None:
+            rgb, depth = self._photoreal(world, rgbd, np.random.default_rng([*key, 0xB1E]))
         if self.config.sensor == "d435i":
             from cell.core.sensor import d435i_color, d435i_depth
             k = self.config.intrinsics()
-            scene = world.scene
-            if scene is not self._capture_scene:  # a new scene: its captures count from 0
-                self._capture_scene, self._captures = scene, 0
-            spec = scene.spec if scene is not None else None
-            rng = np.random.default_rng([spec.seed if spec else 0, spec.attempt if spec else 0, self._captures, 0x435])
+            rng = np.random.default_rng([*key, 0x435])
             depth = d435i_depth(depth, rng, (k.fx, k.fy, k.cx, k.cy), rgb=rgb)
             rgb = d435i_color(rgb, rng)
         self._captures += 1
         return Observation(rgb=rgb, camera=cam, timestamp=world.robot.sim_time, depth=depth)
+
+    def _photoreal(self, world: PyBulletWorld, rgbd, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[no-untyped-def]
+        """Cycles' RGB and depth (m) of the blocks, table and floor seen from the rendered pose;
+        pixels where the rasterised image shows the robot itself (which Cycles does not draw) keep
+        the rasteriser's values."""
+        from cell.plugins.hardware.pybullet.datagen.blender.scene import photo_scene_from_world
+        if self._photo is None:
+            from cell.plugins.hardware.pybullet.datagen.blender.renderer import BlenderRenderer
+            from cell.plugins.hardware.pybullet.datagen.config import BlenderConfig
+            self._photo = BlenderRenderer(BlenderConfig(samples=self.config.blender_samples,
+                                                        threads=self.config.blender_threads))
+        shot = self._photo.render(photo_scene_from_world(world, world.last_render_pose), rng)  # type: ignore[attr-defined]
+        rgb, depth = shot.rgb.copy(), shot.depth.astype(np.float32, copy=True)
+        robot = rgbd.segmentation == world.robot.body
+        rgb[robot] = rgbd.rgb[robot]
+        depth[robot] = rgbd.depth[robot]
+        return rgb, depth
 
     def survey_views(self) -> list[np.ndarray]:
         """The joint positions (rad) of the workspace survey: a wide view over the table's
