@@ -28,6 +28,7 @@ from cell.core.stages import Driver, StageContext
 from cell.plugins.hardware.pybullet.scene import SceneConfig
 
 if TYPE_CHECKING:
+    from cell.plugins.hardware.pybullet.camera import RGBD
     from cell.plugins.hardware.pybullet.world import PyBulletWorld
 
 log = structlog.get_logger(__name__)
@@ -209,7 +210,7 @@ class PyBulletDriver(Driver[PyBulletConfig]):
         spec = scene.spec if scene is not None else None
         key = [spec.seed if spec else 0, spec.attempt if spec else 0, self._captures]
         if self.config.renderer == "blender" and scene is not None:
-            rgb, depth = self._photoreal(world, rgbd, np.random.default_rng([*key, 0xB1E]))
+            rgb, depth = self._photoreal(world, rgbd, world.last_render_pose, np.random.default_rng([*key, 0xB1E]))
         if self.config.sensor == "d435i":
             from cell.core.sensor import d435i_color, d435i_depth
             k = self.config.intrinsics()
@@ -219,8 +220,9 @@ class PyBulletDriver(Driver[PyBulletConfig]):
         self._captures += 1
         return Observation(rgb=rgb, camera=cam, timestamp=world.robot.sim_time, depth=depth)
 
-    def _photoreal(self, world: PyBulletWorld, rgbd, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[no-untyped-def]
-        """Cycles' RGB and depth (m) of the blocks, table and floor seen from the rendered pose;
+    def _photoreal(self, world: PyBulletWorld, rgbd: RGBD, T_world_cam: np.ndarray,
+                   rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """Cycles' RGB and depth (m) of the blocks, table and floor seen from ``T_world_cam``;
         pixels where the rasterised image shows the robot itself (which Cycles does not draw) keep
         the rasteriser's values."""
         from cell.plugins.hardware.pybullet.datagen.blender.scene import photo_scene_from_world
@@ -229,7 +231,7 @@ class PyBulletDriver(Driver[PyBulletConfig]):
             from cell.plugins.hardware.pybullet.datagen.config import BlenderConfig
             self._photo = BlenderRenderer(BlenderConfig(samples=self.config.blender_samples,
                                                         threads=self.config.blender_threads))
-        shot = self._photo.render(photo_scene_from_world(world, world.last_render_pose), rng)  # type: ignore[attr-defined]
+        shot = self._photo.render(photo_scene_from_world(world, T_world_cam), rng)  # type: ignore[attr-defined]
         rgb, depth = shot.rgb.copy(), shot.depth.astype(np.float32, copy=True)
         robot = rgbd.segmentation == world.robot.body
         rgb[robot] = rgbd.rgb[robot]
