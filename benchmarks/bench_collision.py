@@ -1,5 +1,5 @@
 """Collision checking: microseconds per query of the planner's checker, and its answers, on the
-same inputs side by side with a peer checker (an older checkout's ``collision.py``).
+same inputs side by side with a peer checker (another checkout's ``collision.py``).
 
 Inputs: seeded PyBullet scenes (oracle block poses → the planner's scene estimate: support
 plane, base and target shapes), joint configurations drawn uniformly within the iiwa limits, and
@@ -7,7 +7,7 @@ top-down TCP poses around the target (the grasp screening's query). Per query ki
 median µs over ``--repeats`` passes and how often each checker reports a collision, and where the
 two disagree. The queries are interleaved pass by pass so both see the same machine load.
 
-    git worktree add /tmp/peer <commit>      # e.g. the checkout before the switch to coal
+    git worktree add /tmp/peer <commit>      # the checkout to compare with
     python benchmarks/bench_collision.py --peer /tmp/peer [--scenes 20] [--configs 300]
 """
 

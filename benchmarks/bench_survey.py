@@ -3,8 +3,8 @@ offset of the target–base midpoint from the image centre, how often target and
 in the first view, and how often a later survey view is the first to show both.
 
 The camera of an episode starts at the first survey view, which is chosen without the task;
-this measures (with the simulator's ground truth, for the benchmark only) that the answer is
-no longer put in the middle of the image. The episodes' own count of survey moves, with a
+this measures (with the simulator's ground truth, for the benchmark only) how far from the
+middle of the image the answer lies. The episodes' own count of survey moves, with a
 real grounder, is in ``cell eval episodes`` results (``survey_view``).
 
     python benchmarks/bench_survey.py [--scenes 100] [--seed 0] [--out results/survey.json]
@@ -44,7 +44,7 @@ def main() -> int:
         pc = T_cam_world[:3, :3] @ mid + T_cam_world[:3, 3]
         uv = np.array([K.fx * pc[0] / pc[2] + K.cx, K.fy * pc[1] / pc[2] + K.cy])
         offsets.append(float(np.linalg.norm(uv - [K.cx, K.cy])))
-        # the blocks nearest the image centre: are they the answer (the old shortcut)?
+        # the blocks nearest the image centre: are they the answer (a camera aimed at the task)?
         centres = {}
         for b in spec.blocks:
             p = T_cam_world @ w.scene.T_world_block(w.client, b.id)[:, 3]

@@ -1,6 +1,6 @@
 """Does the mdetr grounder refuse a block type that is not in view, and what does the refusal
 cost on true instructions? Side by side, with the type refusal (the product) and without it
-(``type_in_view`` ignored, the grounder before the rule):
+(``type_in_view`` ignored):
 
 * ``true``: each image's own instruction; a refusal is a miss (``refused`` per variant, and
   how many of them the type rule caused);

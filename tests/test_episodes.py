@@ -88,7 +88,7 @@ def test_eval_cli_help(cmd: list[str]) -> None:
 
 
 @pytest.mark.parametrize("seed", [40, 58])
-def test_formerly_failing_seeds_succeed(seed: int) -> None:
+def test_hard_release_and_tilted_grasp_seeds_succeed(seed: int) -> None:
     """40: release after a turned carry (stale pad contacts); 58: a cylinder whose only
     reachable grasps are tilted about the closing axis (A4 at its limit when straight down)."""
     from cell.core.blocks.vocabulary import BLOCK_TYPES

@@ -3,8 +3,7 @@ gripper, the support plane, and their coal counterparts.
 
 A :class:`Box` is the planner's description of one convex part (centre pose, half extents,
 metres, world frame; ``round``: a cylinder about its z axis); :func:`coal_shape` gives the coal
-geometry (``coal.Box`` / ``coal.Cylinder``, exact: a cylinder is no longer approximated by its
-bounding box). Overlap and distance queries go through coal (GJK / EPA).
+geometry (``coal.Box`` / ``coal.Cylinder``: a cylinder is exact, not its bounding box). Overlap and distance queries go through coal (GJK / EPA).
 """
 
 from __future__ import annotations

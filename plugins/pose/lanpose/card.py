@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 PAPER_TABLE_II = {"object": {"add_0.1d": 98.09}, "assembly": {"add_0.1d": 93.55}}
-"""The paper's Table II means (ADD(-S)-0.1d, %) quoted in the issue."""
+"""The paper's Table II means (ADD(-S)-0.1d, %), the figures a trained model is compared with."""
 
 
 def write_model_card(weights: Path, *, summary: dict[str, Any], data: str, seed: int, command: str,

@@ -82,12 +82,6 @@ def canonical_rotation(R_ego: torch.Tensor, t: torch.Tensor, syms: torch.Tensor)
     return R_ego @ syms[torch.arange(len(k), device=syms.device), k]
 
 
-def rotation_error_deg(R_a: np.ndarray, R_b: np.ndarray) -> float:
-    """Angle of R_aᵀ R_b in degrees (BOP ``re``)."""
-    c = (np.trace(R_a.T @ R_b) - 1.0) / 2.0
-    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
-
-
 def canonical_symmetry(R_allo: np.ndarray, syms: np.ndarray) -> int:
     """Index k of the symmetry S_k (K×3×3) making R_allo·S_k closest to the identity: the
     view-consistent representative used for the XYZ / region targets of symmetric blocks."""

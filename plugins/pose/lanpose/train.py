@@ -302,7 +302,7 @@ def quick_val(model: LanPose, batcher: Batcher, data_idx: np.ndarray, stage: int
     from cell.core.metrics import add_s
     from cell.plugins.pose.lanpose.inference import decode_assembly, decode_direct
     from cell.core.blocks.catalog import get_block
-    if len(data_idx) > 400:  # keep validation cheap on a shared CPU
+    if len(data_idx) > 400:  # keep periodic validation cheap beside training
         data_idx = data_idx[np.linspace(0, len(data_idx) - 1, 400).astype(int)]
     model.eval()
     losses, ok = [], []
