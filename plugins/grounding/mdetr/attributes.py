@@ -13,7 +13,6 @@ parser cannot read, is not verified.
 
 from __future__ import annotations
 
-from dataclasses import replace
 from typing import Any, Protocol, Sequence
 
 import numpy as np
@@ -202,130 +201,10 @@ def verify_colors(decisions: dict, rgb: np.ndarray, instruction: str, iou_fn, mi
     ``color_fit`` is False too when the chosen box does not show the named colour and every
     candidate that does is ruled out by what depth measures (a type it cannot be, a relation it
     breaks, no block in its box): no block in view is what the phrase says.
+
+    The rule's parts are the named checks of :mod:`cell.plugins.grounding.mdetr.joint`.
     """
-    H, W = rgb.shape[:2]
-    scale = np.array([W, H, W, H], float)
-    fits = measure.fits if measure is not None else None
-    locate = measure.locate if measure is not None else None
-    is_block = measure.is_block if measure is not None else None
-    pixels = measure.pixels if measure is not None else None
-    measured = measure.single_block if measure is not None else None
+    from cell.plugins.grounding.mdetr.joint import decide_jointly  # its parts, as named checks
 
-    def fraction(x, color: str) -> float:  # type: ignore[no-untyped-def]
-        px = pixels(x) if pixels is not None else None
-        if px is not None:
-            return pixel_color_fraction(rgb, px[0], px[1], color)
-        return color_fraction(rgb, x.box_xyxy * scale, color)
-
-    pools, colors, shows, types, typed, rels = {}, {}, {}, {}, {}, {}
-    related: dict = {"target": {}, "base": {}}
-    for role in ("target", "base"):
-        d = decisions[role]
-        pools[role] = list(d.candidates())[:top_k] + list(extra)
-        phrase = instruction[d.span[0]:d.span[1]] if d.span else ""
-        colors[role] = phrase_color(phrase)
-        c = colors[role]
-        shows[role] = {id(x): c is None or fraction(x, c) >= min_fraction for x in pools[role]}
-        types[role] = phrase_type(phrase) if fits is not None else None
-        t = types[role]
-        typed[role] = {id(x): None if t is None or fits is None else fits(x, t) for x in pools[role]}
-        rels[role] = phrase_relation(phrase) if locate is not None else None
-    if locate is not None:
-        everyone = {x.query: x for role in ("target", "base") for x in decisions[role].candidates()}
-        for role in ("target", "base"):
-            related[role] = {}
-            rel = rels[role]
-            if rel is None:
-                continue
-            kind, a_type, a_color = rel
-            named = list(extra) if (a_type is not None or a_color is not None) else []
-            anchors = [a for a in [*everyone.values(), *named]
-                       if (a_color is None or fraction(a, a_color) >= min_fraction)
-                       and (a_type is None or fits is None or fits(a, a_type) is not False)]
-            maybe_located = [(a, locate(a)) for a in anchors]
-            located = [(a, p) for a, p in maybe_located if p is not None]
-            anchor_queries = {a.query for a, _ in located}
-            sure = {a.query for a, _ in located
-                    if a_type is not None and fits is not None and fits(a, a_type) is True}
-            where = {x.query: (locate(x) if measured is None or measured(x) else None) for x in pools[role]}
-            usable = [(a, p) for a, p in located if not sure or a.query in sure]
-            matching = [x for x in pools[role] if where[x.query] is not None and shows[role][id(x)]
-                        and typed[role][id(x)] is not False and (is_block is None or is_block(x))]
-            keep = uniquely_denoting_anchors(kind, usable, [(x, where[x.query]) for x in matching], iou_fn)
-            if keep and len(keep) < len(usable):
-                sure = keep
-            for x in pools[role]:
-                px = where[x.query]
-                others = [p for a, p in located if a.query != x.query and iou_fn(a.box_xyxy, x.box_xyxy) <= 0.5
-                          and (not sure or a.query in sure)]
-                if not others:  # the only anchor in view is the referent is impossible; none at all: undecided
-                    related[role][id(x)] = False if x.query in anchor_queries else None
-                else:
-                    related[role][id(x)] = None if px is None else any(relation_holds(kind, px, p) for p in others)
-
-    role_score = {role: {x.query: x.score for x in decisions[role].candidates()} for role in ("target", "base")}
-
-    def evidence(x) -> float:  # type: ignore[no-untyped-def]
-        return role_score["target"].get(x.query, 0.0) + role_score["base"].get(x.query, 0.0)
-
-    def enough(x) -> bool:  # type: ignore[no-untyped-def]
-        return evidence(x) >= min_score or (is_block is not None and bool(is_block(x)))
-
-    def cok(role: str, x) -> bool:  # type: ignore[no-untyped-def]
-        return shows[role][id(x)] and (colors[role] is None or enough(x))
-
-    extra_ids = {id(x) for x in extra}
-
-    def allowed(role: str, x) -> bool:  # type: ignore[no-untyped-def]
-        """Neither depth nor the phrase rules ``x`` out, its colour aside."""
-        if typed[role][id(x)] is False or related[role].get(id(x)) is False:
-            return False
-        if is_block is not None and not is_block(x):
-            return False
-        return id(x) not in extra_ids or colors[role] is not None or types[role] is not None
-
-    def ok(role: str, x) -> bool:  # type: ignore[no-untyped-def]
-        return allowed(role, x) and shows[role][id(x)] and (colors[role] is None or enough(x))
-
-    def as_sure(role: str, x, chosen) -> bool:  # type: ignore[no-untyped-def]
-        if typed[role][id(chosen)] is True and typed[role][id(x)] is not True:
-            return False
-        return not (related[role].get(id(chosen)) is True and related[role].get(id(x)) is not True)
-
-    def apart(a, b) -> bool:  # type: ignore[no-untyped-def]
-        return a.query != b.query and iou_fn(a.box_xyxy, b.box_xyxy) <= 0.5
-
-    pair, key = None, None
-    for t in pools["target"]:
-        for b in pools["base"]:
-            if not apart(t, b):
-                continue
-            k = (ok("target", t) + ok("base", b), t.score * b.score)
-            if key is None or k > key:
-                pair, key = (t, b), k
-    if pair is None:  # a single block in view: nothing to decide jointly
-        return dict(decisions)
-    out = dict(decisions)
-    for role, chosen, other in (("target", pair[0], pair[1]), ("base", pair[1], pair[0])):
-        rest = [x for x in pools[role] if x is not chosen and apart(x, other)]
-        color, fit = colors[role], None
-        if color is not None:
-            if cok(role, chosen):
-                fit = True
-            elif not any(shows[role][id(x)] and allowed(role, x) for x in [chosen, *rest]):
-                fit = False
-        if ok(role, chosen) and (color is not None or types[role] is not None or rels[role] is not None):
-            # other colours and types are no referents, nor rivals; nor is a block of which depth
-            # cannot say what the chosen block's depth says (a measured type fit, a relation that holds)
-            rest = [x for x in rest if ok(role, x) and as_sure(role, x, chosen)]
-        elif fit:
-            rest = [x for x in rest if cok(role, x)]
-        tfit = typed[role].get(id(chosen)) if types[role] is not None else None
-        rfit = related[role].get(id(chosen)) if rels[role] is not None else None
-        tin = None
-        if types[role] is not None:
-            verdicts = [typed[role][id(x)] for x in pools[role] if is_block is None or is_block(x)]
-            tin = False if verdicts and all(v is False for v in verdicts) else (True if any(verdicts) else None)
-        out[role] = replace(decisions[role], best=chosen, alternatives=tuple(rest), color=color, color_fit=fit,
-                            type_name=types[role], type_fit=tfit, relation_fit=rfit, type_in_view=tin)
-    return out
+    return decide_jointly(decisions, rgb, instruction, iou_fn, min_fraction=min_fraction, min_score=min_score,
+                          top_k=top_k, measure=measure, extra=extra)
