@@ -47,7 +47,8 @@ def test_split_folders_follow_bop() -> None:
 
 def test_written_entry_matches_the_files(ds: Path) -> None:
     stored = json.loads((ds / PARAMS_FILE).read_text())
-    assert stored == json.loads(json.dumps(dataset_params(ds)))
+    measured = json.loads(json.dumps(dataset_params(ds)))
+    assert measured.pop("name") == "cellblocks" and stored == measured
     info = bop.read_json(ds / "models" / "models_info.json")
     assert stored["obj_ids"] == sorted(int(k) for k in info) == list(range(1, 8))
     assert stored["symmetric_obj_ids"] == stored["obj_ids"]  # every block has a symmetry

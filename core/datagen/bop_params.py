@@ -116,10 +116,13 @@ def dataset_params(root: str | Path, name: str | None = None) -> dict[str, Any]:
 
 
 def write_dataset_params(root: str | Path) -> Path:
-    """Measure the entry (:func:`dataset_params`) and write ``DIR/dataset_params.json``."""
+    """Measure the entry (:func:`dataset_params`) and write ``DIR/dataset_params.json`` (without
+    the name, which is the folder's: a dataset copied elsewhere keeps a byte-identical file)."""
     root = Path(root)
     path = root / PARAMS_FILE
-    bop.write_json(path, dataset_params(root), indent=1)
+    params = dataset_params(root)
+    del params["name"]  # bop_toolkit names a dataset by its folder: the file stays the same when the folder moves
+    bop.write_json(path, params, indent=1)
     return path
 
 
@@ -164,7 +167,7 @@ def params_problems(root: str | Path) -> list[str]:
         return []
     try:
         stored = bop.read_json(path)
-        want = dataset_params(root, stored.get("name"))
+        want = dataset_params(root)
     except Exception as exc:  # noqa: BLE001 - reported, never a traceback
         return [f"{PARAMS_FILE}: unreadable or not measurable ({type(exc).__name__}: {exc})"]
     probs = []
