@@ -123,11 +123,14 @@ def test_workers_share_the_cores_out() -> None:
     import subprocess
     import sys
 
-    code = ("import os, torch; from cell.core.cli.eval_cmd import share_cores; n = share_cores(int(os.environ['W'])); "
-            "print(n, torch.get_num_threads(), os.environ['OMP_NUM_THREADS'], os.environ['MKL_NUM_THREADS'])")
     cores = os.cpu_count() or 1
-    for workers in (1, 2, cores + 3):
-        out = subprocess.run([sys.executable, "-c", code], env={**os.environ, "W": str(workers)},
-                             capture_output=True, text=True, check=True).stdout.split()
+    counts = (1, 2, cores + 3)
+    code = ("import os, torch; from cell.core.cli.eval_cmd import share_cores\n"
+            f"for w in {counts!r}:\n"
+            "    n = share_cores(w)\n"
+            "    print(n, torch.get_num_threads(), os.environ['OMP_NUM_THREADS'], os.environ['MKL_NUM_THREADS'])")
+    lines = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.splitlines()
+    assert len(lines) == len(counts)
+    for workers, line in zip(counts, lines):
         want = str(max(cores // workers, 1))
-        assert out == [want] * 4, (workers, out)
+        assert line.split() == [want] * 4, (workers, line)
