@@ -229,3 +229,27 @@ def test_stage3_from_weights_without_type_head(tiny_data, tiny_weights, tmp_path
     with pytest.raises(ValueError, match="type_head = False"):
         train(tiny_data, tmp_path / "x.safetensors", mcfg=dataclasses.replace(TINY, type_head=False, action_head=False),
               tcfg=TrainConfig(stage3_steps=1), cache_dir=cache, progress=False, stages=(3,))
+
+
+def test_fresh_language_branch_on_a_shared_geometry_branch(tiny_data, tiny_weights, tmp_path) -> None:
+    """`--init FILE --fresh-language --stages 2`: a variant with another fusion layout trains its
+    language branch from scratch on FILE's geometry branch, which stays exactly as it was."""
+    import dataclasses
+    import torch
+    from safetensors.torch import load_file
+    from cell.plugins.pose.lanpose.train import train
+    from cell.plugins.pose.lanpose.weights import WeightsError
+    out, cache = tiny_weights
+    tcfg = TrainConfig(stage2_steps=6, batch=8, val_every=6, val_images=2, variants=2, warmup=2)
+    concat = dataclasses.replace(TINY, fusion="concat")
+    with pytest.raises(WeightsError):  # the other layout does not load as it is
+        train(tiny_data, tmp_path / "strict.safetensors", mcfg=concat, tcfg=tcfg, cache_dir=cache, progress=False,
+              stages=(2,), init=out)
+    new = tmp_path / "concat.safetensors"
+    train(tiny_data, new, mcfg=concat, tcfg=tcfg, cache_dir=cache, progress=False, stages=(2,), init=out,
+          fresh_language=True)
+    old, sd = load_file(str(out)), load_file(str(new))
+    geometry = [k for k in sd if k.startswith(("backbone.", "geo_head.", "patch_pnp."))]
+    assert geometry and all(torch.equal(sd[k], old[k]) for k in geometry)
+    assert any(k.startswith("language.") and (k not in old or old[k].shape != sd[k].shape or not torch.equal(sd[k], old[k]))
+               for k in sd)

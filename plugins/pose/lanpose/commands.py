@@ -33,6 +33,9 @@ def add_commands(groups) -> None:  # type: ignore[no-untyped-def]
                         "head only)")
     t.add_argument("--no-type-head", action="store_true", help="no block-type head (and no stage 3)")
     t.add_argument("--init", type=Path, default=None, metavar="FILE", help="start from these weights")
+    t.add_argument("--fresh-language", action="store_true",
+                   help="with --init: take the geometry branch from FILE and start the language branch afresh "
+                        "(the Table IV variants: --fusion, --assembly-param)")
     t.add_argument("--batch", type=int, default=32, help="ROIs per step (default 32)")
     t.add_argument("--lr", type=float, default=1e-3, help="peak Adam learning rate (default 1e-3)")
     t.add_argument("--variants", type=int, default=3, help="dynamic zoom-in crops cached per block (default 3)")
@@ -60,6 +63,9 @@ def add_commands(groups) -> None:  # type: ignore[no-untyped-def]
 def cmd_train_pose(args: argparse.Namespace) -> int:
     """Train LanPose and write the weights, curves and model card."""
     from cell.core.distributed import ddp
+    if args.fresh_language and args.init is None:
+        err("--fresh-language starts the language branch afresh on the geometry branch of --init FILE: give --init")
+        return 2
     if args.devices > 1 and not ddp.under_torchrun():
         if args.batch % args.devices or args.refresh_every:
             err("--devices N needs --batch (the global batch) divisible by N, and no --refresh-every")
@@ -82,8 +88,8 @@ def cmd_train_pose(args: argparse.Namespace) -> int:
             stages = tuple(s for s in stages if s != 3)
         command = "cell " + " ".join(shlex.quote(a) for a in sys.argv[1:])
         summary = train(args.data, args.out, mcfg=mcfg, tcfg=tcfg, cache_dir=args.cache, text_model=args.text_model,
-                        resume=args.resume, progress=not args.no_progress, command=command, stages=stages, init=args.init,
-                        dist=proc)
+                        resume=args.resume, progress=not args.no_progress, command=command, stages=stages,
+                        init=args.init, fresh_language=args.fresh_language, dist=proc)
         if proc is None or proc.is_main:
             write_model_card(args.out, summary=summary, data=str(args.data), seed=args.seed, command=command)
     except (CellError, ValueError) as exc:

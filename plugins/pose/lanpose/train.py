@@ -371,10 +371,13 @@ def _freeze_direct(model: LanPose) -> None:
 def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg: TrainConfig = TrainConfig(),
           cache_dir: Path | None = None, text_model: str = "minilm", resume: bool = False, progress: bool = True,
           command: str = "", stages: tuple[int, ...] = (1, 2, 3), init: Path | None = None,
-          dist: Any = None) -> dict[str, Any]:
+          fresh_language: bool = False, dist: Any = None) -> dict[str, Any]:
     """Train LanPose on a datagen folder and write ``out`` (safetensors), its model card
     (``out`` with ``.md``), the curves (``.csv``, ``.png``) and resumable checkpoints
-    (``<out>.ckpt/``). ``init``: start from these weights (e.g. stage 2 only). ``dist``: this
+    (``<out>.ckpt/``). ``init``: start from these weights (e.g. stage 2 only); ``fresh_language``:
+    take only the geometry branch and heads from ``init``, the language branch starting from its
+    seeded initialisation (so that language-branch variants, Table IV, train from the same
+    geometry branch, whatever their layout). ``dist``: this
     process's :class:`~cell.core.distributed.ddp.ProcessInfo` under torchrun (None: one CPU
     process). Stage 3 needs ``mcfg.type_head``. Returns the summary (steps, times, validation
     metrics)."""
@@ -424,6 +427,9 @@ def train(data_dir: Path, out: Path, *, mcfg: ModelConfig = ModelConfig(), tcfg:
     if init is not None:
         from safetensors.torch import load_file
         sd = load_file(str(init))
+        if fresh_language:
+            sd = {k: v for k, v in sd.items() if not k.startswith("language.")}
+            sd.update({k: v for k, v in model.state_dict().items() if k.startswith("language.")})
         for head in ("type_head", "action_head"):  # weights from before stage 3: the head starts fresh
             if getattr(mcfg, head) and not any(k.startswith(head + ".") for k in sd):
                 sd.update({k: v for k, v in model.state_dict().items() if k.startswith(head + ".")})
