@@ -130,13 +130,27 @@ def test_cli_conformance_table():
     assert "check_accuracy" in r.stdout and "PASS" in r.stdout and "0 failed" in r.stdout
 
 
-def test_metamorphic_checks_catch_stages_that_ignore_their_inputs(tmp_path):
-    """A grounder blind to the words, one that exchanges the roles, and a pose estimator blind
-    to the boxes pass the contract checks; the metamorphic checks reject each of them, while the
-    shipped grounder and estimator pass the same checks (in their own suites)."""
+METAMORPHIC_RUNS = {
+    "TestBlind": "follow or roles or empty_instruction or accuracy or absent",
+    "TestSwapper": "follow or accuracy",
+    "TestWording": "other_words",
+    "TestBoxBlind": "roles or accuracy",
+    "TestJitter": "jitter",
+    "TestConfident": "empty_table",
+    "TestBelow": "clear_of_the_support",
+    "TestFixedGrasp": "turns_with",
+    "TestSlow": "uses_the_speed",
+}
+"""Per defective stage, the checks it is run through (pytest -k): those the tests below read."""
+
+
+@pytest.fixture(scope="module")
+def metamorphic(tmp_path_factory) -> dict:
+    """One suite run over the defective stages of the metamorphic checks: (suite, check) → status."""
+    tmp_path = tmp_path_factory.mktemp("metamorphic")
     _run_suite(tmp_path, '''
         import pytest
-        from cell.core.testing import GroundingConformance, PoseConformance
+        from cell.core.testing import GraspConformance, GroundingConformance, MotionConformance, PoseConformance
         from toy_cell import defective as d
 
         class TestBlind(GroundingConformance):
@@ -150,12 +164,49 @@ def test_metamorphic_checks_catch_stages_that_ignore_their_inputs(tmp_path):
             def stage_factory(self):
                 return d.RoleSwapper
 
+        class TestWording(GroundingConformance):
+            @pytest.fixture
+            def stage_factory(self):
+                return d.WordingBrittle
+
         class TestBoxBlind(PoseConformance):
             @pytest.fixture
             def stage_factory(self):
                 return d.BoxIgnoringPose
-        ''', "-k", "follow or roles or empty_instruction or accuracy")
-    by = {(r["suite"], r["check"]): r["status"] for r in json.loads((tmp_path / "report.json").read_text())}
+
+        class TestJitter(PoseConformance):
+            @pytest.fixture
+            def stage_factory(self):
+                return d.JitterSensitivePose
+
+        class TestConfident(PoseConformance):
+            @pytest.fixture
+            def stage_factory(self):
+                return d.ConfidentOnEmptyTable
+
+        class TestBelow(GraspConformance):
+            @pytest.fixture
+            def stage_factory(self):
+                return d.BelowTheSupport
+
+        class TestFixedGrasp(GraspConformance):
+            @pytest.fixture
+            def stage_factory(self):
+                return d.TopDownGrasp
+
+        class TestSlow(MotionConformance):
+            @pytest.fixture
+            def stage_factory(self):
+                return d.SlowPlanner
+        ''', "-k", " or ".join(f"({suite} and ({checks}))" for suite, checks in METAMORPHIC_RUNS.items()))
+    return {(r["suite"], r["check"]): r["status"] for r in json.loads((tmp_path / "report.json").read_text())}
+
+
+def test_metamorphic_checks_catch_stages_that_ignore_their_inputs(metamorphic) -> None:
+    """A grounder blind to the words, one that exchanges the roles, and a pose estimator blind
+    to the boxes pass the contract checks; the metamorphic checks reject each of them, while the
+    shipped grounder and estimator pass the same checks (in their own suites)."""
+    by = metamorphic
     assert by[("TestBlind", "check_roles_follow_the_words")] == "fail"
     assert by[("TestBlind", "check_target_follows_a_new_referent")] == "fail"
     assert by[("TestBlind", "check_empty_instruction_typed_error")] == "fail"
@@ -166,6 +217,23 @@ def test_metamorphic_checks_catch_stages_that_ignore_their_inputs(tmp_path):
     assert by[("TestBoxBlind", "check_accuracy")] == "fail"
     # the shipped grounder and estimator pass these checks in tests/test_mdetr_conformance.py and
     # tests/test_first_party_conformance.py
+
+
+def test_the_other_metamorphic_checks_have_teeth(metamorphic) -> None:
+    """Each remaining metamorphic check rejects the defect it is meant for: a grounder whose roles
+    change with the wording, one blind to the words (for the absent referent), a pose that jumps
+    with a pixel of box, one confident on empty table, a grasp through the support, one that
+    ignores how the scene is turned, and a planner that crawls inside the limits. The shipped
+    plugins pass the same checks (tests/test_mdetr_conformance.py,
+    tests/test_first_party_conformance.py)."""
+    by = metamorphic
+    assert by[("TestWording", "check_same_task_other_words")] == "fail"
+    assert by[("TestBlind", "check_absent_referent_refused")] == "fail"
+    assert by[("TestJitter", "check_box_jitter_bounded")] == "fail"
+    assert by[("TestConfident", "check_empty_table_box_refused_or_flagged")] == "fail"
+    assert by[("TestBelow", "check_grasp_clear_of_the_support")] == "fail"
+    assert by[("TestFixedGrasp", "check_grasp_turns_with_the_scene")] == "fail"
+    assert by[("TestSlow", "check_uses_the_speed_the_limits_allow")] == "fail"
 
 
 def test_grasp_and_driver_suites_catch_their_defects(tmp_path):

@@ -28,10 +28,8 @@ class TestPinocchioMotionConformance(MotionConformance):
 
 class TestIiwaEmulatedDriverConformance(DriverConformance):
     """The FRI driver against its in-process Sunrise emulator (PyBullet plant: arm, gripper and
-    camera) on loopback (a free port), with the simulation quality profile for this shared,
-    loaded machine."""
-
-    tracking_tolerance = 3e-3
+    camera) on loopback (a free port), with the simulation quality profile (a loaded machine
+    misses cycles a real controller would not tolerate); the suite's own tracking bound."""
 
     @pytest.fixture
     def stage_factory(self):

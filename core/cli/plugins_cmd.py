@@ -150,8 +150,13 @@ def _conformance(args: argparse.Namespace) -> int:
 
     results, code, output = run_conformance(args.name)
     bad = [r for r in results if r["status"] in ("fail", "xpass-strict")]
+    declared = [r for r in results if r["status"] == "xfail"]
+    privileged = _privileged_stages(args.name)
+    conforms = bool(results) and not bad and not declared and not privileged and code in (0,)
     if args.json:
-        emit_json({"plugin": args.name, "ok": not bad and code in (0,), "checks": results})
+        emit_json({"plugin": args.name, "ok": not bad and not declared and code in (0,), "conforms": conforms,
+                   "declared_failures": [r["check"] for r in declared], "privileged_stages": privileged,
+                   "checks": results})
     else:
         rows = []
         for r in results:
@@ -161,7 +166,23 @@ def _conformance(args: argparse.Namespace) -> int:
         n = {s: sum(r["status"] == s for r in results) for s in ("pass", "fail", "xfail", "xpass-strict", "skip")}
         say(f"plugin {args.name!r}: {n['pass']} passed, {n['fail'] + n['xpass-strict']} failed, "
             f"{n['xfail']} expected failures, {n['skip']} skipped")
+        if privileged:
+            say(f"  privileged stage(s) {', '.join(privileged)}: they read the simulator's truth, so the checks on "
+                f"the words and the boxes were skipped; this is no conformance result for a real cell")
+        elif declared:
+            say(f"  does not conform: the plugin declares {len(declared)} check(s) as expected failures "
+                f"({', '.join(r['check'] for r in declared)})")
+        elif conforms:
+            say("  conforms: every contract and metamorphic check passed")
     if not results:
         err(f"conformance run produced no results:\n{output[-2000:]}")
         return 1
-    return 1 if bad or code not in (0,) else 0
+    return 1 if bad or declared or code not in (0,) else 0
+
+
+def _privileged_stages(plugin: str) -> list[str]:
+    """The stages of ``plugin`` that declare themselves privileged (simulator oracles)."""
+    from cell.core.discovery import CellPlugins
+    cp = CellPlugins()
+    cp.load([plugin])
+    return sorted({e.stage for e in cp.registry if e.plugin == plugin and getattr(e.factory, "privileged", False)})

@@ -22,6 +22,12 @@ def shared_scenes(seeds: tuple[int, ...]) -> ConformanceScenes:
     return _SCENES[seeds]
 
 
+def oracle_for(obj: Stage, scenes: ConformanceScenes) -> Any:
+    """The simulator oracle for a stage that declares itself privileged (an oracle plugin), else
+    None: a stage under test never sees the truth the checks score it against."""
+    return scenes.oracle if getattr(type(obj), "privileged", False) else None
+
+
 def call_typed(fn: Callable[[], Any]) -> tuple[Any, BaseException | None]:
     """Run ``fn``; return (result, None), or (None, error) for a :class:`CellError`. Any other
     exception fails the check: stages must raise typed errors, never bare ones."""
@@ -67,7 +73,7 @@ class StageConformance:
     @pytest.fixture
     def stage_obj(self, stage_factory: Callable[[], Stage], scenes: ConformanceScenes):
         obj = stage_factory()
-        obj.setup(StageContext(plugin=f"conformance-{self.stage}", seed=0, oracle=scenes.oracle))
+        obj.setup(StageContext(plugin=f"conformance-{self.stage}", seed=0, oracle=oracle_for(obj, scenes)))
         yield obj
         obj.close()
 
@@ -96,7 +102,7 @@ class StageConformance:
     def test_check_setup_close_idempotent(self, stage_factory: Callable[[], Stage], scenes: ConformanceScenes) -> None:
         obj = stage_factory()
         obj.close()  # close without setup is harmless
-        ctx = StageContext(plugin="conformance", oracle=scenes.oracle)
+        ctx = StageContext(plugin="conformance", oracle=oracle_for(obj, scenes))
         obj.setup(ctx)
         obj.setup(ctx)
         assert obj.ready

@@ -16,6 +16,9 @@ from cell.core.testing.base import StageConformance, call_typed
 
 
 BASELINE_WAYPOINTS = 12
+MIN_SPEED_FRACTION = 0.2
+"""The fraction of a joint's velocity limit the fastest joint of a plan must reach somewhere:
+a planner may keep below the limits, not crawl (the shipped planner plans at one half)."""
 """Points along a trajectory's path at which the stop-and-go baseline comes to rest."""
 
 
@@ -113,6 +116,22 @@ class MotionConformance(StageConformance):
         assert ratios, "no trajectory with motion to compare"
         assert max(ratios) <= 1.0, (f"a trajectory takes {max(ratios):.2f}× the time of a stop-and-go trapezoidal "
                                     f"profile along the same path")
+
+    def test_check_uses_the_speed_the_limits_allow(self, stage_obj, requests, limits, record_property) -> None:
+        """Somewhere in every plan one joint moves at :data:`MIN_SPEED_FRACTION` of its velocity
+        limit or faster: with the stop-and-go comparison above (which uses the plan's own peak
+        speeds), a plan can be neither wasteful along its path nor slow throughout."""
+        peaks = []
+        for req in requests:
+            plan = stage_obj.plan_motion(req)
+            fr = [float(np.max(np.abs(tr.qd) / limits.velocity)) for tr in plan.trajectories if len(tr.t) > 1]
+            if fr:
+                peaks.append(max(fr))
+        assert peaks, "no trajectory with motion to compare"
+        record_property("peak_speed_fraction", round(min(peaks), 3))
+        assert min(peaks) >= MIN_SPEED_FRACTION, (
+            f"the fastest joint of a plan reaches only {min(peaks):.2f} of its velocity limit "
+            f"(at least {MIN_SPEED_FRACTION} expected)")
 
     def test_check_plans_stay_clear_of_plane_and_base(self, stage_obj, requests, scenes, record_property) -> None:
         """Every plan keeps the gripper and the arm links clear of the support plane and of the

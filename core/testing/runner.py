@@ -66,11 +66,29 @@ def _declared(cp: CellPlugins, plugin: str, stage: str) -> dict[str, Any]:
     return {}
 
 
+TIGHTER: dict[str, Callable[[Any, Any], Any]] = {
+    "max_init_seconds": min, "tracking_tolerance": min, "stop_bound_s": min,
+}
+"""Suite bounds a declaration can only tighten: the declared value counts only as far as it is
+stricter than the suite's own (the accuracy bars are held the same way inside the suites)."""
+
+
 def overrides_for(plugin: str, stage: str) -> dict[str, Any]:
     """The suite attributes ``plugin``'s ``stage`` class declares in its ``conformance``
-    (``config`` excluded)."""
+    (``config`` excluded), with every bound of :data:`TIGHTER` kept at least as strict as the
+    suite's and ``scene_seeds`` only extending the suite's scenes (a plugin may add scenes, not
+    choose the ones it is judged on)."""
+    from cell.core.testing import SUITES
+
     d = _declared(_load(plugin), plugin, stage)
     d.pop("config", None)
+    suite = SUITES[stage]
+    for key, pick in TIGHTER.items():
+        if key in d and hasattr(suite, key):
+            d[key] = pick(d[key], getattr(suite, key))
+    if "scene_seeds" in d:
+        own = tuple(suite.scene_seeds)
+        d["scene_seeds"] = own + tuple(s for s in d["scene_seeds"] if s not in own)
     return d
 
 

@@ -52,7 +52,7 @@ class MdetrGrounder(Grounder[MdetrConfig]):
     """MDETR grounding (see the module docstring and docs/mdetr.md)."""
 
     config_cls = MdetrConfig
-    conformance: ClassVar[dict[str, Any]] = {"min_iou": 0.5, "max_refusals": 0, "max_init_seconds": 2.0}
+    conformance: ClassVar[dict[str, Any]] = {"min_iou": 0.5, "max_refusals": 0}
     """What the shipped weights promise to ``cell plugins check mdetr --conformance`` (run with
     the configuration the plugin ships)."""
 

@@ -258,7 +258,6 @@ class IiwaDriver(Driver[IiwaConfig]):
         # the suite runs against the in-process Sunrise emulator with the PyBullet plant on loopback
         "config": {"port": 0, "emulate": "pybullet", "emulator_quality": "simulation", "receive_timeout": 1.0,
                    "realtime_priority": 20},
-        "tracking_tolerance": 3e-3,
     }
     """Settings for ``cell plugins check iiwa --conformance`` (never a real robot)."""
     simulated = False

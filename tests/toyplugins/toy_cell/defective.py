@@ -121,6 +121,21 @@ class DivesThroughTable(PinocchioMotionPlanner):
         return MotionPlan(tuple(steps))
 
 
+class SlowPlanner(PinocchioMotionPlanner):
+    """The shipped pinocchio plan with every trajectory stretched to ten times its duration: inside
+    every limit and as efficient along its path as before, but crawling."""
+
+    def plan_motion(self, request):
+        steps = []
+        for st in super().plan_motion(request).steps:
+            tr = st.trajectory
+            if tr is not None:
+                tr = JointTrajectory(tr.t * 10.0, tr.q, tr.qd / 10.0, tr.qdd / 100.0, tr.joint_names)
+                st = PlanStep(st.label, trajectory=tr)
+            steps.append(st)
+        return MotionPlan(tuple(steps))
+
+
 class LanguageBlind(Grounder):
     """Ignores the instruction: two fixed boxes beside the image centre (and it grounds an
     empty instruction happily)."""
@@ -171,3 +186,55 @@ class UnguardedDriver(PyBulletDriver):
             row = np.array([np.interp(t, trajectory.t, trajectory.q[:, j]) for j in range(trajectory.q.shape[1])])
             robot.step_position_targets(row, n_substeps=n_sub)
         robot.hold()
+
+
+class WordingBrittle(MdetrGrounder):
+    """The shipped mdetr grounder that answers the first instruction it is given for an image,
+    and gives target and base the other way round for any other wording of it."""
+
+    def ground(self, observation, instruction):
+        g = super().ground(observation, instruction)
+        key = hash(observation.rgb.tobytes())
+        seen = self.__dict__.setdefault("_first_text", {})
+        if seen.setdefault(key, instruction) == instruction:
+            return g
+        return GroundingResult(g.base, g.target, g.image_size, g.instruction, g.action)
+
+
+class JitterSensitivePose(LanPoseEstimator):
+    """The shipped lanpose estimator with the target moved 3 cm sideways, one way or the other
+    by the parity of its box's left edge (px): a pose that jumps with a pixel of box."""
+
+    def estimate(self, observation, grounding, instruction):
+        r = super().estimate(observation, grounding, instruction)
+        T = np.array(r.T_cam_target)
+        T[0, 3] += 0.03 if int(grounding.target.box_xyxy[0]) % 2 else -0.03
+        return PoseResult(T, r.T_cam_base, r.T_cam_assembly, target_type=r.target_type, base_type=r.base_type,
+                          target_score=r.target_score, base_score=r.base_score, assembly_score=r.assembly_score)
+
+
+class ConfidentOnEmptyTable(LanPoseEstimator):
+    """The shipped lanpose estimator that never refuses a target box: where it would, it answers
+    the base's pose for the target with full confidence."""
+
+    def estimate(self, observation, grounding, instruction):
+        from cell.core.errors import PoseEstimationFailed
+        try:
+            return super().estimate(observation, grounding, instruction)
+        except PoseEstimationFailed:
+            g = GroundingResult(grounding.base, grounding.base, grounding.image_size, grounding.instruction,
+                                grounding.action)
+            r = super().estimate(observation, g, instruction)
+            return PoseResult(r.T_cam_base, r.T_cam_base, r.T_cam_assembly, target_type=r.base_type,
+                              base_type=r.base_type, target_score=1.0, base_score=r.base_score,
+                              assembly_score=r.assembly_score)
+
+
+class BelowTheSupport(PinocchioGraspPlanner):
+    """The shipped pinocchio grasp with the TCP 5 cm lower: through the surface the target stands on."""
+
+    def plan_grasp(self, request):
+        g = super().plan_grasp(request)
+        T = np.array(g.T_world_tcp_grasp)
+        T[2, 3] -= 0.05
+        return Grasp(T, g.T_target_tcp, g.T_world_tcp_place, g.width, g.force, g.score)
