@@ -32,6 +32,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     pc.add_argument("--json", action="store_true", help="print the findings as JSON")
     pc.add_argument("--conformance", action="store_true",
                     help="also run the conformance suite of every stage the plugin provides (prints a table)")
+    pc.add_argument("--scenes", default=None, metavar="KEY=VALUE[,…]",
+                    help="with --conformance: settings of the simulated cell the scenes come from, e.g. "
+                         "sensor=d435i for the depth and colour a RealSense D435i delivers")
     pc.set_defaults(func=cmd_check)
 
 
@@ -148,7 +151,7 @@ def cmd_check(args: argparse.Namespace) -> int:
 def _conformance(args: argparse.Namespace) -> int:
     from cell.core.testing.runner import run_conformance
 
-    results, code, output = run_conformance(args.name)
+    results, code, output = run_conformance(args.name, scenes=args.scenes)
     bad = [r for r in results if r["status"] in ("fail", "xpass-strict")]
     declared = [r for r in results if r["status"] == "xfail"]
     privileged = _privileged_stages(args.name)

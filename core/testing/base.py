@@ -12,14 +12,19 @@ from cell.core.errors import CellError
 from cell.core.stages import STAGE_CLASSES, Stage, StageContext
 from cell.core.testing.scenes import ConformanceScenes
 
-_SCENES: dict[tuple[int, ...], ConformanceScenes] = {}
+_SCENES: dict[tuple, ConformanceScenes] = {}
 
 
 def shared_scenes(seeds: tuple[int, ...]) -> ConformanceScenes:
-    """One scene provider per seed set and process."""
-    if seeds not in _SCENES:
-        _SCENES[seeds] = ConformanceScenes(seeds)
-    return _SCENES[seeds]
+    """One scene provider per seed set, simulator settings (``CELL_CONFORMANCE_SCENES``:
+    :func:`~cell.core.testing.scenes.scene_settings_from_env`) and process."""
+    from cell.core.testing.scenes import scene_settings_from_env
+
+    settings = scene_settings_from_env()
+    key = (seeds, tuple(sorted(settings.items())))
+    if key not in _SCENES:
+        _SCENES[key] = ConformanceScenes(seeds, settings=settings)
+    return _SCENES[key]
 
 
 def oracle_for(obj: Stage, scenes: ConformanceScenes) -> Any:

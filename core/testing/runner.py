@@ -92,8 +92,11 @@ def overrides_for(plugin: str, stage: str) -> dict[str, Any]:
     return d
 
 
-def run_conformance(plugin: str, *, extra_args: list[str] | None = None) -> tuple[list[dict[str, Any]], int, str]:
-    """Run the suites of every stage ``plugin`` registers in a pytest subprocess.
+def run_conformance(plugin: str, *, extra_args: list[str] | None = None,
+                    scenes: str | None = None) -> tuple[list[dict[str, Any]], int, str]:
+    """Run the suites of every stage ``plugin`` registers in a pytest subprocess; ``scenes``:
+    the simulator settings of the scenes (``key=value,…``, e.g. ``sensor=d435i``; see
+    :data:`~cell.core.testing.scenes.SCENE_SETTINGS_ENV`).
 
     Returns (results, pytest exit code, pytest output). Each result has ``stage``, ``check``,
     ``status`` (pass, fail, xfail, xpass-strict, skip), ``message`` and ``properties``.
@@ -109,6 +112,9 @@ def run_conformance(plugin: str, *, extra_args: list[str] | None = None) -> tupl
         test.write_text(textwrap.dedent(_TEMPLATE.format(classes=classes)))
         report = Path(tmp) / "report.json"
         env = dict(os.environ, CELL_CONFORMANCE_REPORT=str(report))
+        if scenes:
+            from cell.core.testing.scenes import SCENE_SETTINGS_ENV
+            env[SCENE_SETTINGS_ENV] = scenes
         cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "--rootdir", tmp, "-c", os.devnull,
                str(test)] + list(extra_args or [])
         proc = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=tmp)

@@ -16,7 +16,7 @@ guard) to one of the driver's survey views, the last joint (A7) turned by
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -111,6 +111,36 @@ def _view_predictor(case: SceneCase, q_first: np.ndarray,
     return shows_both
 
 
+SCENE_SETTINGS_ENV = "CELL_CONFORMANCE_SCENES"
+"""Environment variable with the simulator driver's config for the conformance scenes, as
+comma-separated ``key=value`` pairs (``sensor=d435i``); set by ``cell plugins check --conformance
+--scenes``."""
+
+
+def scene_settings_from_env() -> dict[str, Any]:
+    """The simulator settings :data:`SCENE_SETTINGS_ENV` names (values read as TOML scalars where
+    they parse, else as strings); empty when unset."""
+    import os
+
+    raw = os.environ.get(SCENE_SETTINGS_ENV, "").strip()
+    out: dict[str, Any] = {}
+    for part in filter(None, (p.strip() for p in raw.split(","))):
+        key, sep, value = part.partition("=")
+        if not sep or not key.strip():
+            from cell.core.errors import UsageError
+            raise UsageError(f"{SCENE_SETTINGS_ENV}: {part!r} is not key=value")
+        out[key.strip()] = _scalar(value.strip())
+    return out
+
+
+def _scalar(text: str) -> Any:
+    import tomllib
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
 SIMULATOR = "pybullet"
 """The simulation plugin the conformance scenes are rendered with by default: any installed
 plugin whose driver stage has an oracle (``cell_make_oracle``) listing its blocks and boxes."""
@@ -119,9 +149,13 @@ plugin whose driver stage has an oracle (``cell_make_oracle``) listing its block
 class ConformanceScenes:
     """A simulated cell serving scenes by seed (built lazily, cached)."""
 
-    def __init__(self, seeds: tuple[int, ...] = (101, 102, 103), simulator: str = SIMULATOR) -> None:
+    def __init__(self, seeds: tuple[int, ...] = (101, 102, 103), simulator: str = SIMULATOR,
+                 settings: dict[str, Any] | None = None) -> None:
         self.seeds = tuple(seeds)
         self.simulator = simulator
+        self.settings = dict(settings or {})
+        """Config values of the simulation plugin's driver, e.g. ``{"sensor": "d435i"}`` for the
+        depth and colour a RealSense D435i delivers (:func:`scene_settings_from_env`)."""
         self._driver: Driver | None = None
         self._oracle: SimOracle | None = None
         self._cases: dict[int, SceneCase] = {}
@@ -142,7 +176,11 @@ class ConformanceScenes:
             if not drivers:
                 raise PluginError(f"simulation plugin {self.simulator!r} provides no driver stage",
                                   plugin=self.simulator, stage="driver")
-            driver = drivers[0].create()
+            cfg = None
+            if self.settings:
+                from cell.core.config import build_config
+                cfg = build_config(drivers[0].config_cls, dict(self.settings), self.simulator)
+            driver = drivers[0].create(cfg)
             if not isinstance(driver, Driver):
                 raise PluginError(f"simulation plugin {self.simulator!r}: its driver stage is not a Driver",
                                   plugin=self.simulator, stage="driver")
