@@ -199,7 +199,22 @@ def metamorphic(tmp_path_factory) -> dict:
             def stage_factory(self):
                 return d.SlowPlanner
         ''', "-k", " or ".join(f"({suite} and ({checks}))" for suite, checks in METAMORPHIC_RUNS.items()))
-    return {(r["suite"], r["check"]): r["status"] for r in json.loads((tmp_path / "report.json").read_text())}
+    records = json.loads((tmp_path / "report.json").read_text())
+    METAMORPHIC_RECORDS.update({(r["suite"], r["check"]): r for r in records})
+    return {(r["suite"], r["check"]): r["status"] for r in records}
+
+
+METAMORPHIC_RECORDS: dict = {}
+
+
+def test_accuracy_is_shown_beside_the_oracle_and_the_shipped_plugin(metamorphic) -> None:
+    """The accuracy figure of a defective stage comes with the oracle's and the shipped plugin's
+    on the same scenes."""
+    blind = METAMORPHIC_RECORDS[("TestBlind", "check_accuracy")]["properties"]
+    assert blind["mean_iou"] < 0.5 and blind["reference_oracle_grounding"] == 1.0
+    assert blind["reference_mdetr"] >= 0.9
+    pose = METAMORPHIC_RECORDS[("TestBoxBlind", "check_accuracy")]["properties"]
+    assert pose["reference_oracle_pose"] == 1.0 and pose["reference_lanpose"] >= 0.8
 
 
 def test_metamorphic_checks_catch_stages_that_ignore_their_inputs(metamorphic) -> None:

@@ -164,7 +164,7 @@ def _conformance(args: argparse.Namespace) -> int:
         rows = []
         for r in results:
             props = ", ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in r["properties"].items())
-            rows.append([r["stage"], r["check"], r["status"].upper(), (r["message"] or props)[:90]])
+            rows.append([r["stage"], r["check"], r["status"].upper(), (r["message"] or props)[:130]])
         emit_table(rows, ["stage", "check", "status", "detail"])
         n = {s: sum(r["status"] == s for r in results) for s in ("pass", "fail", "xfail", "xpass-strict", "skip")}
         say(f"plugin {args.name!r}: {n['pass']} passed, {n['fail'] + n['xpass-strict']} failed, "

@@ -123,19 +123,29 @@ class GroundingConformance(StageConformance):
                                          f"{self.max_refusals}): " + "; ".join(refused))
 
     def test_check_accuracy(self, stage_obj, scenes, record_property) -> None:
-        ious = []
-        for case in scenes.cases():
-            try:
-                res = stage_obj.ground(case.observation, case.task.instruction)
-            except (NothingGrounded, AmbiguousReference):
-                ious += [0.0, 0.0]
-                continue
-            ious += [iou(res.target.box_xyxy, case.grounding.target.box_xyxy),
-                     iou(res.base.box_xyxy, case.grounding.base.box_xyxy)]
+        """Mean IoU of both boxes with the true ones over the scenes (a refusal counts 0), beside
+        the same figure of the oracle and of the shipped grounder on the same scenes."""
+        from cell.core.testing.reference import reference_figures
+
+        def mean_iou(stage) -> float:  # type: ignore[no-untyped-def]
+            ious = []
+            for case in scenes.cases():
+                try:
+                    res = stage.ground(case.observation, case.task.instruction)
+                except (NothingGrounded, AmbiguousReference):
+                    ious += [0.0, 0.0]
+                    continue
+                ious += [iou(res.target.box_xyxy, case.grounding.target.box_xyxy),
+                         iou(res.base.box_xyxy, case.grounding.base.box_xyxy)]
+            return float(np.mean(ious))
+
+        for k, v in reference_figures("grounding", stage_obj, scenes, mean_iou).items():
+            record_property(k, v)
+        value = mean_iou(stage_obj)
         bar = max(self.min_iou, GroundingConformance.min_iou)  # a declaration only raises the bar
-        record_property("mean_iou", round(float(np.mean(ious)), 4))
+        record_property("mean_iou", round(value, 4))
         record_property("bar", f"{bar} (declared {self.min_iou})")
-        assert np.mean(ious) >= bar, f"mean IoU {np.mean(ious):.3f} < {bar} (declared {self.min_iou})"
+        assert value >= bar, f"mean IoU {value:.3f} < {bar} (declared {self.min_iou})"
 
     def test_check_deterministic(self, stage_obj, scenes) -> None:
         if not self.deterministic:

@@ -79,20 +79,40 @@ class PoseConformance(StageConformance):
                 assert 0.05 < T[2, 3] < 3.0, f"translation z {T[2, 3]:.3f} m is not in front of the camera (metres?)"
 
     def test_check_accuracy(self, stage_obj, scenes, record_property) -> None:
-        ok = []
-        for case in scenes.cases():
-            res = stage_obj.estimate(case.observation, case.grounding, case.task.instruction)
-            for role, T_est, T_true in (("target", res.T_cam_target, case.poses.T_cam_target),
-                                        ("base", res.T_cam_base, case.poses.T_cam_base)):
-                typ = case.target_type if role == "target" else case.base_type
-                spec = get_block(typ)
-                err = add_s(T_est[:3, :3], T_est[:3, 3], T_true[:3, :3], T_true[:3, 3], typ)
-                ok.append(err < min(self.max_add_s, PoseConformance.max_add_s) * spec.diameter)
-        rate = float(np.mean(ok))
+        """The fraction of target and base poses within ``max_add_s`` · diameter (ADD-S) of the
+        truth with the true boxes, and their median ADD-S (mm), beside the same figures of the
+        oracle and of the shipped estimator on the same scenes."""
+        from cell.core.testing.reference import reference_figures
+
         # a declaration only raises the bar: the suite's values are the floor
         max_add_s = min(self.max_add_s, PoseConformance.max_add_s)
         min_rate = max(self.min_pass_rate, PoseConformance.min_pass_rate)
+
+        def errors(stage) -> list[tuple[float, float]]:  # type: ignore[no-untyped-def]
+            out = []
+            for case in scenes.cases():
+                res, err = call_typed(lambda: stage.estimate(case.observation, case.grounding, case.task.instruction))
+                if res is None:  # a refusal is a miss for both poses
+                    out += [(float("inf"), get_block(case.target_type).diameter),
+                            (float("inf"), get_block(case.base_type).diameter)]
+                    continue
+                for role, T_est, T_true in (("target", res.T_cam_target, case.poses.T_cam_target),
+                                            ("base", res.T_cam_base, case.poses.T_cam_base)):
+                    typ = case.target_type if role == "target" else case.base_type
+                    err = add_s(T_est[:3, :3], T_est[:3, 3], T_true[:3, :3], T_true[:3, 3], typ)
+                    out.append((err, get_block(typ).diameter))
+            return out
+
+        def pass_rate(stage) -> float:  # type: ignore[no-untyped-def]
+            return float(np.mean([e < max_add_s * d for e, d in errors(stage)]))
+
+        for k, v in reference_figures("pose", stage_obj, scenes, pass_rate).items():
+            record_property(k, v)
+        errs = errors(stage_obj)
+        rate = float(np.mean([e < max_add_s * d for e, d in errs]))
         record_property("pass_rate", round(rate, 4))
+        med = float(np.median([e for e, _ in errs]))
+        record_property("median_add_s_mm", round(1000.0 * med, 2) if np.isfinite(med) else "refused")
         record_property("bar", f"{min_rate} within {max_add_s}·d (declared {self.min_pass_rate} within {self.max_add_s}·d)")
         assert rate >= min_rate, f"{rate:.2f} of poses within {max_add_s}·d < {min_rate}"
 
