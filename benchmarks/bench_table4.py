@@ -88,7 +88,7 @@ def main() -> int:
                 return 1
             ev.write_text(r.stdout)
         m = json.loads(ev.read_text())
-        result["rows"][name] = {"command": " ".join(jobs[name][2:]), "train_wall_s": wall.get(name),
+        result["rows"][name] = {"command": " ".join(["cell", *jobs[name][3:]]), "train_wall_s": wall.get(name),
                                 "assembly": {c: m["assembly"]["mean"].get(c) for c in COLUMNS}}
         result.setdefault("object", {c: m["object"]["mean"].get(c) for c in COLUMNS})
     sys.stdout.write(json.dumps(result, indent=1) + "\n")
