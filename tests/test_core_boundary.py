@@ -83,7 +83,18 @@ def test_conformance_declarations_are_read_from_the_stage_class() -> None:
     from cell.plugins.hardware.iiwa.driver import IiwaDriver
 
     assert overrides_for("lanpose", "pose") == {"max_add_s": 0.1, "min_pass_rate": 0.8}
-    assert overrides_for("iiwa", "driver") == {"tracking_tolerance": 3e-3}
+    assert overrides_for("iiwa", "driver") == {}  # its suite bounds are the suite's own
     drv = stage_factory_for("iiwa", "driver")()
     assert isinstance(drv, IiwaDriver) and drv.config.port == 0 and drv.config.emulate == "pybullet"
     assert overrides_for("pybullet", "driver") == {}
+
+
+def test_declared_bounds_only_tighten_the_suites() -> None:
+    from cell.core.testing import DriverConformance, GroundingConformance
+    from cell.core.testing.runner import tightened
+
+    assert tightened({"max_init_seconds": 5.0}, GroundingConformance) == {"max_init_seconds": 0.5}
+    assert tightened({"max_init_seconds": 0.1}, GroundingConformance) == {"max_init_seconds": 0.1}
+    assert tightened({"tracking_tolerance": 0.01}, DriverConformance)["tracking_tolerance"] == 2e-3
+    seeds = tightened({"scene_seeds": (7, 101)}, GroundingConformance)["scene_seeds"]
+    assert seeds[:3] == tuple(GroundingConformance.scene_seeds) and 7 in seeds  # added to, never replaced

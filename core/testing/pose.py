@@ -91,7 +91,7 @@ class PoseConformance(StageConformance):
         def errors(stage) -> list[tuple[float, float]]:  # type: ignore[no-untyped-def]
             out = []
             for case in scenes.cases():
-                res, err = call_typed(lambda: stage.estimate(case.observation, case.grounding, case.task.instruction))
+                res, _ = call_typed(lambda: stage.estimate(case.observation, case.grounding, case.task.instruction))
                 if res is None:  # a refusal is a miss for both poses
                     out += [(float("inf"), get_block(case.target_type).diameter),
                             (float("inf"), get_block(case.base_type).diameter)]

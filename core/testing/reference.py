@@ -26,7 +26,7 @@ REFERENCE_PLUGINS: dict[str, tuple[str, ...]] = {
 oracle (the ceiling of the measurement) and the shipped first-party plugin."""
 
 _STAGES: dict[tuple[str, str], Stage | None] = {}
-_FIGURES: dict[tuple[str, str, Any], float] = {}
+_FIGURES: dict[tuple[Any, ...], float] = {}
 
 
 def _reference_stage(stage: str, plugin: str, scenes: Any) -> Stage | None:

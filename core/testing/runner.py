@@ -82,12 +82,18 @@ def overrides_for(plugin: str, stage: str) -> dict[str, Any]:
 
     d = _declared(_load(plugin), plugin, stage)
     d.pop("config", None)
-    suite = SUITES[stage]
+    return tightened(d, SUITES[stage])
+
+
+def tightened(declared: dict[str, Any], suite: type) -> dict[str, Any]:
+    """``declared`` suite attributes with every bound of :data:`TIGHTER` at least as strict as
+    ``suite``'s and ``scene_seeds`` extending the suite's own."""
+    d = dict(declared)
     for key, pick in TIGHTER.items():
         if key in d and hasattr(suite, key):
             d[key] = pick(d[key], getattr(suite, key))
     if "scene_seeds" in d:
-        own = tuple(suite.scene_seeds)
+        own = tuple(getattr(suite, "scene_seeds", ()))
         d["scene_seeds"] = own + tuple(s for s in d["scene_seeds"] if s not in own)
     return d
 
