@@ -57,8 +57,9 @@ def test_a_block_cut_in_two_by_an_occluder_keeps_both_parts() -> None:
 
 def test_a_part_hidden_behind_an_occluder_outside_the_box_joins_the_block() -> None:
     """A block half hidden by one in front of it: the detector's box covers the upper part; the
-    lower part, mostly outside that box, lies beyond the occluder and joins the block
-    (``join_occluded``). A separate block beside the box with nothing in front of it stays out."""
+    lower part, mostly outside that box, lies beyond the occluder and joins the block (a region
+    at least ``occluded_inside`` inside the box). A separate block beside the box with nothing in
+    front of it stays out."""
     depth, truth = table_with_blocks()
     depth[200:300, 300:360] = 0.47  # a, now 100 px tall
     depth[240:255, 280:380] = 0.40  # an occluder across it, well in front
@@ -67,7 +68,7 @@ def test_a_part_hidden_behind_an_occluder_outside_the_box_joins_the_block() -> N
     upper = np.array([298.0, 198, 362, 275])  # the detector saw the upper part, the occluder, a little below
     out = refine_box(depth, K, upper)
     assert out is not None and box_iou(out, full) > 0.95
-    alone = refine_box(depth, K, upper, BoxRefineConfig(join_occluded=False))
+    alone = refine_box(depth, K, upper, BoxRefineConfig(occluded_inside=1.1))  # a share no region reaches
     assert alone is not None and alone[3] <= 241  # without the join: the upper part only
     beside = refine_box(depth, K, np.array([238.0, 273, 297, 302]))
     assert beside is not None and box_iou(beside, np.array([240.0, 275, 295, 300])) > 0.95

@@ -11,7 +11,7 @@ depth), and split into connected regions. The block is the region with the most 
 the box, joined by regions lying almost wholly inside it (a block cut in two by something in
 front of it), and by regions lying at least ``occluded_inside`` inside it that a third region
 borders in front of both, across a depth jump (the part of a block beyond the object hiding its
-middle; ``join_occluded``); the regions are then grown by ``grow`` px into pixels at least ``base_height`` above
+middle); the regions are then grown by ``grow`` px into pixels at least ``base_height`` above
 the plane (the block's foot, just above the table). The refined box is the bounding box of
 those pixels (xyxy px, exclusive right/bottom edges, as the datasets' visible boxes).
 
@@ -52,7 +52,6 @@ class BoxRefineConfig:
     ring_margin: float = 1.0
     plane_points: int = 1200
     plane_iterations: int = 80
-    join_occluded: bool = True
     occluded_inside: float = 0.3
 
 
@@ -222,9 +221,8 @@ def _refine_once(depth: np.ndarray, K: np.ndarray, box: np.ndarray, plane: Plane
         return None, False, None
     keep = (n_in >= cfg.inside_fraction * np.maximum(total, 1)) & (total >= 0.15 * total[main])
     keep[main] = True
-    if cfg.join_occluded:
-        split = _split_by_occluder(labels, above, z, thr, main)
-        keep |= split & (n_in >= cfg.occluded_inside * np.maximum(total, 1)) & (total >= cfg.min_pixels)
+    split = _split_by_occluder(labels, above, z, thr, main)
+    keep |= split & (n_in >= cfg.occluded_inside * np.maximum(total, 1)) & (total >= cfg.min_pixels)
     mask = keep[labels] & above
     if cfg.grow > 0:
         import cv2
