@@ -24,8 +24,10 @@ class GraspConformance(StageConformance):
     def _request(self, case) -> GraspRequest:  # type: ignore[no-untyped-def]
         return GraspRequest(case.observation, case.grounding, case.poses)
 
-    def test_check_valid_grasps_on_scenes(self, stage_obj, scenes) -> None:
-        for case in scenes.cases():
+    def test_check_valid_grasps_on_scenes(self, stage_obj, scenes, record_property) -> None:
+        cases = list(scenes.cases())
+        record_property("scenes", len(cases))
+        for case in cases:
             req = self._request(case)
             g = stage_obj.plan_grasp(req)
             assert isinstance(g, Grasp)

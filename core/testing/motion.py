@@ -69,8 +69,9 @@ class MotionConformance(StageConformance):
         gp.close()
         return out
 
-    def test_check_plans_respect_limits(self, stage_obj, requests, limits) -> None:
+    def test_check_plans_respect_limits(self, stage_obj, requests, limits, record_property) -> None:
         guard = SafetyGuard(limits)
+        durations = []
         for req in requests:
             plan = stage_obj.plan_motion(req)
             assert isinstance(plan, MotionPlan) and plan.trajectories, "a plan needs trajectories"
@@ -78,6 +79,9 @@ class MotionConformance(StageConformance):
             for tr in plan.trajectories:
                 guard.check_trajectory(tr, dt=self.control_period, q_start=q)
                 q = tr.q[-1]
+            durations.append(plan.duration)
+        record_property("planned", f"{len(durations)}/{len(requests)}")
+        record_property("median_plan_s", round(float(np.median(durations)), 2))
 
     def test_check_plan_grasps_and_releases(self, stage_obj, requests) -> None:
         plan = stage_obj.plan_motion(requests[0])
