@@ -136,6 +136,31 @@ def test_datagen_ctrl_c_is_clean_check_counts_and_a_rerun_is_byte_identical(data
     assert _tree(out) == _tree(dataset)  # the resumed dataset is the uninterrupted one, byte for byte
 
 
+def test_sigterm_stops_datagen_workers_too(tmp_path: Path) -> None:
+    """``kill`` (SIGTERM) on ``cell datagen --workers 2`` takes the command's interrupt path: exit
+    143 with one line, and no worker of its process group is left rendering."""
+    out = tmp_path / "term"
+    p = subprocess.Popen([sys.executable, "-m", "cell.core.cli.main", "datagen", "--out", str(out), *DATAGEN,
+                          "--workers", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not list(out.glob("val/.tmp-*")):
+        time.sleep(0.05)
+    os.kill(p.pid, signal.SIGTERM)
+    _, stderr = p.communicate(timeout=60)
+    assert p.returncode == 143, stderr[-2000:]
+    assert "Traceback" not in stderr and "terminated" in stderr, stderr[-2000:]
+    deadline = time.monotonic() + 10
+    alive = True
+    while alive and time.monotonic() < deadline:
+        try:
+            os.killpg(p.pid, 0)
+            time.sleep(0.1)
+        except ProcessLookupError:
+            alive = False
+    assert not alive, "a datagen worker outlived the command"
+
+
 # --- datagen check names the file and the field of a structural problem -----------------------
 
 def _edit(path: Path, fn) -> None:  # type: ignore[no-untyped-def]

@@ -137,6 +137,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    terminated = _interrupt_on_sigterm()
     try:
         return int(args.func(args))
     except (UsageError, ConfigError, PluginError) as exc:
@@ -146,8 +147,46 @@ def main(argv: Sequence[str] | None = None) -> int:
         err(f"{type(exc).__name__}: {exc}")
         return 1
     except KeyboardInterrupt:
-        err("interrupted")
-        return 130
+        err("terminated" if terminated else "interrupted")
+        return 143 if terminated else 130
+    finally:
+        terminated.restore()
+
+
+class _Terminated(list):
+    """Truthy once SIGTERM has arrived; :meth:`restore` puts the previous handler back."""
+
+    previous: object = None
+    installed: bool = False
+
+    def restore(self) -> None:
+        if self.installed:
+            import signal
+            signal.signal(signal.SIGTERM, self.previous)  # type: ignore[arg-type]
+            self.installed = False
+
+
+def _interrupt_on_sigterm() -> _Terminated:
+    """Handle SIGTERM (``kill``, a scheduler ending a job) as Ctrl-C: the command's interrupt path
+    runs (finished rows kept, worker pools terminated, a one-line message) instead of the process
+    vanishing and leaving its workers running; the exit status is then 143."""
+    import signal
+    import threading
+
+    flag = _Terminated()
+    if threading.current_thread() is not threading.main_thread():
+        return flag
+
+    def on_term(signum, frame):  # type: ignore[no-untyped-def]
+        flag.append(signum)
+        raise KeyboardInterrupt
+
+    try:
+        flag.previous = signal.signal(signal.SIGTERM, on_term)
+        flag.installed = True
+    except (ValueError, OSError):  # not settable here (embedded interpreter)
+        pass
+    return flag
 
 
 if __name__ == "__main__":  # pragma: no cover
