@@ -30,18 +30,22 @@ def _rows(folder: Path) -> list[dict[str, Any]]:
 
 
 def _summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    n = len(rows)
-    by_stage: dict[str, list[dict[str, Any]]] = {}
+    """The run's summary (:func:`cell.core.cli.eval_cmd.summarize`) with each failed seed's error
+    and the median capture time per episode."""
+    from cell.core.cli.eval_cmd import summarize
+
+    s = summarize(rows)
+    failures: dict[str, list[dict[str, Any]]] = {}
     for r in rows:
         if not r["success"]:
-            by_stage.setdefault(r.get("failure_stage") or "?", []).append(
+            failures.setdefault(r.get("failure_stage") or "?", []).append(
                 {"seed": r["seed"], "target": r["target_type"], "action": r["action"], "grounded": r.get("grounded"),
                  "error": (r.get("error") or "")[:160]})
-    return {"episodes": n, "success_rate": round(sum(r["success"] for r in rows) / n, 4) if n else None,
-            "grounding_rate": round(sum(bool(r.get("grounded")) for r in rows) / n, 4) if n else None,
-            "later_view_needed": round(sum((r.get("survey_view") or 0) > 0 for r in rows) / n, 4) if n else None,
-            "capture_median_s": round(float(np.median([r["stages"].get("capture", 0.0) for r in rows])), 2) if n else None,
-            "failures": by_stage}
+    return {"episodes": s["episodes"], "success_rate": round(s["success_rate"], 4),
+            "grounding_rate": round(s["grounding_rate"], 4),
+            "later_view_needed": round(s["survey"]["needed_a_later_view"], 4) if s.get("survey") else None,
+            "capture_median_s": round(float(np.median([r["stages"].get("capture", 0.0) for r in rows])), 2),
+            "failures": failures}
 
 
 def main() -> int:

@@ -146,7 +146,8 @@ METAMORPHIC_RUNS = {
 
 @pytest.fixture(scope="module")
 def metamorphic(tmp_path_factory) -> dict:
-    """One suite run over the defective stages of the metamorphic checks: (suite, check) → status."""
+    """One suite run over the defective stages of the metamorphic checks: (suite, check) → its
+    report record (status, message, properties)."""
     tmp_path = tmp_path_factory.mktemp("metamorphic")
     _run_suite(tmp_path, '''
         import pytest
@@ -199,21 +200,16 @@ def metamorphic(tmp_path_factory) -> dict:
             def stage_factory(self):
                 return d.SlowPlanner
         ''', "-k", " or ".join(f"({suite} and ({checks}))" for suite, checks in METAMORPHIC_RUNS.items()))
-    records = json.loads((tmp_path / "report.json").read_text())
-    METAMORPHIC_RECORDS.update({(r["suite"], r["check"]): r for r in records})
-    return {(r["suite"], r["check"]): r["status"] for r in records}
-
-
-METAMORPHIC_RECORDS: dict = {}
+    return {(r["suite"], r["check"]): r for r in json.loads((tmp_path / "report.json").read_text())}
 
 
 def test_accuracy_is_shown_beside_the_oracle_and_the_shipped_plugin(metamorphic) -> None:
     """The accuracy figure of a defective stage comes with the oracle's and the shipped plugin's
     on the same scenes."""
-    blind = METAMORPHIC_RECORDS[("TestBlind", "check_accuracy")]["properties"]
+    blind = metamorphic[("TestBlind", "check_accuracy")]["properties"]
     assert blind["mean_iou"] < 0.5 and blind["reference_oracle_grounding"] == 1.0
     assert blind["reference_mdetr"] >= 0.9
-    pose = METAMORPHIC_RECORDS[("TestBoxBlind", "check_accuracy")]["properties"]
+    pose = metamorphic[("TestBoxBlind", "check_accuracy")]["properties"]
     assert pose["reference_oracle_pose"] == 1.0 and pose["reference_lanpose"] >= 0.8
 
 
@@ -221,7 +217,7 @@ def test_metamorphic_checks_catch_stages_that_ignore_their_inputs(metamorphic) -
     """A grounder blind to the words, one that exchanges the roles, and a pose estimator blind
     to the boxes pass the contract checks; the metamorphic checks reject each of them, while the
     shipped grounder and estimator pass the same checks (in their own suites)."""
-    by = metamorphic
+    by = {k: r["status"] for k, r in metamorphic.items()}
     assert by[("TestBlind", "check_roles_follow_the_words")] == "fail"
     assert by[("TestBlind", "check_target_follows_a_new_referent")] == "fail"
     assert by[("TestBlind", "check_empty_instruction_typed_error")] == "fail"
@@ -241,7 +237,7 @@ def test_the_other_metamorphic_checks_have_teeth(metamorphic) -> None:
     ignores how the scene is turned, and a planner that crawls inside the limits. The shipped
     plugins pass the same checks (tests/test_mdetr_conformance.py,
     tests/test_first_party_conformance.py)."""
-    by = metamorphic
+    by = {k: r["status"] for k, r in metamorphic.items()}
     assert by[("TestWording", "check_same_task_other_words")] == "fail"
     assert by[("TestBlind", "check_absent_referent_refused")] == "fail"
     assert by[("TestJitter", "check_box_jitter_bounded")] == "fail"

@@ -333,7 +333,6 @@ def capture(renderer, sensor="ideal"):
     d.world.reset(int(sys.argv[1]))
     d.world.robot.reset_joints(d.world.survey_q[0])
     o = d.capture()
-    body = d.world.robot.body
     d.close()
     return o
 

@@ -137,56 +137,50 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
-    terminated = _interrupt_on_sigterm()
-    try:
-        return int(args.func(args))
-    except (UsageError, ConfigError, PluginError) as exc:
-        err(str(exc))
-        return 2
-    except CellError as exc:
-        err(f"{type(exc).__name__}: {exc}")
-        return 1
-    except KeyboardInterrupt:
-        err("terminated" if terminated else "interrupted")
-        return 143 if terminated else 130
-    finally:
-        terminated.restore()
+    with _SigtermAsInterrupt() as sigterm:
+        try:
+            return int(args.func(args))
+        except (UsageError, ConfigError, PluginError) as exc:
+            err(str(exc))
+            return 2
+        except CellError as exc:
+            err(f"{type(exc).__name__}: {exc}")
+            return 1
+        except KeyboardInterrupt:
+            err("terminated" if sigterm.fired else "interrupted")
+            return 143 if sigterm.fired else 130
 
 
-class _Terminated(list):
-    """Truthy once SIGTERM has arrived; :meth:`restore` puts the previous handler back."""
+class _SigtermAsInterrupt:
+    """While entered, SIGTERM (``kill``, a scheduler ending a job) raises KeyboardInterrupt in the
+    main thread, so a command's interrupt path runs (finished rows kept, worker pools terminated,
+    one line) instead of the process vanishing and leaving its workers running; ``fired`` tells
+    the two signals apart. The previous handler comes back on exit."""
 
-    previous: object = None
-    installed: bool = False
+    def __init__(self) -> None:
+        self.fired = False
+        self._previous: object = None
+        self._installed = False
 
-    def restore(self) -> None:
-        if self.installed:
-            import signal
-            signal.signal(signal.SIGTERM, self.previous)  # type: ignore[arg-type]
-            self.installed = False
-
-
-def _interrupt_on_sigterm() -> _Terminated:
-    """Handle SIGTERM (``kill``, a scheduler ending a job) as Ctrl-C: the command's interrupt path
-    runs (finished rows kept, worker pools terminated, a one-line message) instead of the process
-    vanishing and leaving its workers running; the exit status is then 143."""
-    import signal
-    import threading
-
-    flag = _Terminated()
-    if threading.current_thread() is not threading.main_thread():
-        return flag
-
-    def on_term(signum, frame):  # type: ignore[no-untyped-def]
-        flag.append(signum)
+    def _on_term(self, signum: int, frame: object) -> None:
+        self.fired = True
         raise KeyboardInterrupt
 
-    try:
-        flag.previous = signal.signal(signal.SIGTERM, on_term)
-        flag.installed = True
-    except (ValueError, OSError):  # not settable here (embedded interpreter)
-        pass
-    return flag
+    def __enter__(self) -> "_SigtermAsInterrupt":
+        import signal
+        import threading
+        if threading.current_thread() is threading.main_thread():
+            try:
+                self._previous = signal.signal(signal.SIGTERM, self._on_term)
+                self._installed = True
+            except (ValueError, OSError):  # not settable here (embedded interpreter)
+                pass
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._installed:
+            import signal
+            signal.signal(signal.SIGTERM, self._previous)  # type: ignore[arg-type]
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -66,7 +66,6 @@ def _split_params(root: Path, folder: str) -> dict[str, Any]:
     azim: list[float] = []
     elev: list[float] = []
     rgb_exts: set[str] = set()
-    size: tuple[int, int] | None = None
     for sd in scenes:
         cams = bop.read_json(sd / "scene_camera.json")
         gts = bop.read_json(sd / "scene_gt.json")
@@ -86,14 +85,14 @@ def _split_params(root: Path, folder: str) -> dict[str, Any]:
                     azim.append(math.atan2(v[1], v[0]) % (2 * math.pi))
                     elev.append(math.asin(max(-1.0, min(1.0, v[2] / n))))
     cam_all = bop.read_json(root / "camera.json")
-    size = (int(cam_all["width"]), int(cam_all["height"]))
+    size = [int(cam_all["width"]), int(cam_all["height"])]
     name, split_type = split_name_and_type(folder)
 
     def rng(v: list[float]) -> list[float] | None:
         return [round(min(v), 4), round(max(v), 4)] if v else None
 
     return {"split": name, "split_type": split_type, "folder": folder,
-            "scene_ids": [int(sd.name) for sd in scenes], "im_size": list(size),
+            "scene_ids": [int(sd.name) for sd in scenes], "im_size": size,
             "rgb_ext": next(iter(rgb_exts)) if len(rgb_exts) == 1 else sorted(rgb_exts),
             "depth_ext": ".png", "im_modalities": ["rgb", "depth"],
             "depth_range": rng(dist), "azimuth_range": rng(azim), "elev_range": rng(elev),
