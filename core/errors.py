@@ -159,6 +159,19 @@ class SafetyViolation(DriverFault):
         self.limit = limit
 
 
+class ContactJam(DriverFault):
+    """A guarded step stopped on contact before it arrived, and so did every alternative the
+    plan offered; the arm has backed out to the step's start and holds there. ``step``: the
+    guarded step's label; ``tries``: how many insertions were tried; ``max_force``: the largest
+    force change felt (N)."""
+
+    def __init__(self, message: str, *, step: str | None = None, tries: int = 0, max_force: float | None = None) -> None:
+        super().__init__(message)
+        self.step = step
+        self.tries = tries
+        self.max_force = max_force
+
+
 class NotConnected(DriverFault):
     """A command was given to a driver that is not connected (``setup`` not called or lost)."""
 

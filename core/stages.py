@@ -236,13 +236,25 @@ class Driver(Stage[ConfigT]):
         Empty (the default): no survey; the episode captures from wherever the arm is."""
         return []
 
+    senses_contact: ClassVar[bool] = False
+    """True when :meth:`execute_guarded` measures contact (a wrist force/torque sensor, or the
+    arm's external-torque estimate); a driver without it runs guarded steps as plain ones."""
+
+    def execute_guarded(self, trajectory: JointTrajectory, max_force: float) -> tuple[float | None, float]:
+        """Stream ``trajectory`` like :meth:`execute`, stopping (the arm holding where it is)
+        as soon as the contact force at the wrist has changed by more than ``max_force`` N
+        from the start. Return ``(t_stop, force)``: the time into the trajectory of the stop
+        (s; None when it ran to the end) and the largest force change felt (N). Only drivers
+        with :attr:`senses_contact` implement it."""
+        raise NotImplementedError(f"driver {type(self).__name__} senses no contact")
+
     def run_plan(self, plan: MotionPlan) -> None:
-        """Execute each step of ``plan`` in order (trajectories and gripper commands)."""
-        for step in plan.steps:
-            if step.trajectory is not None:
-                self.execute(step.trajectory)
-            elif step.gripper is not None:
-                self.gripper(step.gripper)
+        """Execute each step of ``plan`` in order (trajectories and gripper commands); guarded
+        steps as guarded moves when the driver senses contact, with the plan's alternatives
+        after a jam (:mod:`cell.core.robot.plan_run`)."""
+        from cell.core.robot.plan_run import run_plan
+
+        run_plan(self, plan)
 
     def require_ready(self) -> None:
         """Raise :class:`NotConnected` unless :meth:`setup` has been called."""

@@ -144,3 +144,28 @@ def test_a_thin_block_placed_flat_against_the_base_is_held_off_centre(planner: P
     T_a_tcp = invert(Ta) @ grasp.T_world_tcp_place
     assert abs(T_a_tcp[1, 1]) > 0.9  # closing across the 40 mm
     assert T_a_tcp[0, 3] == pytest.approx(over, abs=1e-6)  # away from the base, which is on the −x side
+
+
+@pytest.mark.parametrize("action, face", [("front", "+x"), ("right", "-y")])
+def test_a_peg_placed_beside_the_base_is_held_flush_and_released_without_standoff(planner, action, face) -> None:
+    """27 mm pads on a ø20 peg overhang it by 3.5 mm along their width; centred, the overhang
+    towards the base kept the peg 4 mm short of it (5.2 and 5.7 mm assembly errors measured).
+    The line of contact may lie anywhere across a flat pad, so the peg is held flush with its
+    side towards the base and goes all the way."""
+    from cell.core.assembly.catalog import T_base_assembly
+    from cell.plugins.motion.pinocchio.grasp import STANDOFFS, place_clearance
+    from cell.plugins.motion.pinocchio.scene import estimate_scene as scene_of
+
+    Tt, Tb = on_table(0.5, -0.12, "peg", 0.3), on_table(0.62, 0.08, "hole_block", 0.4)
+    Ta = Tb @ T_base_assembly("hole_block", "peg", action, face)
+    req = request(Tt, Tb, Ta, target="peg", base="block with the hole", action=action)
+    scene = scene_of(req)
+    over = g.PAD_SIZE[0] / 2 - get_block("peg").half_extents[0]
+    assert round(over, 4) in {round(c.shift, 4) for c in candidates(scene, PinocchioConfig())[0]}
+    grasp = planner.plan_grasp(req)
+    chk = planner.planning.grasps.checker(scene)
+    hit, standoff = place_clearance(chk, grasp.T_world_tcp_place, max(grasp.width - 0.016, 0.0), grasp.width, scene)
+    assert hit is None and standoff < max(STANDOFFS)
+    T_t_tcp = invert(grasp.T_target_tcp)
+    assert np.hypot(*grasp.T_target_tcp[:2, 3]) == pytest.approx(over, abs=1e-4) or np.hypot(*T_t_tcp[:2, 3]) == \
+        pytest.approx(over, abs=1e-4)

@@ -10,11 +10,11 @@ from cell.core.data.observation import Observation
 from cell.core.data.pose import PoseResult
 from cell.core.data.requests import GraspRequest, MotionRequest
 from cell.core.data.robot import JointLimits, JointState
-from cell.core.data.trajectory import GripperCommand, JointTrajectory, MotionPlan, PlanStep
+from cell.core.data.trajectory import ContactGuard, GripperCommand, JointTrajectory, MotionPlan, PlanStep
 
 __all__ = [
     "ACTIONS", "Camera", "CameraIntrinsics", "STAGES", "STEPS", "EpisodeResult", "EpisodeStart", "StageRecord",
     "Verification", "Grasp", "ROLES", "GroundedPhrase", "GroundingResult", "Observation",
     "PoseResult", "GraspRequest", "MotionRequest", "JointLimits", "JointState", "GripperCommand",
-    "JointTrajectory", "MotionPlan", "PlanStep",
+    "JointTrajectory", "MotionPlan", "PlanStep", "ContactGuard",
 ]

@@ -77,17 +77,78 @@ class GripperCommand:
 
 
 @dataclass(frozen=True)
+class ContactGuard:
+    """How a driver that senses contact runs a trajectory step (a guarded move, like a Sunrise
+    motion with a force break condition).
+
+    The step stops when the contact force at the wrist has changed by more than ``max_force``
+    (N, magnitude, from the step's start). A stop at or after ``arrived_after`` (s into the
+    trajectory: from then on the tool is within the planner's arrival tolerance of the step's
+    end) means the step arrived, and the plan goes on from there. An earlier stop is a jam: the
+    arm goes back along the path it came to the step's start and tries ``alternatives`` in
+    order. Each is the rest of the plan from this step on: plain trajectories from the same
+    start (e.g. a small shift of the held block), then a guarded trajectory (the insertion from
+    there), then whatever follows an arrival. After a jam in an alternative the arm retraces
+    all of it. When no alternative arrives, the arm is back at the step's start and the driver
+    raises :class:`cell.core.errors.ContactJam`.
+    """
+
+    max_force: float
+    arrived_after: float
+    alternatives: tuple[tuple["PlanStep", ...], ...] = ()
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "max_force", finite_float(self.max_force, "max_force", lo=0.0))
+        object.__setattr__(self, "arrived_after", finite_float(self.arrived_after, "arrived_after", lo=0.0))
+        alts = tuple(tuple(a) for a in self.alternatives)
+        for k, alt in enumerate(alts):
+            if not alt or not all(isinstance(s, PlanStep) for s in alt):
+                raise ValidationError(f"alternative {k} must be a non-empty sequence of PlanStep", field="alternatives")
+            j = guarded_index(alt)
+            if j is None:
+                raise ValidationError(f"alternative {k} has no guarded trajectory step", field="alternatives")
+            if any(s.trajectory is None for s in alt[:j]):
+                raise ValidationError(f"alternative {k} has a gripper step before its guarded step", field="alternatives")
+            if alt[j].contact.alternatives:  # type: ignore[union-attr]
+                raise ValidationError(f"alternative {k} has alternatives of its own; list them all on the "
+                                      f"first guarded step", field="alternatives")
+        object.__setattr__(self, "alternatives", alts)
+
+
+def guarded_index(steps: tuple["PlanStep", ...]) -> int | None:
+    """Index of the first guarded step in ``steps`` (None: none is)."""
+    return next((j for j, s in enumerate(steps) if s.contact is not None), None)
+
+
+@dataclass(frozen=True)
 class PlanStep:
     """One step of a motion plan: either a trajectory or a gripper command, with a ``label``
-    such as ``approach`` or ``close``."""
+    such as ``approach`` or ``close``. ``contact``: a trajectory step a driver that senses
+    contact runs as a guarded move (:class:`ContactGuard`); others run it as a plain one."""
 
     label: str
     trajectory: JointTrajectory | None = None
     gripper: GripperCommand | None = None
+    contact: ContactGuard | None = None
 
     def __post_init__(self) -> None:
         if (self.trajectory is None) == (self.gripper is None):
             raise ValidationError("a plan step holds exactly one of trajectory or gripper", field="label")
+        if self.contact is not None:
+            if self.trajectory is None:
+                raise ValidationError("only a trajectory step can be guarded", field="contact")
+            if not isinstance(self.contact, ContactGuard):
+                raise ValidationError("contact must be a ContactGuard", field="contact")
+            if self.contact.arrived_after > self.trajectory.duration + 1e-9:
+                raise ValidationError(f"arrived_after {self.contact.arrived_after:.4g} s is past the trajectory's "
+                                      f"end ({self.trajectory.duration:.4g} s)", field="contact")
+            for k, alt in enumerate(self.contact.alternatives):
+                if alt[0].trajectory is None:
+                    raise ValidationError(f"alternative {k} does not start with a trajectory", field="contact")
+                q0, q1 = self.trajectory.q[0], alt[0].trajectory.q[0]
+                if q1.shape != q0.shape or np.max(np.abs(q1 - q0)) > 1e-6:
+                    raise ValidationError(f"alternative {k} does not start where the guarded step starts",
+                                          field="contact")
 
 
 @dataclass(frozen=True)

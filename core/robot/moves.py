@@ -27,3 +27,48 @@ def joint_move(q_from: np.ndarray, q_to: np.ndarray, limits: JointLimits, *, vel
     d = q1 - q0
     return JointTrajectory(t=t, q=q0 + p[:, None] * d, qd=pd[:, None] * d, qdd=pdd[:, None] * d,
                            joint_names=limits.names)
+
+
+def along(path: np.ndarray, limits: JointLimits, *, velocity_scale: float = 0.1, acceleration_scale: float = 0.1,
+          dt: float = 0.005, min_duration: float = 0.2) -> JointTrajectory:
+    """A rest-to-rest move through the joint positions ``path`` (K×n rad, linear between rows)
+    on a quintic time law over the path's joint-space arc length (max-norm), scaled so that
+    no joint exceeds ``velocity_scale`` / ``acceleration_scale`` of the slowest joint's limits
+    (rad/s, rad/s²). For short, slow, densely sampled paths (a straight insertion, the way back
+    out of one), where it needs no optimisation."""
+    path = np.asarray(path, dtype=np.float64)
+    if path.shape[0] < 2:
+        path = np.vstack([path, path])
+    seg = np.max(np.abs(np.diff(path, axis=0)), axis=1)
+    u_knots = np.concatenate([[0.0], np.cumsum(seg)])
+    length = float(u_knots[-1])
+    if length <= 1e-12:
+        return JointTrajectory(t=np.array([0.0, min_duration]), q=np.vstack([path[0], path[0]]),
+                               qd=np.zeros((2, path.shape[1])), qdd=np.zeros((2, path.shape[1])),
+                               joint_names=limits.names)
+    keep = np.concatenate([[True], seg > 1e-12])  # repeated rows would make u non-increasing
+    path, u_knots = path[keep], u_knots[keep]
+    v = float(np.min(limits.velocity)) * velocity_scale
+    a = float(np.min(limits.acceleration)) * acceleration_scale
+    T = max(min_duration, 1.875 * length / v, float(np.sqrt(5.7735 * length / a)))
+    n = int(np.ceil(T / dt)) + 1
+    t = np.linspace(0.0, T, n)
+    s = t / T
+    u = length * (10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5)
+    q = np.stack([np.interp(u, u_knots, path[:, j]) for j in range(path.shape[1])], axis=1)
+    qd = np.gradient(q, t, axis=0)
+    qd[0] = qd[-1] = 0.0
+    qdd = np.gradient(qd, t, axis=0)
+    return JointTrajectory(t=t, q=q, qd=qd, qdd=qdd, joint_names=limits.names)
+
+
+def retrace(trajectory: JointTrajectory, t_stop: float, limits: JointLimits, *, velocity_scale: float = 0.1,
+            acceleration_scale: float = 0.1, dt: float = 0.005, min_duration: float = 0.2) -> JointTrajectory:
+    """A rest-to-rest move back along the path ``trajectory`` took from its start to ``t_stop``
+    (s): the same joint positions in reverse (:func:`along`). The way out of a guarded move that
+    stopped on contact: the path there was free, so the path back is too."""
+    t_stop = float(min(max(t_stop, 0.0), trajectory.duration))
+    keep = trajectory.t < t_stop
+    path = np.vstack([trajectory.q[keep], trajectory.sample(t_stop)[None, :]])[::-1]
+    return along(path, limits, velocity_scale=velocity_scale, acceleration_scale=acceleration_scale, dt=dt,
+                 min_duration=min_duration)

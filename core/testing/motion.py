@@ -76,9 +76,17 @@ class MotionConformance(StageConformance):
             plan = stage_obj.plan_motion(req)
             assert isinstance(plan, MotionPlan) and plan.trajectories, "a plan needs trajectories"
             q = req.joint_state.q
-            for tr in plan.trajectories:
-                guard.check_trajectory(tr, dt=self.control_period, q_start=q)
-                q = tr.q[-1]
+            for step in plan.steps:
+                if step.trajectory is None:
+                    continue
+                if step.contact is not None:  # a guarded step's alternatives start where it starts
+                    for alt in step.contact.alternatives:
+                        qa = q
+                        for tr in (s.trajectory for s in alt if s.trajectory is not None):
+                            guard.check_trajectory(tr, dt=self.control_period, q_start=qa)
+                            qa = tr.q[-1]
+                guard.check_trajectory(step.trajectory, dt=self.control_period, q_start=q)
+                q = step.trajectory.q[-1]
             durations.append(plan.duration)
         record_property("planned", f"{len(durations)}/{len(requests)}")
         record_property("median_plan_s", round(float(np.median(durations)), 2))

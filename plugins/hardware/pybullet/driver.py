@@ -248,9 +248,19 @@ class PyBulletDriver(Driver[PyBulletConfig]):
         """Measured arm joints (rad, rad/s)."""
         return self._require_world().robot.joint_state()
 
+    senses_contact = True
+
     def execute(self, trajectory: JointTrajectory) -> None:
         """Stream ``trajectory`` at ``control_period``; refused before any motion when the
         guard finds a violation (:class:`SafetyViolation` names joint, quantity and value)."""
+        self._stream(trajectory, None)
+
+    def execute_guarded(self, trajectory: JointTrajectory, max_force: float) -> tuple[float | None, float]:
+        """:meth:`Driver.execute_guarded` with the simulated wrist force sensor (the reaction
+        at the flange joint; its change from the step's start, magnitude, N)."""
+        return self._stream(trajectory, float(max_force))
+
+    def _stream(self, trajectory: JointTrajectory, max_force: float | None) -> tuple[float | None, float]:
         robot = self._require_world().robot
         q_meas = robot.joint_state().q
         period = self.config.control_period
@@ -258,7 +268,9 @@ class PyBulletDriver(Driver[PyBulletConfig]):
         n_sub = max(int(round(period / self.config.physics_dt)), 1)
         self._stopped = False
         prev = np.array(robot.commanded_q)
-        for row in stream:
+        f0 = robot.wrist_force() if max_force is not None else None
+        felt, stop = 0.0, None
+        for k, row in enumerate(stream):
             if self._stopped:
                 break
             self.guard.check_command(row, prev, period)
@@ -266,8 +278,16 @@ class PyBulletDriver(Driver[PyBulletConfig]):
             prev = row
             for fn in self.step_listeners:
                 fn(self)
-        robot.hold()
+            if f0 is not None:
+                felt = max(felt, float(np.linalg.norm(robot.wrist_force() - f0)))
+                if felt > max_force:  # type: ignore[operator]
+                    stop = k * period
+                    break
+        # a guarded stop holds where the arm is, not where the stream meant it to be (inside
+        # the obstacle): the contact force does not keep building while it holds
+        robot.hold(robot.joint_state().q if stop is not None else None)
         robot.step(n_sub * 4)
+        return stop, felt
 
     def gripper(self, command: GripperCommand) -> bool:
         """Move the fingers; True when they stopped on an object."""
@@ -293,13 +313,13 @@ class PyBulletDriver(Driver[PyBulletConfig]):
 
     def run_plan(self, plan) -> None:  # type: ignore[no-untyped-def]
         """:meth:`Driver.run_plan`, keeping :attr:`current_step` on the step being executed."""
+        from cell.core.robot.plan_run import run_plan
+
+        def on_step(label: str) -> None:
+            self.current_step = label
+
         try:
-            for step in plan.steps:
-                self.current_step = step.label
-                if step.trajectory is not None:
-                    self.execute(step.trajectory)
-                elif step.gripper is not None:
-                    self.gripper(step.gripper)
+            run_plan(self, plan, on_step)
         finally:
             self.current_step = None
 

@@ -132,6 +132,11 @@ class RobotSim:
             joint_index[info[1].decode()] = i
             self.link_index[info[12].decode()] = i
         self.arm_joints: list[int] = [joint_index[n] for n in JOINT_NAMES]
+        # a joint force/torque sensor on the fixed joint between link 7 and the gripper: the
+        # wrist force/torque sensor (on the real arm, the external-torque estimate)
+        self._wrist_joint = joint_index.get("flange_joint")
+        if self._wrist_joint is not None:
+            p.enableJointForceTorqueSensor(self.body, self._wrist_joint, 1, physicsClientId=self.client)
         self.finger_joints: list[int] = [joint_index[n] for n in desc.FINGER_JOINT_NAMES]
         self.position_gain = float(position_gain)
         self.velocity_gain = float(velocity_gain)
@@ -195,6 +200,14 @@ class RobotSim:
         states = p.getJointStates(self.body, self.arm_joints, physicsClientId=self.client)
         return JointState(names=JOINT_NAMES, q=np.array([s[0] for s in states], np.float64),
                           qd=np.array([s[1] for s in states], np.float64), timestamp=self.sim_time)
+
+    def wrist_force(self) -> np.ndarray:
+        """Force (3,) N the gripper exerts on the flange in the last step (the reaction at the
+        wrist joint, that joint's frame): gravity and inertia of the gripper and what it holds,
+        plus any contact."""
+        if self._wrist_joint is None:
+            raise RuntimeError("the robot description has no flange_joint to sense the wrist force at")
+        return np.array(p.getJointState(self.body, self._wrist_joint, physicsClientId=self.client)[2][:3], np.float64)
 
     def joint_torques(self) -> np.ndarray:
         """Motor torques (N·m) the arm applied in the last step."""

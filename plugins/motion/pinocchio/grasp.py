@@ -48,8 +48,9 @@ class Candidate:
     """Rotation (rad) of a top grasp about its closing axis away from straight down."""
     shift: float = 0.0
     """Offset (m) of the pads' centre from the block's centre along the pads' width (the TCP
-    x axis) in a top grasp; non-zero where the pads are wider than the face they hold, so that
-    one pad edge is flush with a side face and nothing overhangs there."""
+    x axis) in a top grasp; non-zero where the pads are wider than the face they hold (or than
+    a peg's diameter), so that one pad edge is flush with a side of the block and nothing
+    overhangs there: the side a side action puts against the base."""
 
 
 @dataclass(frozen=True)
@@ -138,9 +139,10 @@ def candidates(scene: SceneEstimate, cfg: PinocchioConfig) -> tuple[list[Candida
                 why.append(f"top-down across axis {'xy'[axis]}: pads would not touch a full face")
                 continue
             # pads wider than the face they hold overhang on both sides; flush with one face,
-            # the overhang goes to the other (a thin block placed against the base's side)
-            over = PAD_HALF_WIDTH - (h[1 - axis] if axis is not None else 0.0)
-            shifts = (over, -over) if axis is not None and over > 1e-3 else ()
+            # the overhang goes to the other (a thin block placed against the base's side; a
+            # peg, whose line of contact may lie anywhere across the flat pads, likewise)
+            over = PAD_HALF_WIDTH - (h[1 - axis] if axis is not None else h[0])
+            shifts = (over, -over) if over > 1e-3 else ()
             for s in (1.0, -1.0):
                 y = s * a
                 z = -ez
@@ -297,7 +299,7 @@ class GraspEvaluator:
                 if c.kind == "side" and (abs(T_wp[:3, 2] @ scene.up) > 0.2 or T_wp[:3, 0] @ scene.up < 0.8):
                     continue
                 prior = float(-T_wg[:3, 0] @ radial_g) + float(-T_wp[:3, 0] @ radial_p) - (1.5 if c.kind == "side" else 0.0) \
-                    - (4.5 if c.tilt else 0.0) - (1.0 if c.shift else 0.0) \
+                    - (4.5 if c.tilt else 0.0) - (1.0 if c.shift and not scene.side else 0.0) \
                     - 2.0 * max(0.0, 1.0 - pad_contact(scene, c) / SHORT_CONTACT)
                 pairs.append((prior, ci, S, T_wg, T_wp, T_t_tcp))
         pairs.sort(key=lambda x: -x[0])

@@ -17,15 +17,17 @@ from dataclasses import dataclass
 import numpy as np
 import structlog
 
-from cell.core.data import GripperCommand, JointTrajectory, MotionPlan, MotionRequest, PlanStep
+from cell.core.data import ContactGuard, GripperCommand, Grasp, JointTrajectory, MotionPlan, MotionRequest, PlanStep
 from cell.core.errors import IKInfeasible, SafetyViolation, TrajectoryInfeasible
 from cell.core.geometry import invert
 from cell.core.robot import gripper as g
+from cell.core.robot.moves import along
 from cell.core.safety.guard import SafetyGuard
 from cell.plugins.motion.pinocchio.collision import CollisionChecker
 from cell.plugins.motion.pinocchio.shapes import Box, block_boxes
 from cell.plugins.motion.pinocchio.config import PinocchioConfig
 from cell.plugins.motion.pinocchio.ik import IKSolver, posture_for
+from cell.plugins.motion.pinocchio.insertion import arrival_time, moved, search_axes, search_offsets
 from cell.plugins.motion.pinocchio.model import RobotModel
 from cell.plugins.motion.pinocchio.scene import SceneEstimate
 from cell.plugins.motion.pinocchio.timing import TimingOptions, densify, time_parameterize
@@ -35,6 +37,10 @@ log = structlog.get_logger(__name__)
 
 SET_DOWN_GAP = 0.0005
 """Height (m) above the support plane at which side actions open the gripper."""
+
+MIN_SINK = 0.005
+"""How far (m) the block must end below the base's top for its placement to be inserted as a
+guarded move (insert, combine; a stack ends on the top, 0 m)."""
 
 
 def translated(T: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -119,11 +125,58 @@ class MotionBuilder:
                 return hit
         return None
 
-    def timed(self, W: np.ndarray, name: str, slow: bool = False) -> JointTrajectory:
-        """TOPP-RA trajectory through ``W`` (slow: with the approach speed scale)."""
-        vs = self.cfg.velocity_scale * (self.cfg.approach_speed_scale if slow else 1.0)
+    def timed(self, W: np.ndarray, name: str, slow: bool = False, guarded: bool = False) -> JointTrajectory:
+        """TOPP-RA trajectory through ``W`` (slow: with the approach speed scale; guarded: with
+        the insertion's)."""
+        vs = self.cfg.velocity_scale * (self.cfg.insert_speed_scale if guarded else
+                                        self.cfg.approach_speed_scale if slow else 1.0)
         self.last_waypoints.append((name, np.array(W)))
         return time_parameterize(W, self.robot.limits, self.timing, velocity_scale=vs, name=name)
+
+    def slow_line(self, W: np.ndarray, scale: float | None = None) -> JointTrajectory:
+        """A rest-to-rest move through the joint waypoints ``W`` of a short straight segment
+        (:func:`cell.core.robot.moves.along`) at ``scale`` (default the insertion's speed scale)
+        of the velocity limits: the search moves, dozens per plan, which need no TOPP-RA."""
+        k = self.cfg.insert_speed_scale if scale is None else scale
+        return along(densify(W, 0.005), self.robot.limits, velocity_scale=self.cfg.velocity_scale * k,
+                     acceleration_scale=self.cfg.acceleration_scale * k, dt=self.cfg.control_period)
+
+    def guarded_insertion(self, W: np.ndarray, grasp: Grasp, scene: SceneEstimate, open_cmd: GripperCommand) -> PlanStep:
+        """The guarded ``insert`` step along the joint waypoints ``W`` (from just above the rim
+        to the release pose) and its search alternatives (:mod:`.insertion`), each the
+        insertion shifted and/or turned, the opening and its own retreat. An alternative whose
+        straight segments leave the workspace is left out."""
+        cfg = self.cfg
+        insert = self.timed(W, "insertion", guarded=True)
+        T_hov, T_rel = self.robot.fk(W[0]), self.robot.fk(W[-1])
+        guard = dict(max_force=cfg.contact_force)
+        alternatives = []
+        centre = (T_rel @ invert(grasp.T_target_tcp))[:3, 3]
+        e1, e2 = search_axes(scene.target, scene.T_world_assembly, scene.up)
+        for d1, d2, turn in search_offsets(scene.target, cfg.search_tries, cfg.search_step, cfg.search_turn_deg):
+            shift = d1 * e1 + d2 * e2
+            T_hov_k = moved(T_hov, centre, shift, scene.up, turn)
+            T_rel_k = moved(T_rel, centre, shift, scene.up, turn)
+            try:
+                q_hov_k = self.ik.track(T_hov_k, W[0])
+                if q_hov_k is None:
+                    continue
+                down = self.straight(q_hov_k, T_hov_k, T_rel_k, "insertion (search)")
+                back = self.straight(down[-1], T_rel_k, translated(T_rel_k, -T_rel_k[:3, 2] * cfg.retreat_distance),
+                                     "retreat (search)")
+            except IKInfeasible:
+                continue
+            tr = self.slow_line(down)
+            alternatives.append((
+                PlanStep("search_shift", trajectory=self.slow_line(np.array([W[0], q_hov_k]))),
+                PlanStep("insert", trajectory=tr,
+                         contact=ContactGuard(arrived_after=arrival_time(tr, self.robot, cfg.arrival_tolerance), **guard)),
+                PlanStep("open", gripper=open_cmd),
+                PlanStep("retreat", trajectory=self.slow_line(back, scale=1.0)),
+            ))
+        return PlanStep("insert", trajectory=insert,
+                        contact=ContactGuard(arrived_after=arrival_time(insert, self.robot, cfg.arrival_tolerance),
+                                             alternatives=tuple(alternatives), **guard))
 
     # -- the plan ----------------------------------------------------------------------------
     def build(self, request: MotionRequest, scene: SceneEstimate) -> MotionPlan:
@@ -148,7 +201,7 @@ class MotionBuilder:
         held_boxes = block_boxes(scene.target, np.eye(4), "target")
         held = HeldBlock(held_boxes, [T_tcp_t @ b.T for b in held_boxes])
 
-        from cell.plugins.motion.pinocchio.grasp import place_clearance
+        from cell.plugins.motion.pinocchio.grasp import place_clearance, sink_depth
 
         chk_place = CollisionChecker(self.robot, scene.plane, base_boxes,
                                      plane_margin=cfg.collision_margin, block_margin=cfg.collision_margin)
@@ -161,6 +214,7 @@ class MotionBuilder:
         q_pg = approach[0]
         lift = self.straight(q_g, T_g, T_lift, "lift")
         q_rel = self.ik.solve(T_rel, name="assembly (release)")
+        insert_from: int | None = None  # index in ``final`` where a guarded insertion starts
         if scene.side:
             T_pp = translated(T_rel, -scene.approach * cfg.side_preplace_offset)
             final = self.straight(q_rel, T_rel, T_pp, "final approach")[::-1]
@@ -178,10 +232,21 @@ class MotionBuilder:
                 q_rel, T_rel = set_down[-1], T_set
         else:
             T_pp = translated(T_rel, -scene.approach * cfg.preplace_offset)
-            final = self.straight(q_rel, T_rel, T_pp, "final approach")[::-1]
+            sink = sink_depth(scene)  # the block's bottom at the release pose is sink - release_height below the rim
+            hover = sink - cfg.release_height + cfg.insert_hover if sink > MIN_SINK else 0.0
+            if 0.0 < hover < cfg.preplace_offset:
+                # a sinking fit: the final approach ends just above the rim, the insertion is guarded
+                T_hov = translated(T_rel, -scene.approach * hover)
+                insertion = self.straight(q_rel, T_rel, T_hov, "insertion")[::-1]
+                final = self.straight(insertion[0], T_hov, T_pp, "final approach")[::-1]
+                insert_from = final.shape[0] - 1
+                final = np.vstack([final, insertion[1:]])
+            else:
+                final = self.straight(q_rel, T_rel, T_pp, "final approach")[::-1]
             slow_from = 0
         q_pp = final[0]
         retreat = self.straight(q_rel, T_rel, translated(T_rel, -T_rel[:3, 2] * cfg.retreat_distance), "retreat")
+        open_cmd = GripperCommand(width=min(grasp.width, g.STROKE), speed=cfg.grip_speed, force=cfg.grip_force)
 
         open_w = grasp.width
         to_pregrasp = self.free(q0, q_pg, chk_pick, open_w, None, "to pre-grasp")
@@ -205,9 +270,15 @@ class MotionBuilder:
         ]
         if slow_from > 0:
             steps.append(PlanStep("descend", trajectory=self.timed(final[: slow_from + 1], "pre-assembly descent")))
+        if insert_from is None:
+            steps.append(PlanStep("final_approach", trajectory=self.timed(final[slow_from:], "final approach", slow=True)))
+        else:
+            steps += [
+                PlanStep("final_approach", trajectory=self.timed(final[: insert_from + 1], "final approach", slow=True)),
+                self.guarded_insertion(final[insert_from:], grasp, scene, open_cmd),
+            ]
         steps += [
-            PlanStep("final_approach", trajectory=self.timed(final[slow_from:], "final approach", slow=True)),
-            PlanStep("open", gripper=GripperCommand(width=min(open_w, g.STROKE), speed=cfg.grip_speed, force=cfg.grip_force)),
+            PlanStep("open", gripper=open_cmd),
             PlanStep("retreat", trajectory=self.timed(retreat, "retreat")),
         ]
         plan = MotionPlan(tuple(steps))
@@ -219,11 +290,19 @@ def validate_plan(plan: MotionPlan, robot: RobotModel, q0: np.ndarray, dt: float
     """Check every trajectory with the driver's :class:`SafetyGuard` (full limits, default
     margin) and that consecutive trajectories join; raise :class:`TrajectoryInfeasible`."""
     guard = SafetyGuard(robot.limits)
-    q_prev = np.asarray(q0, dtype=np.float64)
-    for step in plan.steps:
+    _validate_steps(plan.steps, guard, np.asarray(q0, dtype=np.float64), dt)
+
+
+def _validate_steps(steps: tuple[PlanStep, ...], guard: SafetyGuard, q_prev: np.ndarray, dt: float) -> None:
+    """:func:`validate_plan` for a run of steps from ``q_prev``, the alternatives of a guarded
+    step (each from the guarded step's start) included."""
+    for step in steps:
         tr = step.trajectory
         if tr is None:
             continue
+        if step.contact is not None:
+            for alt in step.contact.alternatives:
+                _validate_steps(alt, guard, q_prev, dt)
         try:
             guard.check_trajectory(tr, dt=dt, q_start=q_prev)
         except SafetyViolation as exc:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 import structlog
@@ -89,6 +90,18 @@ def _sample_spline_time(traj: object, T: float, dt: float) -> tuple[np.ndarray, 
     return t, q, qd, qdd
 
 
+@lru_cache(maxsize=32)
+def _constraints(vlim: tuple[float, ...], alim: tuple[float, ...]) -> tuple:
+    """TOPP-RA's joint velocity and acceleration constraints for these limits (rad/s, rad/s²),
+    built once: their constructors format every limit into a string, which costs more than a
+    short segment's parameterisation."""
+    import toppra.constraint as constraint
+
+    return (constraint.JointVelocityConstraint(np.array(vlim)),
+            constraint.JointAccelerationConstraint(np.array(alim),
+                                                   discretization_scheme=constraint.DiscretizationType.Interpolation))
+
+
 def time_parameterize(waypoints: np.ndarray, limits: JointLimits, options: TimingOptions = TimingOptions(), *,
                       velocity_scale: float | None = None, name: str = "segment") -> JointTrajectory:
     """A rest-to-rest :class:`JointTrajectory` through ``waypoints`` (K×7 rad) within
@@ -96,7 +109,6 @@ def time_parameterize(waypoints: np.ndarray, limits: JointLimits, options: Timin
     Raises :class:`TrajectoryInfeasible` when TOPP-RA fails or validation cannot be met."""
     import toppra as ta
     import toppra.algorithm as algo
-    import toppra.constraint as constraint
 
     vs = options.velocity_scale if velocity_scale is None else velocity_scale
     as_ = options.acceleration_scale
@@ -109,10 +121,7 @@ def time_parameterize(waypoints: np.ndarray, limits: JointLimits, options: Timin
     ss = ss / ss[-1]
     bc = "clamped" if W.shape[0] > 2 else "natural"
     path = ta.SplineInterpolator(ss, W, bc_type=bc)
-    vlim = np.asarray(limits.velocity) * vs
-    alim = np.asarray(limits.acceleration) * as_
-    cons = [constraint.JointVelocityConstraint(vlim),
-            constraint.JointAccelerationConstraint(alim, discretization_scheme=constraint.DiscretizationType.Interpolation)]
+    cons = list(_constraints(tuple(np.asarray(limits.velocity, float) * vs), tuple(np.asarray(limits.acceleration, float) * as_)))
     N = max(options.grid_min, options.grid_per_knot * W.shape[0])
     grid = np.linspace(0.0, 1.0, N + 1)
     inst = algo.TOPPRA(cons, path, gridpoints=grid, parametrizer="ParametrizeConstAccel")
