@@ -1,9 +1,9 @@
-"""What a wrist force sensor would feel during each plan step of simulated episodes, beside the
-joint tracking error: the signal a guarded insertion would stop on.
+"""What the wrist force sensor feels during each plan step of simulated episodes, beside the
+joint tracking error: the signal the guarded insertion stops on (docs/motion.md).
 
-A PyBullet joint force/torque sensor on the fixed ``flange_joint`` (between link 7 and the
-gripper) stands in for a wrist F/T sensor, or for the iiwa's external-torque estimate on the
-real arm. Per executed trajectory it prints the largest change of the force (N) from the step's
+The PyBullet joint force/torque sensor on the fixed ``flange_joint`` (between link 7 and the
+gripper, ``RobotSim.wrist_force``) stands in for a wrist F/T sensor, or for the iiwa's
+external-torque estimate on the real arm. Per executed trajectory it prints the largest change of the force (N) from the step's
 start, when it first exceeds ``--threshold``, and the largest joint tracking error (rad).
 
     python benchmarks/bench_contact_force.py --seed 0 --episodes 27,11 [--plugins mdetr,lanpose,pybullet]
@@ -25,44 +25,33 @@ import numpy as np
 
 
 def _instrument(threshold: float, steps: list[dict[str, Any]]) -> None:
-    import pybullet as p
-
     from cell.plugins.hardware.pybullet import driver as drv
 
-    plain = drv.PyBulletDriver.execute
+    plain = drv.PyBulletDriver._stream  # both execute and execute_guarded stream through it
 
-    def execute(self, trajectory):  # type: ignore[no-untyped-def]
+    def stream(self, trajectory, max_force):  # type: ignore[no-untyped-def]
         robot = self.world.robot
-        cid, body = robot.client, robot.body
-        joint = getattr(self, "_ft_joint", None)
-        if joint is None:
-            names = {p.getJointInfo(body, i, physicsClientId=cid)[1].decode(): i
-                     for i in range(p.getNumJoints(body, physicsClientId=cid))}
-            joint = self._ft_joint = names["flange_joint"]
-            p.enableJointForceTorqueSensor(body, joint, 1, physicsClientId=cid)
-            robot.step(1)
-        f0 = np.array(p.getJointState(body, joint, physicsClientId=cid)[2][:3])
+        f0 = robot.wrist_force()
         df: list[float] = []
         track: list[float] = []
 
         def listen(_d) -> None:  # type: ignore[no-untyped-def]
-            f = np.array(p.getJointState(body, joint, physicsClientId=cid)[2][:3])
-            df.append(float(np.linalg.norm(f - f0)))
+            df.append(float(np.linalg.norm(robot.wrist_force() - f0)))
             track.append(float(np.abs(robot.joint_state().q - robot.commanded_q).max()))
 
         self.step_listeners.append(listen)
         try:
-            return plain(self, trajectory)
+            return plain(self, trajectory, max_force)
         finally:
             self.step_listeners.remove(listen)
             a = np.array(df)
             over = np.nonzero(a > threshold)[0] if a.size else np.array([], int)
-            steps.append({"step": self.current_step, "cycles": int(a.size),
+            steps.append({"step": self.current_step, "guarded": max_force is not None, "cycles": int(a.size),
                           "max_dF_N": round(float(a.max()), 2) if a.size else None,
                           "first_over_at": int(over[0]) if over.size else None,
                           "max_tracking_rad": round(max(track), 5) if track else None})
 
-    drv.PyBulletDriver.execute = execute  # type: ignore[method-assign]
+    drv.PyBulletDriver._stream = stream  # type: ignore[method-assign]
 
 
 def main() -> int:

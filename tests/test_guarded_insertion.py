@@ -267,7 +267,7 @@ def test_a_jam_backs_out_and_the_next_alternative_arrives(arm) -> None:
     seen: list[str] = []
     run_plan(drv, MotionPlan((PlanStep("insert", trajectory=tr_onto, contact=guarded(tr_onto, (alt,))),)),
              on_step=seen.append)
-    assert seen == ["insert", "search_shift", "insert", "hold"]
+    assert seen == ["insert", "back_out", "search_shift", "insert", "hold"]
     assert np.max(np.abs(drv.joint_state().q - beside[-1])) < 2e-3  # the alternative's end
     now = {b: w.scene.T_world_block(w.client, b)[:3, 3] for b in w.scene.bodies}
     assert max(np.linalg.norm(now[b] - before[b]) for b in now) < 0.002  # the jam did not shove the block away
@@ -277,7 +277,7 @@ def test_a_jam_backs_out_and_the_next_alternative_arrives(arm) -> None:
     with pytest.raises(ContactJam) as err:
         run_plan(drv, MotionPlan((PlanStep("insert", trajectory=tr_onto, contact=guarded(tr_onto)),)),
                  on_step=seen.append)
-    assert err.value.tries == 1 and err.value.max_force > 10.0 and seen == ["insert"]
+    assert err.value.tries == 1 and err.value.max_force > 10.0 and seen == ["insert", "back_out"]
     assert np.max(np.abs(drv.joint_state().q - onto[0])) < 1e-3  # backed out to the start
 
 

@@ -27,7 +27,7 @@ log = structlog.get_logger(__name__)
 
 def run_plan(driver: "Driver", plan: MotionPlan, on_step: Callable[[str], None] | None = None) -> None:
     """Execute ``plan`` on ``driver`` step by step; ``on_step(label)`` is told each step (and
-    each alternative) before it runs. Raises what the driver raises, and :class:`ContactJam`
+    each step of an alternative) before it runs, and ``back_out`` before the way out of a jam. Raises what the driver raises, and :class:`ContactJam`
     when a guarded step and all its alternatives stopped on contact before arriving."""
     steps: list[PlanStep] = list(plan.steps)
     i = 0
@@ -74,6 +74,8 @@ def _guarded(driver: "Driver", step: PlanStep, on_step: Callable[[str], None] | 
             return None if k == 0 else tuple(seq[j + 1:])
         log.info("guarded step stopped on contact; backing out", step=s.label, attempt=k,
                  stopped_at_s=round(t_stop, 3), arrives_after_s=round(g.arrived_after, 3), force_N=round(float(force), 2))
+        if on_step is not None:
+            on_step("back_out")
         for back, until in [(tr, t_stop)] + [(d, d.duration) for d in reversed(done)]:  # type: ignore[union-attr]
             dt = float(back.t[1] - back.t[0]) if back.t.shape[0] > 1 else 0.005
             driver.execute(retrace(back, until, driver.joint_limits, dt=dt))
