@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Callable
 
 import structlog
 
-from cell.core.data import MotionPlan, PlanStep
+from cell.core.data import JointTrajectory, MotionPlan, PlanStep
 from cell.core.data.trajectory import guarded_index
 from cell.core.errors import ContactJam
 from cell.core.robot.moves import retrace
@@ -56,12 +56,12 @@ def _guarded(driver: "Driver", step: PlanStep, on_step: Callable[[str], None] | 
     for k, seq in enumerate(tries):
         j = guarded_index(seq)
         assert j is not None
-        done = []  # the trajectories of this try before its guarded one, to retrace after a jam
+        done: list[JointTrajectory] = []  # this try's moves before its guarded one, retraced after a jam
         for s in seq[: j + 1]:
             if k and on_step is not None:
                 on_step(s.label)
-            if s.contact is None:
-                driver.execute(s.trajectory)  # type: ignore[arg-type]
+            if s.contact is None and s.trajectory is not None:
+                driver.execute(s.trajectory)
                 done.append(s.trajectory)
         s = seq[j]
         tr, g = s.trajectory, s.contact
@@ -76,7 +76,7 @@ def _guarded(driver: "Driver", step: PlanStep, on_step: Callable[[str], None] | 
                  stopped_at_s=round(t_stop, 3), arrives_after_s=round(g.arrived_after, 3), force_N=round(float(force), 2))
         if on_step is not None:
             on_step("back_out")
-        for back, until in [(tr, t_stop)] + [(d, d.duration) for d in reversed(done)]:  # type: ignore[union-attr]
+        for back, until in [(tr, t_stop)] + [(d, d.duration) for d in reversed(done)]:
             dt = float(back.t[1] - back.t[0]) if back.t.shape[0] > 1 else 0.005
             driver.execute(retrace(back, until, driver.joint_limits, dt=dt))
     raise ContactJam(f"the {step.label} step stopped on contact before arriving in all {len(tries)} tries "

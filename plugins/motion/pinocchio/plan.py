@@ -149,7 +149,7 @@ class MotionBuilder:
         cfg = self.cfg
         insert = self.timed(W, "insertion", guarded=True)
         T_hov, T_rel = self.robot.fk(W[0]), self.robot.fk(W[-1])
-        guard = dict(max_force=cfg.contact_force)
+        force = float(cfg.contact_force)
         alternatives = []
         centre = (T_rel @ invert(grasp.T_target_tcp))[:3, 3]
         e1, e2 = search_axes(scene.target, scene.T_world_assembly, scene.up)
@@ -170,13 +170,13 @@ class MotionBuilder:
             alternatives.append((
                 PlanStep("search_shift", trajectory=self.slow_line(np.array([W[0], q_hov_k]))),
                 PlanStep("insert", trajectory=tr,
-                         contact=ContactGuard(arrived_after=arrival_time(tr, self.robot, cfg.arrival_tolerance), **guard)),
+                         contact=ContactGuard(max_force=force, arrived_after=arrival_time(tr, self.robot, cfg.arrival_tolerance))),
                 PlanStep("open", gripper=open_cmd),
                 PlanStep("retreat", trajectory=self.slow_line(back, scale=1.0)),
             ))
         return PlanStep("insert", trajectory=insert,
                         contact=ContactGuard(arrived_after=arrival_time(insert, self.robot, cfg.arrival_tolerance),
-                                             alternatives=tuple(alternatives), **guard))
+                                             alternatives=tuple(alternatives), max_force=force))
 
     # -- the plan ----------------------------------------------------------------------------
     def build(self, request: MotionRequest, scene: SceneEstimate) -> MotionPlan:
