@@ -27,8 +27,9 @@ log = structlog.get_logger(__name__)
 
 def run_plan(driver: "Driver", plan: MotionPlan, on_step: Callable[[str], None] | None = None) -> None:
     """Execute ``plan`` on ``driver`` step by step; ``on_step(label)`` is told each step (and
-    each step of an alternative) before it runs, and ``back_out`` before the way out of a jam. Raises what the driver raises, and :class:`ContactJam`
-    when a guarded step and all its alternatives stopped on contact before arriving."""
+    each step of an alternative) before it runs, and ``back_out`` before the way out of a jam.
+    Raises what the driver raises, and :class:`ContactJam` when a guarded step and all its
+    alternatives stopped on contact before arriving."""
     steps: list[PlanStep] = list(plan.steps)
     i = 0
     while i < len(steps):

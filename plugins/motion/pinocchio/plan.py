@@ -1,13 +1,17 @@
 """The motion planner: current joints → pre-grasp → straight approach → close → lift →
-pre-assembly → slow straight final approach along the action's direction → open → retreat.
+pre-assembly → slow straight final approach along the action's direction → (for insert and
+combine: a guarded insertion from just above the rim, with its search alternatives,
+:mod:`.insertion`) → open → retreat.
 
 Straight segments are solved by IK at ``cartesian_step`` intervals (each seeded by the last, so
 the elbow never flips); free segments are straight lines in joint space, checked for
 collisions of the arm's link meshes, the gripper and the held block against the support plane,
 the known blocks and the arm itself (:mod:`.collision`, pinocchio + coal), with a raised via
-point when the direct line collides. Every trajectory is
-time-parameterised by TOPP-RA (:mod:`.timing`) and the whole plan is validated with the
-driver's :class:`SafetyGuard` before it is returned: nothing infeasible reaches a driver.
+point when the direct line collides. Every trajectory of the plan itself is
+time-parameterised by TOPP-RA (:mod:`.timing`), the short slow moves of the search by a quintic
+along their waypoints (:func:`cell.core.robot.moves.along`), and the whole plan, alternatives
+included, is validated with the driver's :class:`SafetyGuard` before it is returned: nothing
+infeasible reaches a driver.
 """
 
 from __future__ import annotations
