@@ -3,8 +3,9 @@ joint tracking error: the signal the guarded insertion stops on (docs/motion.md)
 
 The PyBullet joint force/torque sensor on the fixed ``flange_joint`` (between link 7 and the
 gripper, ``RobotSim.wrist_force``) stands in for a wrist F/T sensor, or for the iiwa's
-external-torque estimate on the real arm. Per executed trajectory it prints the largest change of the force (N) from the step's
-start, when it first exceeds ``--threshold``, and the largest joint tracking error (rad).
+external-torque estimate on the real arm. Per executed trajectory (guarded or not) it prints
+the largest change of the force (N) from the step's start, when it first exceeds
+``--threshold``, and the largest joint tracking error (rad).
 
     python benchmarks/bench_contact_force.py --seed 0 --episodes 27,11 [--plugins mdetr,lanpose,pybullet]
         [--set pybullet.sensor=d435i] [--threshold 15]

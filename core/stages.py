@@ -30,7 +30,7 @@ from cell.core.data import (
     Observation,
     PoseResult,
 )
-from cell.core.errors import NotConnected
+from cell.core.errors import DriverFault, NotConnected
 
 if TYPE_CHECKING:
     from cell.core.oracle import SimOracle
@@ -245,8 +245,8 @@ class Driver(Stage[ConfigT]):
         as soon as the contact force at the wrist has changed by more than ``max_force`` N
         from the start. Return ``(t_stop, force)``: the time into the trajectory of the stop
         (s; None when it ran to the end) and the largest force change felt (N). Only drivers
-        with :attr:`senses_contact` implement it."""
-        raise NotImplementedError(f"driver {type(self).__name__} senses no contact")
+        with :attr:`senses_contact` implement it; the others raise :class:`DriverFault`."""
+        raise DriverFault(f"driver {type(self).__name__} senses no contact: it cannot run a guarded move")
 
     def run_plan(self, plan: MotionPlan) -> None:
         """Execute each step of ``plan`` in order (trajectories and gripper commands); guarded

@@ -306,3 +306,14 @@ def test_a_driver_that_senses_no_contact_runs_a_guarded_step_as_a_plain_one(arm)
     run_plan(numb, MotionPlan((PlanStep("insert", trajectory=tr,  # type: ignore[arg-type]
                                         contact=ContactGuard(max_force=10.0, arrived_after=tr.duration)),)))
     assert numb.ran == [tr.duration]
+
+
+def test_a_driver_without_contact_sensing_refuses_a_guarded_move_with_a_typed_error() -> None:
+    from cell.core.errors import DriverFault
+    from cell.plugins.hardware.iiwa.driver import IiwaConfig, IiwaDriver
+
+    drv = IiwaDriver(IiwaConfig())
+    assert not drv.senses_contact
+    tr = along(np.array([Q0, Q0 + 1e-3]), LIMITS)
+    with pytest.raises(DriverFault, match="senses no contact"):
+        drv.execute_guarded(tr, 10.0)

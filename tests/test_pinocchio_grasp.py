@@ -166,6 +166,9 @@ def test_a_peg_placed_beside_the_base_is_held_flush_and_released_without_standof
     chk = planner.planning.grasps.checker(scene)
     hit, standoff = place_clearance(chk, grasp.T_world_tcp_place, max(grasp.width - 0.016, 0.0), grasp.width, scene)
     assert hit is None and standoff < max(STANDOFFS)
-    T_t_tcp = invert(grasp.T_target_tcp)
-    assert np.hypot(*grasp.T_target_tcp[:2, 3]) == pytest.approx(over, abs=1e-4) or np.hypot(*T_t_tcp[:2, 3]) == \
-        pytest.approx(over, abs=1e-4)
+    shift = grasp.T_target_tcp[:3, 3].copy()  # the TCP in the peg's frame
+    shift[2] = 0.0
+    assert np.linalg.norm(shift) == pytest.approx(over, abs=1e-4)
+    away = Ta[:3, 3] - Tb[:3, 3]
+    away[2] = 0.0
+    assert (Ta[:3, :3] @ shift) @ away > 0.9 * over * np.linalg.norm(away)  # the overhang goes away from the base

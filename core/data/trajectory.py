@@ -143,9 +143,9 @@ class PlanStep:
                 raise ValidationError(f"arrived_after {self.contact.arrived_after:.4g} s is past the trajectory's "
                                       f"end ({self.trajectory.duration:.4g} s)", field="contact")
             for k, alt in enumerate(self.contact.alternatives):
-                if alt[0].trajectory is None:
-                    raise ValidationError(f"alternative {k} does not start with a trajectory", field="contact")
-                q0, q1 = self.trajectory.q[0], alt[0].trajectory.q[0]
+                first = alt[0].trajectory  # ContactGuard checked that it is one
+                assert first is not None
+                q0, q1 = self.trajectory.q[0], first.q[0]
                 if q1.shape != q0.shape or np.max(np.abs(q1 - q0)) > 1e-6:
                     raise ValidationError(f"alternative {k} does not start where the guarded step starts",
                                           field="contact")

@@ -8,6 +8,24 @@ import numpy as np
 from cell.core.data import JointLimits, JointTrajectory
 
 
+_QUINTIC_PEAK_V = 1.875
+"""Peak speed of the rest-to-rest quintic, × distance / duration."""
+_QUINTIC_PEAK_A = 5.7735
+"""Peak acceleration of the quintic, × distance / duration²."""
+
+
+def _quintic(T: float, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Samples every ``dt`` s of the rest-to-rest quintic over ``T`` s: (t, p, dp/dt, d²p/dt²),
+    p going from 0 to 1."""
+    n = int(np.ceil(T / dt)) + 1
+    t = np.linspace(0.0, T, n)
+    s = t / T
+    p = 10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5
+    pd = (30 * s ** 2 - 60 * s ** 3 + 30 * s ** 4) / T
+    pdd = (60 * s - 180 * s ** 2 + 120 * s ** 3) / T ** 2
+    return t, p, pd, pdd
+
+
 def joint_move(q_from: np.ndarray, q_to: np.ndarray, limits: JointLimits, *, velocity_scale: float = 0.2,
                acceleration_scale: float = 0.2, dt: float = 0.005, min_duration: float = 0.5) -> JointTrajectory:
     """A quintic (rest-to-rest) joint move sampled every ``dt`` s whose peak velocity and
@@ -17,13 +35,8 @@ def joint_move(q_from: np.ndarray, q_to: np.ndarray, limits: JointLimits, *, vel
     dq = np.abs(q1 - q0)
     v = limits.velocity * velocity_scale
     a = limits.acceleration * acceleration_scale
-    T = max(min_duration, float(np.max(1.875 * dq / v)), float(np.max(np.sqrt(5.7735 * dq / a))))
-    n = int(np.ceil(T / dt)) + 1
-    t = np.linspace(0.0, T, n)
-    s = t / T
-    p = 10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5
-    pd = (30 * s ** 2 - 60 * s ** 3 + 30 * s ** 4) / T
-    pdd = (60 * s - 180 * s ** 2 + 120 * s ** 3) / T ** 2
+    T = max(min_duration, float(np.max(_QUINTIC_PEAK_V * dq / v)), float(np.max(np.sqrt(_QUINTIC_PEAK_A * dq / a))))
+    t, p, pd, pdd = _quintic(T, dt)
     d = q1 - q0
     return JointTrajectory(t=t, q=q0 + p[:, None] * d, qd=pd[:, None] * d, qdd=pdd[:, None] * d,
                            joint_names=limits.names)
@@ -50,11 +63,9 @@ def along(path: np.ndarray, limits: JointLimits, *, velocity_scale: float = 0.1,
     path, u_knots = path[keep], u_knots[keep]
     v = float(np.min(limits.velocity)) * velocity_scale
     a = float(np.min(limits.acceleration)) * acceleration_scale
-    T = max(min_duration, 1.875 * length / v, float(np.sqrt(5.7735 * length / a)))
-    n = int(np.ceil(T / dt)) + 1
-    t = np.linspace(0.0, T, n)
-    s = t / T
-    u = length * (10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5)
+    T = max(min_duration, _QUINTIC_PEAK_V * length / v, float(np.sqrt(_QUINTIC_PEAK_A * length / a)))
+    t, p, _, _ = _quintic(T, dt)
+    u = length * p
     q = np.stack([np.interp(u, u_knots, path[:, j]) for j in range(path.shape[1])], axis=1)
     qd = np.gradient(q, t, axis=0)
     qd[0] = qd[-1] = 0.0

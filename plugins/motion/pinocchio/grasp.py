@@ -298,6 +298,8 @@ class GraspEvaluator:
                     continue
                 if c.kind == "side" and (abs(T_wp[:3, 2] @ scene.up) > 0.2 or T_wp[:3, 0] @ scene.up < 0.8):
                     continue
+                # an off-centre hold is a last resort, except beside a base, where it is what
+                # lets the block reach the base (without it the pads keep it a few mm short)
                 prior = float(-T_wg[:3, 0] @ radial_g) + float(-T_wp[:3, 0] @ radial_p) - (1.5 if c.kind == "side" else 0.0) \
                     - (4.5 if c.tilt else 0.0) - (1.0 if c.shift and not scene.side else 0.0) \
                     - 2.0 * max(0.0, 1.0 - pad_contact(scene, c) / SHORT_CONTACT)
