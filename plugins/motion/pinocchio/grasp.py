@@ -210,6 +210,36 @@ def place_clearance(chk: CollisionChecker, T_wp: np.ndarray, extent: float, open
     return hit, 0.0
 
 
+def approach_obstructed(chk: CollisionChecker, T_wp: np.ndarray, T_tcp_target: np.ndarray, extent: float,
+                        standoff: float, scene: SceneEstimate, cfg: PinocchioConfig) -> str | None:
+    """The first thing seen on the table (``scene.obstacles``, not the base) that the hand or the
+    held block would hit on the way to the release pose ``T_wp`` — down from the pre-assembly
+    height beside the base (side actions), or down onto the base — or None. Checked at a few
+    poses along that way, the plan checking the whole of it later."""
+    if not scene.obstacles:
+        return None
+    held = block_boxes(scene.target, np.eye(4), "held target")
+    T_tcp_held = [T_tcp_target @ b.T for b in held]
+    obstacles = list(scene.obstacles)
+    T_end = T_wp.copy()
+    T_end[:3, 3] -= scene.approach * standoff
+    poses = []
+    if scene.side:
+        T_end[:3, 3] -= scene.approach * cfg.side_preplace_offset
+        for k in np.linspace(0.0, cfg.preplace_offset, 5):
+            poses.append(T_end.copy())
+            poses[-1][:3, 3] += scene.up * (k + 0.002)
+    else:
+        for k in np.linspace(0.01, cfg.preplace_offset, 5):
+            poses.append(T_end.copy())
+            poses[-1][:3, 3] -= scene.approach * k
+    for T in poses:
+        hit = chk.pose_collision(T, extent, held, T_tcp_held, obstacles=obstacles, held_plane_margin=-0.01)
+        if hit:
+            return hit
+    return None
+
+
 ASSEMBLY_PENETRATION = 0.0015
 """How far (m) the target at its assembly pose may sink into the base or the support plane
 before the pose counts as impossible (estimated poses are a millimetre or so off)."""
@@ -248,7 +278,8 @@ class GraspEvaluator:
     def checker(self, scene: SceneEstimate, at_target: bool = False) -> CollisionChecker:
         """Collision checker with the base as obstacle and the support plane under the base
         (``at_target``: under the target)."""
-        return CollisionChecker(self.robot, scene.plane_target if at_target else scene.plane, block_boxes(scene.base, scene.T_world_base, "base"),
+        return CollisionChecker(self.robot, scene.plane_target if at_target else scene.plane,
+                                block_boxes(scene.base, scene.T_world_base, "base") + ([] if at_target else list(scene.obstacles)),
                                 plane_margin=self.cfg.collision_margin, block_margin=self.cfg.collision_margin)
 
     def check_assembly_pose(self, scene: SceneEstimate) -> None:
@@ -335,6 +366,10 @@ class GraspEvaluator:
             hit, standoff = place_clearance(chk, T_wp, c.extent, min(c.extent + cfg.open_margin, g.STROKE), scene)
             if hit:
                 reasons[f"place collision: {hit}"] = reasons.get(f"place collision: {hit}", 0) + 1
+                continue
+            hit = approach_obstructed(chk, T_wp, invert(S @ T_t_tcp), c.extent, standoff, scene, cfg)
+            if hit:
+                reasons[f"final approach obstructed: {hit}"] = reasons.get(f"final approach obstructed: {hit}", 0) + 1
                 continue
             evaluated += 1
             qp = self.ik.try_solve(T_wp, thorough=False)

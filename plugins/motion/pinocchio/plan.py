@@ -199,6 +199,7 @@ class MotionBuilder:
         target_boxes = block_boxes(scene.target, scene.T_world_target, "target")
         chk_pick = CollisionChecker(self.robot, scene.plane_target, base_boxes + target_boxes,
                                     plane_margin=cfg.collision_margin, block_margin=cfg.collision_margin)
+        base_boxes = base_boxes + list(scene.obstacles)  # carried and placed: clear of what else is seen
         chk_carry = CollisionChecker(self.robot, [scene.plane, scene.plane_target], base_boxes,
                                      plane_margin=cfg.collision_margin, block_margin=cfg.collision_margin)
         T_tcp_t = invert(grasp.T_target_tcp)  # target (estimated representative) in the TCP frame

@@ -19,7 +19,8 @@ from cell.core.blocks.vocabulary import BLOCK_TYPES
 from cell.core.data import GraspRequest
 from cell.core.errors import NoGraspFound
 from cell.core.blocks.identify import canonical_pose, measure_type, type_from_phrase
-from cell.plugins.motion.pinocchio.shapes import Plane
+from cell.plugins.motion.pinocchio.obstacles import depth_obstacles
+from cell.plugins.motion.pinocchio.shapes import Box, Plane, block_boxes
 
 log = structlog.get_logger(__name__)
 
@@ -49,6 +50,8 @@ class SceneEstimate:
     approach: np.ndarray
     up: np.ndarray
     type_source: dict[str, str]
+    obstacles: tuple[Box, ...] = ()
+    """What else stands on the table near the task, from the depth image (:mod:`.obstacles`)."""
 
     @property
     def side(self) -> bool:
@@ -119,7 +122,11 @@ def estimate_scene(request: GraspRequest) -> SceneEstimate:
         approach = d / n if n > 1e-6 else -T_b[:3, 0]
     else:
         approach = -up
-    log.debug("scene estimate", target=tt, base=bt, action=action, sources=src)
+    obs = request.observation
+    obstacles = depth_obstacles(obs.depth, obs.camera.intrinsics.K, obs.camera.T_world_cam,
+                                block_boxes(base, T_b, "base") + block_boxes(target, T_t, "target"),
+                                [(T_b[:3, 3], plane), (T_t[:3, 3], plane_t)])
+    log.debug("scene estimate", target=tt, base=bt, action=action, sources=src, obstacles=len(obstacles))
     return SceneEstimate(action=action, target=target, base=base, T_world_target_est=np.array(world["T_world_target"]),
                          T_world_target=T_t, T_world_base=T_b, T_world_assembly=np.array(T_a), plane=plane, plane_target=plane_t,
-                         approach=approach, up=up, type_source=src)
+                         approach=approach, up=up, type_source=src, obstacles=tuple(obstacles))
