@@ -125,3 +125,30 @@ def test_flying_pixels_are_the_mixed_ones_on_a_step_not_the_surfaces_edges() -> 
     z[7, 3] = 0.0  # a hole takes no part
     fly = flying_pixels(z, 0.01)
     assert fly[5, 10] and fly.sum() == 1
+
+
+def test_a_block_seen_behind_the_lane_shortens_the_last_slide_of_a_side_placement() -> None:
+    from test_pinocchio_grasp import on_table, request
+
+    from cell.plugins.motion.pinocchio.config import PinocchioConfig
+    from cell.plugins.motion.pinocchio.grasp import clear_lane
+    from cell.plugins.motion.pinocchio.plugin import PinocchioGraspPlanner
+    from cell.plugins.motion.pinocchio.scene import estimate_scene
+
+    planner = PinocchioGraspPlanner()
+    planner.setup()
+    cfg = PinocchioConfig()
+    Tb = on_table(0.6, 0.05, "cube", 0.0)
+    Ta = Tb @ make_transform(t=[0.0, 0.04, 0.0])  # left of the base, touching it
+    req = request(on_table(0.5, -0.15, "cube", 0.0), Tb, Ta, target="cube", base="cube", action="left")
+    grasp = planner.plan_grasp(req)
+    scene = estimate_scene(req)
+    T_tcp_target = np.linalg.inv(grasp.T_target_tcp)
+    behind = Ta[:3, 3] - scene.approach * (0.02 + 0.02 + 0.007)  # a cube 7 mm behind the released target
+    seen = dataclasses.replace(scene, obstacles=(Box(make_transform(t=behind), np.full(3, 0.02), "seen[0]"),))
+    chk = planner.planning.grasps.checker(seen)
+    hit, lane = clear_lane(chk, grasp.T_world_tcp_place, T_tcp_target, 0.04, 0.0, seen, cfg)
+    assert hit is None and lane < cfg.side_preplace_offset
+    far = dataclasses.replace(scene, obstacles=(Box(make_transform(t=[0.2, -0.5, 0.05]), np.full(3, 0.02), "seen[0]"),))
+    assert clear_lane(planner.planning.grasps.checker(far), grasp.T_world_tcp_place, T_tcp_target, 0.04, 0.0, far,
+                      cfg) == (None, cfg.side_preplace_offset)

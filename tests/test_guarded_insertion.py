@@ -309,10 +309,15 @@ def test_a_driver_that_senses_no_contact_runs_a_guarded_step_as_a_plain_one(arm)
 
 
 def test_a_driver_without_contact_sensing_refuses_a_guarded_move_with_a_typed_error() -> None:
-    from cell.core.errors import DriverFault
-    from cell.plugins.hardware.iiwa.driver import IiwaConfig, IiwaDriver
+    import sys
+    from pathlib import Path
 
-    drv = IiwaDriver(IiwaConfig())
+    from cell.core.errors import DriverFault
+
+    sys.path.insert(0, str(Path(__file__).parent / "toyplugins"))
+    from toy_cell.stages import ToyDriver
+
+    drv = ToyDriver()
     assert not drv.senses_contact
     tr = along(np.array([Q0, Q0 + 1e-3]), LIMITS)
     with pytest.raises(DriverFault, match="senses no contact"):

@@ -132,6 +132,9 @@ class LinkState:
     """Largest per-cycle |Δq| / (v_max · dt), dt on the loop's own clock."""
     own_period: float
     """The command period the loop measured (s)."""
+    external_torque: list[float] | None = None
+    """``externalTorque`` of the last monitoring message (N·m per joint): the joint torques
+    the controller's model does not explain, i.e. what contact causes."""
 
     @property
     def sample_time(self) -> float:
@@ -166,6 +169,14 @@ class RemoteJob:
         """None when the stream ran to its end; else why it stopped (the arm holds)."""
         self.done  # noqa: B018 - refresh
         return self._error
+
+    @property
+    def index(self) -> int:
+        """Rows of the stream commanded so far (0 before the loop took it)."""
+        i, _, _ = self._client._snap()
+        if int(i[I.JOB_ACK]) == self.id or int(i[I.JOB_DONE]) == self.id:
+            return int(i[I.JOB_INDEX])
+        return 0
 
     def _poll(self) -> None:
         i, f, t = self._client._snap()
@@ -347,7 +358,8 @@ class FriClient:
                          commanded_q=vec(I.HAS_MEASURED, F.COMMANDED),
                          hold=np.array(f[F.HOLD:F.HOLD + n]) if i[I.HAS_HOLD] else None,
                          timestamp=float(f[F.TIMESTAMP]), counters=counters, max_step_seen=float(f[F.MAX_STEP]),
-                         max_step_ratio=float(f[F.MAX_RATIO]), own_period=float(f[F.PERIOD_OWN]))
+                         max_step_ratio=float(f[F.MAX_RATIO]), own_period=float(f[F.PERIOD_OWN]),
+                         external_torque=vec(I.HAS_EXTERNAL, F.EXTERNAL))
 
     @property
     def foreign(self) -> int:

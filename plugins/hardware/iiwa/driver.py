@@ -272,6 +272,7 @@ class IiwaDriver(Driver[IiwaConfig]):
         self._owns_emulator = False
         self.holding = False
         self.last_job: RemoteJob | None = None
+        self._wrench = None  # WristWrench, built on the first guarded move
         self.devices: CellDevices | None = None  # real gripper/camera + hand-eye
         self.sim: SimClient | None = None  # of a separate emulator process's sim service (sim_port)
         self.sim_hello: SimHello | None = None
@@ -431,11 +432,9 @@ class IiwaDriver(Driver[IiwaConfig]):
             raise DriverFault("no measured joint positions received yet")
         return JointState(names=JOINT_NAMES, q=np.array(q), timestamp=float(s.timestamp))
 
-    def execute(self, trajectory: JointTrajectory) -> None:
-        """Check ``trajectory`` as it will be streamed at the session's command period (refused
-        before motion on a violation), stream it in COMMANDING_ACTIVE, and wait until the arm
-        settles on the goal. Raises :class:`SafetyViolation` or :class:`DriverFault` (quality,
-        safety stop, overlay ended, connection lost) — the arm then holds."""
+    def _start_stream(self, trajectory: JointTrajectory) -> tuple[FriClient, np.ndarray, float, RemoteJob]:
+        """Check ``trajectory`` at the session's command period and submit it in
+        COMMANDING_ACTIVE: (client, checked stream, period s, job)."""
         c = self._link()
         if not c.wait_for_state((SessionState.COMMANDING_ACTIVE,), self.arm_config.overlay_timeout):
             s = c.session
@@ -446,12 +445,68 @@ class IiwaDriver(Driver[IiwaConfig]):
         stream = self.guard.check_trajectory(trajectory, dt=dt, q_start=q_meas)
         job = c.submit(stream)
         self.last_job = job
+        return c, stream, dt, job
+
+    def execute(self, trajectory: JointTrajectory) -> None:
+        """Check ``trajectory`` as it will be streamed at the session's command period (refused
+        before motion on a violation), stream it in COMMANDING_ACTIVE, and wait until the arm
+        settles on the goal. Raises :class:`SafetyViolation` or :class:`DriverFault` (quality,
+        safety stop, overlay ended, connection lost) — the arm then holds."""
+        c, stream, dt, job = self._start_stream(trajectory)
         if not job.wait(stream.shape[0] * dt * 3.0 + 5.0):
             c.cancel("trajectory did not finish in time")
             job.wait(1.0)
         if job.error is not None:
             raise job.error
-        goal = stream[-1]
+        self._settle(c, stream[-1], dt)
+
+    senses_contact: ClassVar[bool] = True
+    """The iiwa feels contact through its joint torque sensors (FRI ``externalTorque``)."""
+
+    def execute_guarded(self, trajectory: JointTrajectory, max_force: float) -> tuple[float | None, float]:
+        """:meth:`Driver.execute_guarded` on the arm's own torque sensing: while the stream runs,
+        every command period, the flange force that explains FRI's ``externalTorque`` at the
+        measured joints (:class:`cell.core.robot.wrench.WristWrench`); when it has changed by
+        more than ``max_force`` N from the step's start, the stream is cancelled and the arm
+        holds. ``t_stop``: the stream rows commanded by then × the period. Raises
+        :class:`DriverFault` when the controller reports no external torque."""
+        from cell.core.robot.wrench import WristWrench
+
+        if self._wrench is None:
+            self._wrench = WristWrench()
+        c = self._link()
+        s = c.session
+        if s.external_torque is None or s.measured_q is None:
+            raise DriverFault("the controller reports no externalTorque: the arm cannot feel contact for a guarded move")
+        f0 = self._wrench.force(s.measured_q, s.external_torque)
+        c, stream, dt, job = self._start_stream(trajectory)
+        deadline = time.monotonic() + stream.shape[0] * dt * 3.0 + 5.0
+        felt, stop = 0.0, None
+        last_seq = -1
+        while not job.done:
+            if time.monotonic() > deadline:
+                c.cancel("trajectory did not finish in time")
+                break
+            s = c.session
+            if s.monitor_seq != last_seq and s.external_torque is not None and s.measured_q is not None:
+                last_seq = s.monitor_seq
+                felt = max(felt, float(np.linalg.norm(self._wrench.force(s.measured_q, s.external_torque) - f0)))
+                if felt > max_force:
+                    c.cancel(f"contact: the wrist force changed by {felt:.1f} N")
+                    stop = job.index * dt
+                    break
+            time.sleep(min(dt, 0.002))
+        job.wait(1.0)
+        if stop is not None:
+            log.info("iiwa guarded move stopped on contact", at_s=round(stop, 3), force_N=round(felt, 2))
+            return stop, felt
+        if job.error is not None:
+            raise job.error
+        self._settle(c, stream[-1], dt)
+        return None, felt
+
+    def _settle(self, c: FriClient, goal: np.ndarray, dt: float) -> None:
+        """Wait until the measured joints are within the settle tolerance of ``goal``."""
         deadline = time.monotonic() + self.arm_config.settle_timeout
         err = np.inf
         while time.monotonic() < deadline:
@@ -459,7 +514,8 @@ class IiwaDriver(Driver[IiwaConfig]):
             if err <= self.arm_config.settle_tolerance:
                 break
             time.sleep(dt)
-        log.info("iiwa trajectory done", rows=stream.shape[0], goal_error_rad=err, max_step_rad=job.max_step)
+        job = self.last_job
+        log.info("iiwa trajectory done", goal_error_rad=err, max_step_rad=job.max_step if job is not None else None)
 
     def stop(self) -> None:
         """Abort the stream now; the arm holds the last command."""

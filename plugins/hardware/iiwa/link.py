@@ -76,6 +76,8 @@ class I(enum.IntEnum):
     SEND_ERRORS = 35
     REALTIME = 36
     PID = 37
+    HAS_EXTERNAL = 38
+    """1 when the last monitoring message carried ``externalTorque``."""
     # requests (written by the driving process only)
     SUBMIT = 48
     ROWS = 49
@@ -99,6 +101,8 @@ class F(enum.IntEnum):
     """Unix time (s) of the last accepted datagram."""
     PERIOD_OWN = 39
     """The command period the loop measured on its own clock (s)."""
+    EXTERNAL = 40
+    """``monitorData.externalTorque`` (N·m), seven slots."""
 
 
 class T(enum.IntEnum):

@@ -141,6 +141,10 @@ class FriLoop:
         li[I.HAS_IPO] = 0 if ipo is None else 1
         if ipo is not None:
             lf[F.IPO:F.IPO + n] = ipo
+        ext = s.external_torque
+        li[I.HAS_EXTERNAL] = 0 if ext is None else 1
+        if ext is not None:
+            lf[F.EXTERNAL:F.EXTERNAL + n] = ext
         cmd = s.commanded_q_reported
         if cmd is not None:
             lf[F.COMMANDED:F.COMMANDED + n] = cmd

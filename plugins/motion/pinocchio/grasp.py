@@ -210,12 +210,20 @@ def place_clearance(chk: CollisionChecker, T_wp: np.ndarray, extent: float, open
     return hit, 0.0
 
 
+SIDE_LANES: tuple[float, ...] = (1.0, 0.5, 0.0)
+"""Fractions of ``side_preplace_offset`` tried for the last horizontal slide of a side
+placement: the full slide first, a shorter one or none when what else stands on the table
+leaves no room for the block beside its lane."""
+
+
 def approach_obstructed(chk: CollisionChecker, T_wp: np.ndarray, T_tcp_target: np.ndarray, extent: float,
-                        standoff: float, scene: SceneEstimate, cfg: PinocchioConfig) -> str | None:
+                        standoff: float, scene: SceneEstimate, cfg: PinocchioConfig,
+                        lane: float | None = None) -> str | None:
     """The first thing seen on the table (``scene.obstacles``, not the base) that the hand or the
     held block would hit on the way to the release pose ``T_wp`` — down from the pre-assembly
-    height beside the base (side actions), or down onto the base — or None. Checked at a few
-    poses along that way, the plan checking the whole of it later."""
+    height ``lane`` m (default ``side_preplace_offset``) short of it beside the base (side
+    actions), or down onto the base — or None. Checked at a few poses along that way, the plan
+    checking the whole of it later."""
     if not scene.obstacles:
         return None
     held = block_boxes(scene.target, np.eye(4), "held target")
@@ -225,7 +233,7 @@ def approach_obstructed(chk: CollisionChecker, T_wp: np.ndarray, T_tcp_target: n
     T_end[:3, 3] -= scene.approach * standoff
     poses = []
     if scene.side:
-        T_end[:3, 3] -= scene.approach * cfg.side_preplace_offset
+        T_end[:3, 3] -= scene.approach * (cfg.side_preplace_offset if lane is None else lane)
         for k in np.linspace(0.0, cfg.preplace_offset, 5):
             poses.append(T_end.copy())
             poses[-1][:3, 3] += scene.up * (k + 0.002)
@@ -238,6 +246,22 @@ def approach_obstructed(chk: CollisionChecker, T_wp: np.ndarray, T_tcp_target: n
         if hit:
             return hit
     return None
+
+
+def clear_lane(chk: CollisionChecker, T_wp: np.ndarray, T_tcp_target: np.ndarray, extent: float,
+               standoff: float, scene: SceneEstimate, cfg: PinocchioConfig) -> tuple[str | None, float]:
+    """(obstruction or None, lane m): the longest final slide of :data:`SIDE_LANES` whose way
+    down is clear of what else is seen (:func:`approach_obstructed`); ``side_preplace_offset``
+    for actions that are no side placement, or when nothing else is seen."""
+    if not scene.side or not scene.obstacles:
+        return approach_obstructed(chk, T_wp, T_tcp_target, extent, standoff, scene, cfg), cfg.side_preplace_offset
+    hit = None
+    for f in SIDE_LANES:
+        lane = f * cfg.side_preplace_offset
+        hit = approach_obstructed(chk, T_wp, T_tcp_target, extent, standoff, scene, cfg, lane)
+        if hit is None:
+            return None, lane
+    return hit, cfg.side_preplace_offset
 
 
 ASSEMBLY_PENETRATION = 0.0015
@@ -367,7 +391,7 @@ class GraspEvaluator:
             if hit:
                 reasons[f"place collision: {hit}"] = reasons.get(f"place collision: {hit}", 0) + 1
                 continue
-            hit = approach_obstructed(chk, T_wp, invert(S @ T_t_tcp), c.extent, standoff, scene, cfg)
+            hit, _ = clear_lane(chk, T_wp, invert(S @ T_t_tcp), c.extent, standoff, scene, cfg)
             if hit:
                 reasons[f"final approach obstructed: {hit}"] = reasons.get(f"final approach obstructed: {hit}", 0) + 1
                 continue

@@ -206,13 +206,16 @@ class MotionBuilder:
         held_boxes = block_boxes(scene.target, np.eye(4), "target")
         held = HeldBlock(held_boxes, [T_tcp_t @ b.T for b in held_boxes])
 
-        from cell.plugins.motion.pinocchio.grasp import place_clearance, sink_depth
+        from cell.plugins.motion.pinocchio.grasp import clear_lane, place_clearance, sink_depth
 
         chk_place = CollisionChecker(self.robot, scene.plane, base_boxes,
                                      plane_margin=cfg.collision_margin, block_margin=cfg.collision_margin)
         hit, standoff = place_clearance(chk_place, grasp.T_world_tcp_place, extent, grasp.width, scene)
         if hit:
             raise TrajectoryInfeasible(f"the gripper collides at the assembly pose: {hit}")
+        lane = cfg.side_preplace_offset
+        if scene.side and scene.obstacles:  # a shorter last slide where a block seen beside the lane leaves no room
+            _, lane = clear_lane(chk_carry, grasp.T_world_tcp_place, T_tcp_t, extent, standoff, scene, cfg)
         T_rel = translated(T_rel, -scene.approach * standoff)
         q_g = self.ik.solve(T_g, name="grasp")
         approach = self.straight(q_g, T_g, T_pg, "pre-grasp")[::-1]  # from pre-grasp down to the grasp
@@ -221,7 +224,9 @@ class MotionBuilder:
         q_rel = self.ik.solve(T_rel, name="assembly (release)")
         insert_from: int | None = None  # index in ``final`` where a guarded insertion starts
         if scene.side:
-            T_pp = translated(T_rel, -scene.approach * cfg.side_preplace_offset)
+            # the last slide: horizontal towards the base, or (no room beside the lane) straight down
+            T_pp = translated(T_rel, -scene.approach * lane) if lane > 1e-6 else \
+                translated(T_rel, up * cfg.side_preplace_offset)
             final = self.straight(q_rel, T_rel, T_pp, "final approach")[::-1]
             T_ppp = translated(T_pp, up * cfg.preplace_offset)
             descend = self.straight(final[0], T_pp, T_ppp, "pre-assembly descent")[::-1]

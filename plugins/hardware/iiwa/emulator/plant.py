@@ -134,6 +134,7 @@ class PyBulletPlant(Plant):
         self.world.robot.hold()
         self.physics_dt = physics_dt
         self.holding = False
+        self._wrench = None
 
     def reset(self, q: np.ndarray) -> None:
         self.world.robot.reset_joints(np.asarray(q))
@@ -149,6 +150,23 @@ class PyBulletPlant(Plant):
 
     def measured_torque(self) -> np.ndarray:
         return np.array(self.world.robot.joint_torques())
+
+    def external_torque(self) -> np.ndarray:
+        """What the iiwa's joint torque sensors report beyond its model: the torques the force
+        at the flange causes (the simulated wrist reaction, turned into the world frame,
+        through the flange Jacobian; ``cell.core.robot.wrench``). The gripper's own weight
+        is part of it, a constant a guarded move's change from its start cancels, as an
+        imperfect load model does on the real arm."""
+        from cell.core.robot.kinematics import frame_pose
+        from cell.core.robot.description import FLANGE
+        from cell.core.robot.wrench import WristWrench
+
+        if self._wrench is None:
+            self._wrench = WristWrench()
+        robot = self.world.robot
+        q = np.array(robot.joint_state().q)
+        R = frame_pose(self._wrench.model, self._wrench.data, q, FLANGE)[:3, :3]
+        return self._wrench.torques(q, R @ robot.wrist_force())
 
     def close(self) -> None:
         self.world.close()
