@@ -144,7 +144,7 @@ def test_a_block_seen_behind_the_lane_shortens_the_last_slide_of_a_side_placemen
     grasp = planner.plan_grasp(req)
     scene = estimate_scene(req)
     T_tcp_target = np.linalg.inv(grasp.T_target_tcp)
-    behind = Ta[:3, 3] - scene.approach * (0.02 + 0.02 + 0.007)  # a cube 7 mm behind the released target
+    behind = Ta[:3, 3] - scene.approach * (0.02 + 0.02 + 0.010)  # a cube 10 mm behind the released target
     seen = dataclasses.replace(scene, obstacles=(Box(make_transform(t=behind), np.full(3, 0.02), "seen[0]"),))
     chk = planner.planning.grasps.checker(seen)
     hit, lane = clear_lane(chk, grasp.T_world_tcp_place, T_tcp_target, 0.04, 0.0, seen, cfg)

@@ -210,10 +210,10 @@ def place_clearance(chk: CollisionChecker, T_wp: np.ndarray, extent: float, open
     return hit, 0.0
 
 
-SIDE_LANES: tuple[float, ...] = (1.0, 0.5, 0.0)
+SIDE_LANES: tuple[float, ...] = (1.0, 0.5)
 """Fractions of ``side_preplace_offset`` tried for the last horizontal slide of a side
-placement: the full slide first, a shorter one or none when what else stands on the table
-leaves no room for the block beside its lane."""
+placement: the full slide first, a shorter one when what else stands on the table leaves no
+room for the block behind its lane (none at all would bring the block down touching the base)."""
 
 
 def approach_obstructed(chk: CollisionChecker, T_wp: np.ndarray, T_tcp_target: np.ndarray, extent: float,

@@ -224,9 +224,7 @@ class MotionBuilder:
         q_rel = self.ik.solve(T_rel, name="assembly (release)")
         insert_from: int | None = None  # index in ``final`` where a guarded insertion starts
         if scene.side:
-            # the last slide: horizontal towards the base, or (no room beside the lane) straight down
-            T_pp = translated(T_rel, -scene.approach * lane) if lane > 1e-6 else \
-                translated(T_rel, up * cfg.side_preplace_offset)
+            T_pp = translated(T_rel, -scene.approach * lane)
             final = self.straight(q_rel, T_rel, T_pp, "final approach")[::-1]
             T_ppp = translated(T_pp, up * cfg.preplace_offset)
             descend = self.straight(final[0], T_pp, T_ppp, "pre-assembly descent")[::-1]
