@@ -15,7 +15,7 @@ pose counts, as it would in an episode (the motion stage is never reached); a gr
 instruction is also estimated, and a refusal there counts as a false refusal.
 
     python benchmarks/bench_blind_set.py [--plugins mdetr,pybullet] [--limit N] [--refusals]
-        [--out FILE]
+        [--instructions benchmarks/blind_set/dev.jsonl] [--out FILE]
 """
 
 from __future__ import annotations
@@ -37,6 +37,8 @@ def main() -> int:
     ap.add_argument("--plugins", default="mdetr,pybullet")
     ap.add_argument("--set", action="append", default=[], dest="sets")
     ap.add_argument("--limit", type=int, default=0)
+    ap.add_argument("--instructions", type=Path, default=HERE / "instructions.jsonl",
+                    help="the set to score: the frozen test set (default) or the development set, dev.jsonl")
     ap.add_argument("--refusals", action="store_true")
     ap.add_argument("--out", default="")
     args = ap.parse_args()
@@ -48,7 +50,7 @@ def main() -> int:
     from cell.core.session import open_session
 
     configure_logging(level="error")
-    items = _load(HERE / "instructions.jsonl")
+    items = _load(args.instructions)
     if args.limit:
         items = items[:args.limit]
     with_pose = "lanpose" in args.plugins.split(",")

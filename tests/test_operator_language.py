@@ -14,10 +14,12 @@ from cell.core.reader.labels import IGNORE, token_tags
 
 
 def _lists():
-    for name in ("NOUNS", "COLOR_WORDS", "RELATION_WORDS", "VERBS", "PREPS", "PLACES"):
+    for name in ("NOUNS", "COLOR_WORDS", "RELATION_WORDS", "VERBS", "PREPS", "PLACES", "SIDE_COMPLEMENTS",
+                 "PLACE_ADJECTIVES"):
         for key, items in getattr(lx, name).items():
             yield f"{name}[{key}]", items
-    for name in ("GENERIC_NOUNS", "SIZE_WORDS", "UNPLACED", "PICKUP", "OPENERS", "CLOSERS"):
+    for name in ("GENERIC_NOUNS", "SIZE_WORDS", "UNPLACED", "PICKUP", "OPENERS", "CLOSERS", "BESIDE", "CLARIFY",
+                 "PURPOSES", "PREAMBLES"):
         yield name, getattr(lx, name)
 
 
@@ -115,3 +117,32 @@ def test_token_tags_mark_each_reference():
     named = [t for t in tags[1:-1]]
     # put the red cube left of the bar on the blue box
     assert named == [0, 1, 1, 1, 1, 1, 2, 2, 0, 3, 3, 3]
+
+
+def test_a_side_said_after_the_base_decides_the_action_and_asides_stay_outside_the_references():
+    """"next to the bar, on its left" is a left placement; "(not the red one)" belongs to no
+    reference; picture words ("above", "below") are front and back, never a stack."""
+    from cell.core.language import operator as op
+
+    ex = [e for e in generate_operator_examples(6000, 11, "train") if e.source == "operator"]
+    beside = [e for e in ex if re.search(r"\b(next to|beside|alongside)\b", e.text.lower())
+              and e.reading.action in ("front", "back", "left", "right")]
+    assert len(beside) > 100
+    cue = {"front": r"top|upper|above|front|near|ahead|before|up", "left": "left", "right": "right",
+           "back": r"bottom|lower|below|under|beneath|behind|back|rear|far|beyond|past|down"}
+    said = []
+    for e in beside[:300]:
+        outside = e.text.lower()
+        for ref in sorted((e.reading.target, e.reading.base), key=lambda r: -r.span[0]):
+            outside = outside[:ref.span[0]] + " " + outside[ref.span[1]:]
+        said.append(bool(re.search(cue[e.reading.action], outside)))
+    assert np.mean(said) > 0.9  # the rest: the side word carries a typo ("on the lfet of")
+    asides = [e for e in ex if "not the" in e.text.lower()]
+    assert asides
+    for e in asides:
+        for ref in (e.reading.target, e.reading.base):
+            assert "not the" not in e.text[ref.span[0]:ref.span[1]].lower(), e.text
+    above = [e for e in ex if re.search(r"\b(just above|right below|underneath)\b", e.text.lower())]
+    assert above
+    assert all(e.reading.action in ("front", "back") for e in above), [e.text for e in above if e.reading.action not in ("front", "back")][:3]
+    assert op.BESIDE_SHARE > 0

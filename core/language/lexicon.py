@@ -107,6 +107,25 @@ PLACES: dict[str, tuple[str, ...]] = {
 }
 """Where in the picture a block is, per place (as the image shows it: left / right, top / bottom)."""
 
+PLACE_ADJECTIVES: dict[str, tuple[str, ...]] = {
+    "left": ("left", "leftmost", "left-hand", "far-left"),
+    "right": ("right", "rightmost", "right-hand", "far-right"),
+    "top": ("upper", "top", "topmost", "higher"),
+    "bottom": ("lower", "bottom", "bottommost", "lowest"),
+    "top left": ("top-left", "upper-left", "top left", "upper left"),
+    "top right": ("top-right", "upper-right", "top right", "upper right"),
+    "bottom left": ("bottom-left", "lower-left", "bottom left", "lower left"),
+    "bottom right": ("bottom-right", "lower-right", "bottom right", "lower right"),
+    "middle": ("middle", "central", "centre", "center"),
+}
+"""Places in the picture said as an adjective before the noun ("the left one", "the upper cube")."""
+
+PREAMBLES: tuple[str, ...] = ("there are two {D}s.", "there's two {D}s,", "of the two {D}s,", "two {D}s here.",
+                              "both of these are {C},", "careful, there are two {D}s:", "we have two {D}s;",
+                              "i see two {D}s.", "there are a couple of {D}s,", "two of them are {C}.",
+                              "heads up, two {D}s.", "mind, two {D}s here,")
+"""A remark before the request that there are look-alikes ({D}: colour and noun; {C}: a colour)."""
+
 UNPLACED: tuple[str, ...] = ("over there", "by itself", "on the table", "nearest the edge", "closest to you",
                              "near the camera", "all alone", "that you can see")
 """Words after a reference that say no place in the picture."""
@@ -146,13 +165,22 @@ PREPS: dict[str, tuple[str, ...]] = {
                 "into the channel of", "in the slot of", "onto", "to", "into the notch of", "inside"),
     "join": ("with", "to", "and", "onto", "together with", "to fit", "into", "against"),
     "stack": ("on", "onto", "on top of", "upon", "atop", "on to", "over", "up on", "on the top of",
-              "right on top of", "on the top face of", "above"),
+              "right on top of", "on the top face of", "down on top of", "stacked on", "on the upper face of",
+              "up onto", "squarely on"),
     "front": ("in front of", "to the front of", "at the front of", "on the front side of", "before",
               "ahead of", "on the near side of", "in front, next to", "just in front of",
-              "against the front of", "by the front of", "at the near side of"),
+              "against the front of", "by the front of", "at the near side of",
+              # in the picture: its top is the front
+              "above", "just above", "right above", "directly above", "up above", "straight above",
+              "higher up than", "up from", "above and next to", "on the upper side of", "on the top side of",
+              "just up from"),
     "back": ("behind", "to the back of", "at the back of", "in back of", "at the rear of",
              "on the far side of", "beyond", "against the back of", "on the back side of",
-             "just behind", "to the rear of", "past"),
+             "just behind", "to the rear of", "past",
+             # in the picture: its bottom is the back
+             "below", "just below", "right below", "directly below", "under", "underneath",
+             "beneath", "right under", "lower down than", "down from", "on the lower side of",
+             "on the bottom side of", "just under", "straight below", "directly under", "down below"),
     "left": ("to the left of", "on the left of", "left of", "on the left side of", "to the left side of",
              "at the left of", "against the left side of", "by the left side of", "just left of",
              "next to, on the left of", "on the left-hand side of", "along the left of"),
@@ -161,6 +189,43 @@ PREPS: dict[str, tuple[str, ...]] = {
               "next to, on the right of", "on the right-hand side of", "along the right of"),
 }
 """Prepositions per action (``join``: those that go with the joining verbs)."""
+
+BESIDE: tuple[str, ...] = ("next to", "beside", "by", "alongside", "up against", "near", "right next to",
+                         "besides", "against", "close to", "flush with", "right beside", "snug against")
+"""Prepositions that say beside but not which side: a side complement says it ("next to the bar,
+on its left")."""
+
+SIDE_COMPLEMENTS: dict[str, tuple[str, ...]] = {
+    "front": ("on its top side in the picture", "on the side towards the top of the picture", "towards the top of the image",
+              "on the upper side", "on the top-of-picture side", "on the side facing the top of the picture",
+              "toward the top of the pic", "(top side of it in the picture)", "on the side nearer the top",
+              "up towards the top of the frame", "on its upper side in the image", "(towards the top of the screen)"),
+    "back": ("on its bottom side in the picture", "on the side towards the bottom of the picture",
+             "towards the bottom of the image", "on the lower side", "on the bottom-of-picture side",
+             "on the side facing the bottom of the picture", "toward the bottom of the pic",
+             "(bottom side of it in the picture)", "on the side nearer the bottom", "down towards the bottom of the frame",
+             "on its lower side in the image", "(towards the bottom of the screen)"),
+    "left": ("on its left", "on its left side", "on the left-hand side", "to its left", "on the left side of it",
+             "left side", "on {N}'s left", "on {N}'s left side", "to {N}'s left", "on {N}'s left-hand side",
+             "on the left of it", "(left side as seen)"),
+    "right": ("on its right", "on its right side", "on the right-hand side", "to its right", "on the right side of it",
+              "right side", "on {N}'s right", "on {N}'s right side", "to {N}'s right", "on {N}'s right-hand side",
+              "on the right of it", "(right side as seen)"),
+}
+"""Phrases after the base that say which side of it ({N}: the base's noun, "on the box's right");
+for front and back, as the picture shows them."""
+
+CLARIFY: tuple[str, ...] = ("(not the {C} one)", ", not the {C} one", "- not the {C} one", "(the {C} one is another)",
+                            ", not the other one", "(not the one {PL})", ", the one {PL}", "— the plain one",
+                            ", i mean the {C} one, no wait, this one", "(careful, not the {C} one)",
+                            ", not that one {PL}", "(the other {C} one stays)")
+"""Asides after a reference that only say which block it is not ({C}: another colour; {PL}: a place)."""
+
+PURPOSES: tuple[str, ...] = ("so we can test the fit,", "for the next test,", "to clear some space,",
+                             "so that they line up,", "for the demo,", "to free up the corner,", "as a check,",
+                             "so the pieces sit together,", "before lunch,", "for the photo,",
+                             "to make room,", "while you're at it,")
+"""Reasons said before the request."""
 
 PICKUP: tuple[str, ...] = ("pick up", "grab", "take", "get", "lift", "fetch", "hold", "grasp", "collect",
                            "seize", "pick", "snatch")

@@ -40,6 +40,21 @@ NEGATIVE_SHARE: float = 0.15
 """Share of examples that are no assembly request."""
 TEMPLATE_SHARE: float = 0.15
 """Share of examples written by the template generator."""
+CLARIFY_SHARE: float = 0.08
+"""Share of references followed by an aside saying which block it is not ("(not the red one)")."""
+BESIDE_SHARE: float = 0.3
+"""Share of side actions said with a preposition that names no side ("next to"), the side said
+after the base ("next to the bar, on its left"; "beside the cube, towards the top of the picture")."""
+CONFIRM_SHARE: float = 0.2
+"""Share of the other side actions that say the side again after the base ("above the bar, on its
+top side in the picture")."""
+PURPOSE_SHARE: float = 0.05
+"""Share of requests that start with a reason ("for the next test, …")."""
+PLACE_ADJECTIVE_SHARE: float = 0.35
+"""Share of references with a place that say it as an adjective ("the left one")."""
+PREAMBLE_SHARE: float = 0.3
+"""Share of requests whose reference names a place that first remark on the look-alikes
+("there are two green cubes. …")."""
 
 @dataclass(frozen=True)
 class RefReading:
@@ -150,7 +165,15 @@ def _reference(w: _Writer, ref: _Ref, tag: str, *, anchor: bool = False) -> None
     color = w.pick(lx.COLOR_WORDS[ref.color]) if ref.color is not None else None
     size = w.pick(lx.SIZE_WORDS) if (not anchor and rng.random() < 0.15) else None
     form = rng.random()
-    if color is None or anchor or form < 0.72:
+    place_adj = None
+    if ref.place is not None and not anchor and rng.random() < PLACE_ADJECTIVE_SHARE:
+        place_adj = w.pick(lx.PLACE_ADJECTIVES[ref.place])  # "the left one", "the upper red cube"
+        det = "the"
+    if place_adj is not None:
+        words = [det, place_adj, color, noun if rng.random() < 0.6 else _pick(("one", "piece"), rng)]
+        if words[-1] in ("one", "piece"):
+            ref.type = None
+    elif color is None or anchor or form < 0.72:
         words = [det, size, color, noun]
     elif form < 0.8:
         words = [det, size, noun, _pick(("that is", "which is", "that's", "in", "painted", "coloured"), rng), color]
@@ -168,10 +191,14 @@ def _reference(w: _Writer, ref: _Ref, tag: str, *, anchor: bool = False) -> None
     if ref.relation is not None and ref.anchor is not None:
         w.add(w.pick(lx.RELATION_WORDS[ref.relation]), tag)
         _reference(w, ref.anchor, tag + "A", anchor=True)
-    elif ref.place is not None:
+    elif ref.place is not None and place_adj is None:
         w.add(w.pick(lx.PLACES[ref.place]), tag)
     elif rng.random() < 0.05:
         w.add(w.pick(lx.UNPLACED), tag)
+    if rng.random() < CLARIFY_SHARE:  # an aside that only says which block it is not: outside the reference
+        other = _pick([c for c in COLORS if c != ref.color], rng)
+        aside = w.pick(lx.CLARIFY).replace("{C}", w.pick(lx.COLOR_WORDS[other]))
+        w.add(aside.replace("{PL}", w.pick(lx.PLACES[_pick(tuple(lx.PLACES), rng)])))
 
 
 def _random_ref(rng: np.random.Generator, type_: str | None, avoid_color: str | None = None,
@@ -282,9 +309,22 @@ FRAMES: tuple[str, ...] = (
     "{T} has to go {P} {B}",
     "could {T} go {P} {B}?",
     "{B} needs {T} {P} it",
+    "{PU} {B} and {V} {T} {P} it",
+    "{B}: {V} {T} {P} it",
+    "{B}. {V} {T} {P} it",
+    "{T} -> {P} {B}",
+    "{T}. {V} it {P} {B}",
+    "{PU} {B}, then {V} {T} {P} it",
+    "{T}, {V} it {P} {B}",
+    "would be great if {T} ended up {P} {B}",
+    "{B} here. {V} {T} {P} it",
+    "i need {T} {P} {B}",
+    "{V} {T} down {P} {B}",
+    "{T} needs to sit {P} {B}",
 )
 """Sentence frames: ``{V}`` verb, ``{P}`` preposition, ``{T}`` target, ``{B}`` base, ``{PU}`` a
-pickup verb; "it" / "that" refers back to the target."""
+pickup verb; "it" / "that" refers back to whichever block was named first ("take the bar and put
+the cube on it": the bar is the base)."""
 
 
 def _write_frame(w: _Writer, frame: str, verb: str, prep: str, target: _Ref, base: _Ref) -> None:
@@ -301,6 +341,28 @@ def _write_frame(w: _Writer, frame: str, verb: str, prep: str, target: _Ref, bas
             _reference(w, base, "B")
         elif piece.strip():
             w.add(piece)
+
+
+def _preamble(w: _Writer, ref: _Ref) -> str:
+    """A remark that ``ref`` has look-alikes ("there are two green cubes."): words outside any
+    reference."""
+    nouns = [n for n in lx.part(lx.NOUNS[ref.type] if ref.type else lx.GENERIC_NOUNS, w.variety) if " " not in n]
+    noun = _pick(nouns, w.rng) if nouns else "block"
+    color = w.pick(lx.COLOR_WORDS[ref.color]) if ref.color else None
+    desc = f"{color} {noun}" if color else noun
+    text = w.pick(lx.PREAMBLES)
+    if "{C}" in text and color is None:
+        text = "there are two {D}s."
+    return text.replace("{D}", desc).replace("{C}", color or "")
+
+
+def _side_complement(w: _Writer, action: str, base: _Ref) -> str:
+    """A phrase after the base saying which side of it ({N}: the base's one-word noun)."""
+    comp = w.pick(lx.SIDE_COMPLEMENTS[action])
+    if "{N}" in comp:
+        nouns = [n for n in lx.part(lx.NOUNS[base.type] if base.type else lx.GENERIC_NOUNS, w.variety) if " " not in n]
+        comp = comp.replace("{N}", "the " + (_pick(nouns, w.rng) if nouns else "block"))
+    return comp if comp.startswith("(") else ", " + comp
 
 
 def _render(w: _Writer) -> tuple[str, dict[str, Span]]:
@@ -368,9 +430,20 @@ def _operator(rng: np.random.Generator, variety: str) -> OperatorExample:
     target = _random_ref(rng, t_type)
     base = _random_ref(rng, b_type, avoid_color=target.color)
     verb, prep = _verb_prep(w, action)
+    side = action in ("front", "back", "left", "right")
+    beside = side and rng.random() < BESIDE_SHARE
+    if beside:
+        prep = w.pick(lx.BESIDE)
+    if rng.random() < PURPOSE_SHARE:
+        w.add(w.pick(lx.PURPOSES))
+    placed = next((r for r in (target, base) if r.place is not None), None)
+    if placed is not None and rng.random() < PREAMBLE_SHARE:
+        w.add(_preamble(w, placed))
     if rng.random() < 0.3:
         w.add(w.pick(lx.OPENERS))
     _write_frame(w, w.pick(FRAMES), verb, prep, target, base)
+    if beside or (side and rng.random() < CONFIRM_SHARE):
+        w.add(_side_complement(w, action, base))
     said = _joining_action(verb, prep, base.type, action) if action in ("insert", "combine") else action
     if rng.random() < 0.15:
         w.add(w.pick(lx.CLOSERS))
