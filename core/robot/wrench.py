@@ -13,6 +13,7 @@ error of the load model cancels.
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 import pinocchio as pin
 
 from cell.core.robot.description import FLANGE
@@ -29,25 +30,26 @@ class WristWrench:
         self.data = self.model.createData()
         self.frame = self.model.getFrameId(FLANGE)
 
-    def jacobian(self, q: np.ndarray) -> np.ndarray:
+    def jacobian(self, q: npt.ArrayLike) -> np.ndarray:
         """The flange Jacobian (6×7: linear rows first; world-aligned) at ``q`` (rad)."""
         q = np.asarray(q, dtype=np.float64)
         pin.computeJointJacobians(self.model, self.data, q)
         pin.updateFramePlacements(self.model, self.data)
         return np.array(pin.getFrameJacobian(self.model, self.data, self.frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED))
 
-    def torques(self, q: np.ndarray, wrench: np.ndarray) -> np.ndarray:
+    def torques(self, q: npt.ArrayLike, wrench: npt.ArrayLike) -> np.ndarray:
         """Joint torques (7, N·m) that the flange wrench (6, or a force (3,)) causes at ``q``."""
         w = np.zeros(6)
-        w[: len(wrench)] = np.asarray(wrench, dtype=np.float64)
+        given = np.asarray(wrench, dtype=np.float64)
+        w[: len(given)] = given
         return self.jacobian(q).T @ w
 
-    def wrench(self, q: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    def wrench(self, q: npt.ArrayLike, tau: npt.ArrayLike) -> np.ndarray:
         """The flange wrench (6: force N, then moment N·m) that best explains the joint torques
         ``tau`` (7, N·m) at ``q``: least squares through the transposed Jacobian."""
         J = self.jacobian(q)
         return np.linalg.lstsq(J.T, np.asarray(tau, dtype=np.float64), rcond=None)[0]
 
-    def force(self, q: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    def force(self, q: npt.ArrayLike, tau: npt.ArrayLike) -> np.ndarray:
         """The force part (3, N, world-aligned) of :meth:`wrench`."""
         return self.wrench(q, tau)[:3]

@@ -46,6 +46,7 @@ from cell.plugins.hardware.iiwa.client import FriClient, FriClientConfig, Remote
 from cell.plugins.hardware.iiwa.fri_schema import SessionState
 
 if TYPE_CHECKING:
+    from cell.core.robot.wrench import WristWrench
     from cell.plugins.hardware.devices import CellDevices
     from cell.plugins.hardware.iiwa.emulator.controller import SunriseEmulator
     from cell.plugins.hardware.iiwa.simservice import SimClient, SimHello
@@ -272,7 +273,7 @@ class IiwaDriver(Driver[IiwaConfig]):
         self._owns_emulator = False
         self.holding = False
         self.last_job: RemoteJob | None = None
-        self._wrench = None  # WristWrench, built on the first guarded move
+        self._wrench: "WristWrench | None" = None  # WristWrench, built on the first guarded move
         self.devices: CellDevices | None = None  # real gripper/camera + hand-eye
         self.sim: SimClient | None = None  # of a separate emulator process's sim service (sim_port)
         self.sim_hello: SimHello | None = None

@@ -17,11 +17,14 @@ import queue
 from abc import ABC, abstractmethod
 import threading
 from concurrent.futures import Future
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
 from cell.core.robot.description import HOME_Q
+
+if TYPE_CHECKING:
+    from cell.core.robot.wrench import WristWrench
 
 
 class Plant(ABC):
@@ -134,7 +137,7 @@ class PyBulletPlant(Plant):
         self.world.robot.hold()
         self.physics_dt = physics_dt
         self.holding = False
-        self._wrench = None
+        self._wrench: "WristWrench | None" = None
 
     def reset(self, q: np.ndarray) -> None:
         self.world.robot.reset_joints(np.asarray(q))
