@@ -30,6 +30,8 @@ def test_a_flange_force_comes_back_from_the_joint_torques_it_causes() -> None:
         assert np.allclose(w.force(q, tau), f, atol=1e-6)
         wrench = np.r_[f, rng.normal(0.0, 1.0, 3)]
         assert np.allclose(w.wrench(q, w.torques(q, wrench)), wrench, atol=1e-6)
+        R = w.data.oMf[w.frame].rotation  # the flange's orientation at q
+        assert np.allclose(w.torques_from_flange_force(q, R.T @ f), tau, atol=1e-9)
     q = np.array([0.0, 0.6, 0.0, -1.2, 0.0, 1.0, 0.0])
     # a force straight down at the flange loads the shoulder and elbow pitch joints, not the axial ones
     tau = w.torques(q, [0.0, 0.0, -10.0])

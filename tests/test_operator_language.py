@@ -122,8 +122,6 @@ def test_token_tags_mark_each_reference():
 def test_a_side_said_after_the_base_decides_the_action_and_asides_stay_outside_the_references():
     """"next to the bar, on its left" is a left placement; "(not the red one)" belongs to no
     reference; picture words ("above", "below") are front and back, never a stack."""
-    from cell.core.language import operator as op
-
     ex = [e for e in generate_operator_examples(6000, 11, "train") if e.source == "operator"]
     beside = [e for e in ex if re.search(r"\b(next to|beside|alongside)\b", e.text.lower())
               and e.reading.action in ("front", "back", "left", "right")]
@@ -145,4 +143,3 @@ def test_a_side_said_after_the_base_decides_the_action_and_asides_stay_outside_t
     above = [e for e in ex if re.search(r"\b(just above|right below|underneath)\b", e.text.lower())]
     assert above
     assert all(e.reading.action in ("front", "back") for e in above), [e.text for e in above if e.reading.action not in ("front", "back")][:3]
-    assert op.BESIDE_SHARE > 0

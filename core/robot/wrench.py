@@ -44,6 +44,13 @@ class WristWrench:
         w[: len(given)] = given
         return self.jacobian(q).T @ w
 
+    def torques_from_flange_force(self, q: npt.ArrayLike, force_flange: npt.ArrayLike) -> np.ndarray:
+        """Joint torques (7, N·m) that a force (3, N) given in the flange's own frame causes at
+        ``q``: one kinematics pass for the Jacobian and the flange's orientation."""
+        J = self.jacobian(q)
+        R = self.data.oMf[self.frame].rotation
+        return J[:3].T @ (R @ np.asarray(force_flange, dtype=np.float64))
+
     def wrench(self, q: npt.ArrayLike, tau: npt.ArrayLike) -> np.ndarray:
         """The flange wrench (6: force N, then moment N·m) that best explains the joint torques
         ``tau`` (7, N·m) at ``q``: least squares through the transposed Jacobian."""

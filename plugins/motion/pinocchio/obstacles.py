@@ -117,7 +117,7 @@ def depth_obstacles(depth: np.ndarray | None, K: np.ndarray, T_world_cam: np.nda
     boxes (the estimated blocks). ``supports``: for each estimated block, its centre (3,) and
     the plane it stands on (world, through its bottom face); only points within ``reach`` of a
     centre count, measured against the support fitted around the nearest block
-    (:func:`local_support`)."""
+    (:func:`local_ground`)."""
     cfg = config or ObstacleConfig()
     if depth is None or not supports:
         return []

@@ -214,7 +214,7 @@ class MotionBuilder:
         if hit:
             raise TrajectoryInfeasible(f"the gripper collides at the assembly pose: {hit}")
         lane = cfg.side_preplace_offset
-        if scene.side and scene.obstacles:  # a shorter last slide where a block seen beside the lane leaves no room
+        if scene.side:  # a shorter last slide where a block seen behind the lane leaves no room
             _, lane = clear_lane(chk_carry, grasp.T_world_tcp_place, T_tcp_t, extent, standoff, scene, cfg)
         T_rel = translated(T_rel, -scene.approach * standoff)
         q_g = self.ik.solve(T_g, name="grasp")

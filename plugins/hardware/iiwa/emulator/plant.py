@@ -160,16 +160,12 @@ class PyBulletPlant(Plant):
         through the flange Jacobian; ``cell.core.robot.wrench``). The gripper's own weight
         is part of it, a constant a guarded move's change from its start cancels, as an
         imperfect load model does on the real arm."""
-        from cell.core.robot.kinematics import frame_pose
-        from cell.core.robot.description import FLANGE
-        from cell.core.robot.wrench import WristWrench
-
         if self._wrench is None:
+            from cell.core.robot.wrench import WristWrench
+
             self._wrench = WristWrench()
         robot = self.world.robot
-        q = np.array(robot.joint_state().q)
-        R = frame_pose(self._wrench.model, self._wrench.data, q, FLANGE)[:3, :3]
-        return self._wrench.torques(q, R @ robot.wrist_force())
+        return self._wrench.torques_from_flange_force(robot.joint_state().q, robot.wrist_force())
 
     def close(self) -> None:
         self.world.close()
