@@ -343,11 +343,17 @@ def _write_frame(w: _Writer, frame: str, verb: str, prep: str, target: _Ref, bas
             w.add(piece)
 
 
+def _one_word_noun(w: _Writer, type_: str | None) -> str:
+    """A one-word noun for ``type_`` (any block: a generic one) from ``w``'s variety ("box", not
+    "block with the hole"): what fits a plural or a possessive."""
+    nouns = [n for n in lx.part(lx.NOUNS[type_] if type_ else lx.GENERIC_NOUNS, w.variety) if " " not in n]
+    return _pick(nouns, w.rng) if nouns else "block"
+
+
 def _preamble(w: _Writer, ref: _Ref) -> str:
     """A remark that ``ref`` has look-alikes ("there are two green cubes."): words outside any
     reference."""
-    nouns = [n for n in lx.part(lx.NOUNS[ref.type] if ref.type else lx.GENERIC_NOUNS, w.variety) if " " not in n]
-    noun = _pick(nouns, w.rng) if nouns else "block"
+    noun = _one_word_noun(w, ref.type)
     color = w.pick(lx.COLOR_WORDS[ref.color]) if ref.color else None
     desc = f"{color} {noun}" if color else noun
     text = w.pick(lx.PREAMBLES)
@@ -360,8 +366,7 @@ def _side_complement(w: _Writer, action: str, base: _Ref) -> str:
     """A phrase after the base saying which side of it ({N}: the base's one-word noun)."""
     comp = w.pick(lx.SIDE_COMPLEMENTS[action])
     if "{N}" in comp:
-        nouns = [n for n in lx.part(lx.NOUNS[base.type] if base.type else lx.GENERIC_NOUNS, w.variety) if " " not in n]
-        comp = comp.replace("{N}", "the " + (_pick(nouns, w.rng) if nouns else "block"))
+        comp = comp.replace("{N}", "the " + _one_word_noun(w, base.type))
     return comp if comp.startswith("(") else ", " + comp
 
 
