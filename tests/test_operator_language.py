@@ -18,7 +18,7 @@ def _lists():
                  "PLACE_ADJECTIVES"):
         for key, items in getattr(lx, name).items():
             yield f"{name}[{key}]", items
-    for name in ("GENERIC_NOUNS", "SIZE_WORDS", "UNPLACED", "PICKUP", "OPENERS", "CLOSERS", "BESIDE", "CLARIFY",
+    for name in ("GENERIC_NOUNS", "SHAPE_NOUNS", "SIZE_WORDS", "UNPLACED", "PICKUP", "OPENERS", "CLOSERS", "BESIDE", "CLARIFY",
                  "PURPOSES", "PREAMBLES"):
         yield name, getattr(lx, name)
 
@@ -143,3 +143,47 @@ def test_a_side_said_after_the_base_decides_the_action_and_asides_stay_outside_t
     above = [e for e in ex if re.search(r"\b(just above|right below|underneath)\b", e.text.lower())]
     assert above
     assert all(e.reading.action in ("front", "back") for e in above), [e.text for e in above if e.reading.action not in ("front", "back")][:3]
+
+
+def test_a_look_alike_said_by_its_place_means_the_colour_and_type_the_remark_named():
+    """"there are two green cubes. take the left one …": the reference names no colour, yet its
+    label is the remark's colour, said earlier in the sentence; twins name both references so."""
+    said_before = missing = twins = 0
+    for e in generate_operator_examples(8000, 11, "train"):
+        r = e.reading
+        if e.source != "operator":
+            continue
+        anaphors = []
+        for ref in (r.target, r.base):
+            words = e.text[ref.span[0]:ref.span[1]].lower()
+            if re.match(r"^(the|that) ((\S+ )?one|piece)\b", words) and ref.color is not None and ref.place:
+                if not any(re.search(rf"\b{re.escape(c)}\b", words) for c in lx.COLOR_WORDS[ref.color]):
+                    anaphors.append(ref)
+        for ref in anaphors:
+            before = e.text[:ref.span[0]].lower()
+            said_before += 1
+            missing += not any(c in before for c in lx.COLOR_WORDS[ref.color])  # a typo may hide it
+        if len(anaphors) == 2:
+            assert (r.target.color, r.target.type) == (r.base.color, r.base.type), e.text
+            assert r.target.place != r.base.place, e.text
+            twins += 1
+    assert said_before > 30 and twins > 3
+    assert missing <= 0.1 * said_before
+
+
+def test_a_base_called_by_its_shape_after_its_opening_is_the_holed_or_slotted_block():
+    """"into the hole in the blue box": the box is the holed block (mostly: a request may also
+    name a cube's hole that it does not have)."""
+    found = holed = 0
+    for e in generate_operator_examples(20000, 12, "train"):
+        r = e.reading
+        if e.source != "operator" or r.base is None:
+            continue
+        base = e.text[r.base.span[0]:r.base.span[1]].lower()
+        before = e.text[:r.base.span[0]].lower()
+        if re.search(r"\b(box|square base|big block)$", base) and re.search(r"\b(hole|opening)\b (in|of|on top of)\s*$",
+                                                                            before):
+            assert r.action == "insert", e.text
+            found += 1
+            holed += r.base.type == "hole_block"
+    assert found > 10 and holed >= 0.6 * found

@@ -66,6 +66,10 @@ NOUNS: dict[str, tuple[str, ...]] = {
 }
 """Nouns per block type (the first is canonical)."""
 
+SHAPE_NOUNS: tuple[str, ...] = ("box", "block", "square block", "cube", "square", "piece", "base", "square base",
+                                "square piece", "brick", "cube block", "big block")
+"""Nouns for a block whose opening the preposition already names ("into the hole in the blue box")."""
+
 GENERIC_NOUNS: tuple[str, ...] = ("block", "piece", "object", "one", "thing", "part", "item", "shape",
                                   "bit", "component", "lump", "brick thing")
 """Nouns that fit any block type."""
@@ -160,9 +164,11 @@ VERBS: dict[str, tuple[str, ...]] = {
 
 PREPS: dict[str, tuple[str, ...]] = {
     "insert": ("into", "in", "inside", "down into", "into the hole of", "in the hole of", "into the hole in",
-               "into the opening of", "inside of", "all the way into", "through the top of", "deep into"),
+               "into the opening of", "inside of", "all the way into", "through the top of", "deep into",
+               "into the round hole of", "into the hole on top of", "in the hole in", "down the hole of"),
     "combine": ("into", "in", "into the slot of", "with", "into the groove of", "in the channel of",
-                "into the channel of", "in the slot of", "onto", "to", "into the notch of", "inside"),
+                "into the channel of", "in the slot of", "onto", "to", "into the notch of", "inside",
+                "into the groove in", "along the slot of", "into the slot in", "down the channel of"),
     "join": ("with", "to", "and", "onto", "together with", "to fit", "into", "against"),
     "stack": ("on", "onto", "on top of", "upon", "atop", "on to", "over", "up on", "on the top of",
               "right on top of", "on the top face of", "down on top of", "stacked on", "on the upper face of",

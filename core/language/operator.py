@@ -55,6 +55,15 @@ PLACE_ADJECTIVE_SHARE: float = 0.35
 PREAMBLE_SHARE: float = 0.3
 """Share of requests whose reference names a place that first remark on the look-alikes
 ("there are two green cubes. …")."""
+ANAPHORA_SHARE: float = 0.5
+"""Share of references after such a remark that only say which of the look-alikes ("the left
+one", "the one at the bottom"): the colour and type they mean are the remark's."""
+TWIN_SHARE: float = 0.4
+"""Share of such remarks after which the target and the base are the two look-alikes ("two white
+cubes here. move the one at the bottom below the one near the top")."""
+OPENING_NOUN_SHARE: float = 0.5
+"""Share of joining requests whose preposition names the base's opening ("into the hole in") that
+call the base by its shape only ("the blue box"): the type meant is still the holed or slotted block."""
 
 @dataclass(frozen=True)
 class RefReading:
@@ -102,6 +111,10 @@ class _Ref:
     relation: str | None = None
     anchor: "_Ref | None" = None
     place: str | None = None
+    anaphoric: bool = False
+    """Said as one of look-alikes named before ("the left one"): colour and type come from there."""
+    noun: str | None = None
+    """The noun to say instead of one of the type's own."""
 
 
 @dataclass
@@ -161,7 +174,13 @@ def _reference(w: _Writer, ref: _Ref, tag: str, *, anchor: bool = False) -> None
         det = "your"
     elif r < 0.2:
         det = ""
-    noun = w.pick(lx.NOUNS[ref.type]) if ref.type is not None else w.pick(lx.GENERIC_NOUNS)
+    if ref.anaphoric and not anchor:
+        _anaphor(w, ref, tag)
+        return
+    if ref.noun is not None:
+        noun = ref.noun
+    else:
+        noun = w.pick(lx.NOUNS[ref.type]) if ref.type is not None else w.pick(lx.GENERIC_NOUNS)
     color = w.pick(lx.COLOR_WORDS[ref.color]) if ref.color is not None else None
     size = w.pick(lx.SIZE_WORDS) if (not anchor and rng.random() < 0.15) else None
     form = rng.random()
@@ -199,6 +218,18 @@ def _reference(w: _Writer, ref: _Ref, tag: str, *, anchor: bool = False) -> None
         other = _pick([c for c in COLORS if c != ref.color], rng)
         aside = w.pick(lx.CLARIFY).replace("{C}", w.pick(lx.COLOR_WORDS[other]))
         w.add(aside.replace("{PL}", w.pick(lx.PLACES[_pick(tuple(lx.PLACES), rng)])))
+
+
+def _anaphor(w: _Writer, ref: _Ref, tag: str) -> None:
+    """Write ``ref`` as one of the look-alikes a remark named: by its place only ("the left one",
+    "the one at the bottom", "that one in the top left"); its colour and type stay the remark's."""
+    rng = w.rng
+    assert ref.place is not None
+    if rng.random() < 0.5:
+        w.add(f"the {w.pick(lx.PLACE_ADJECTIVES[ref.place])} {_pick(('one', 'one', 'piece'), rng)}", tag)
+    else:
+        w.add(_pick(("the one", "the one", "that one", "the one that is", "the one that's"), rng), tag)
+        w.add(w.pick(lx.PLACES[ref.place]), tag)
 
 
 def _random_ref(rng: np.random.Generator, type_: str | None, avoid_color: str | None = None,
@@ -321,6 +352,10 @@ FRAMES: tuple[str, ...] = (
     "i need {T} {P} {B}",
     "{V} {T} down {P} {B}",
     "{T} needs to sit {P} {B}",
+    "{T} → {P} {B}",
+    "{T} --> {P} {B}",
+    "{T} -> {V} it {P} {B}",
+    "{T} => {P} {B}",
 )
 """Sentence frames: ``{V}`` verb, ``{P}`` preposition, ``{T}`` target, ``{B}`` base, ``{PU}`` a
 pickup verb; "it" / "that" refers back to whichever block was named first ("take the bar and put
@@ -435,6 +470,9 @@ def _operator(rng: np.random.Generator, variety: str) -> OperatorExample:
     target = _random_ref(rng, t_type)
     base = _random_ref(rng, b_type, avoid_color=target.color)
     verb, prep = _verb_prep(w, action)
+    opening = {"hole_block": _HOLE_WORDS, "slot_block": _SLOT_WORDS}.get(str(base.type))
+    if opening is not None and opening.search(prep) and rng.random() < OPENING_NOUN_SHARE:
+        base.noun = w.pick(lx.SHAPE_NOUNS)
     side = action in ("front", "back", "left", "right")
     beside = side and rng.random() < BESIDE_SHARE
     if beside:
@@ -443,7 +481,15 @@ def _operator(rng: np.random.Generator, variety: str) -> OperatorExample:
         w.add(w.pick(lx.PURPOSES))
     placed = next((r for r in (target, base) if r.place is not None), None)
     if placed is not None and rng.random() < PREAMBLE_SHARE:
+        alike = [placed]
+        other = base if placed is target else target
+        if rng.random() < TWIN_SHARE and other.relation is None:
+            other.color, other.type, other.noun = placed.color, placed.type, None
+            other.place = _pick([p for p in lx.PLACES if p != placed.place], rng)
+            alike.append(other)
         w.add(_preamble(w, placed))
+        for ref in alike:
+            ref.anaphoric = rng.random() < ANAPHORA_SHARE
     if rng.random() < 0.3:
         w.add(w.pick(lx.OPENERS))
     _write_frame(w, w.pick(FRAMES), verb, prep, target, base)
