@@ -152,3 +152,19 @@ def test_a_block_seen_behind_the_lane_shortens_the_last_slide_of_a_side_placemen
     far = dataclasses.replace(scene, obstacles=(Box(make_transform(t=[0.2, -0.5, 0.05]), np.full(3, 0.02), "seen[0]"),))
     assert clear_lane(planner.planning.grasps.checker(far), grasp.T_world_tcp_place, T_tcp_target, 0.04, 0.0, far,
                       cfg) == (None, cfg.side_preplace_offset)
+
+
+def test_the_grasp_and_motion_stages_share_one_scene_estimate_per_request() -> None:
+    from test_pinocchio_grasp import on_table, request
+
+    from cell.plugins.motion.pinocchio import scene as scene_mod
+
+    Tt, Tb = on_table(0.5, -0.12, "cube", 0.0), on_table(0.6, 0.1, "cube", 0.0)
+    req = request(Tt, Tb, Tb @ make_transform(t=[0, 0, 0.04]), target="cube", base="cube", action="stack")
+    first = scene_mod.estimate_scene(req)
+    assert scene_mod.estimate_scene(req) is first  # the same request: built once
+    other = dataclasses.replace(req)  # an equal but new request is estimated afresh
+    again = scene_mod.estimate_scene(other)
+    assert again is not first
+    np.testing.assert_array_equal(again.T_world_base, first.T_world_base)
+    assert scene_mod.estimate_scene(req) is not first  # only the last request is kept

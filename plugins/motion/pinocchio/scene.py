@@ -2,12 +2,18 @@
 grounded phrases, else measured from the depth image), canonical block poses, the support
 plane, the assembly pose and the direction of the final approach.
 
+The grasp and the motion stage both ask for the estimate of the same request; it is built once
+and handed to both (the last request's estimate is kept while that request object lives and
+its depth image is the same array).
+
 Frames: world = robot base (m). A block's canonical pose is the representative (under the
 block's symmetries) whose +z is closest to world up; its bottom face lies on the support plane.
 """
 
 from __future__ import annotations
 
+import threading
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -99,9 +105,27 @@ def resolve_types(request: GraspRequest, world: dict[str, np.ndarray]) -> tuple[
     return str(types["target"]), str(types["base"]), src
 
 
+_LAST: list = []  # [(weak reference to the request, its depth array, its estimate)]
+_LAST_LOCK = threading.Lock()
+
+
 def estimate_scene(request: GraspRequest) -> SceneEstimate:
-    """Build the :class:`SceneEstimate` of a grasp request (raises :class:`NoGraspFound` when
-    the action or block types cannot be established)."""
+    """The :class:`SceneEstimate` of a grasp request (raises :class:`NoGraspFound` when the
+    action or block types cannot be established); the same request object asked again gets the
+    estimate already built (see the module docstring)."""
+    with _LAST_LOCK:
+        if _LAST:
+            ref, depth, scene = _LAST[0]
+            if ref() is request and depth is request.observation.depth:
+                return scene
+    scene = build_scene(request)
+    with _LAST_LOCK:
+        _LAST[:] = [(weakref.ref(request), request.observation.depth, scene)]
+    return scene
+
+
+def build_scene(request: GraspRequest) -> SceneEstimate:
+    """Build the :class:`SceneEstimate` of a grasp request (no reuse; see :func:`estimate_scene`)."""
     world = request.world_poses
     action = request.grounding.action
     if action is None:
