@@ -11,7 +11,25 @@ from pathlib import Path
 
 import pytest
 
+if "PYTEST_XDIST_WORKER" in os.environ:
+    # several test workers share the cores: each (and the processes it starts) gets its share of BLAS/OpenMP threads
+    _share = max(1, (os.cpu_count() or 1) // max(1, int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))))
+    for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ.setdefault(_var, str(_share))
+
 TOY_ROOT = Path(__file__).parent / "toyplugins"
+
+
+@pytest.fixture(autouse=True)
+def _structlog_config_per_test():  # type: ignore[no-untyped-def]
+    """A test that configures logging (the CLI in-process, say) leaves the next one the
+    configuration it found: a warning-level filter left behind would hide the debug events
+    another test captures."""
+    import structlog
+
+    saved = structlog.get_config()
+    yield
+    structlog.configure(**saved)
 
 TOY_PLUGINS = {
     "toy-driver": "toy_cell.plugins:driver",

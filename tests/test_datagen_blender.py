@@ -144,6 +144,7 @@ def test_killed_run_resumes_with_identical_files(photoreal: Path, tmp_path: Path
 
 
 
+@needs_bpy
 def test_a_rerun_with_other_render_settings_is_refused(photoreal: Path, capsys) -> None:
     """More samples would change the images: refused like any other change (checked before
     anything is rendered, so bpy is not imported here)."""
