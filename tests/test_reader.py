@@ -33,7 +33,9 @@ def test_reads_the_template_language(reader):
     ("could you shove the lemon pin in the navy socket", "insert", ("yellow", "peg"), ("blue", "hole_block")),
     ("grab the crimson brick and set it on top of the white cube please", "stack", ("red", "bar"), ("white", "cube")),
     ("the green cube goes behind the orange cylinder", "back", ("green", "cube"), ("orange", "cylinder")),
-    ("pick up the purple tab, then slide it into the slot of the red block", "combine", ("purple", "tongue"), ("red", None)),
+    # the opening named before it says which block "the red block" is
+    ("pick up the purple tab, then slide it into the slot of the red block", "combine", ("purple", "tongue"),
+     ("red", "slot_block")),
     ("put the white block to the left of the green bar", "left", ("white", None), ("green", "bar")),
 ])
 def test_reads_operator_sentences_outside_the_templates(reader, text, action, target, base):
