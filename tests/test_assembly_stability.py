@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 import pytest
+import structlog
 from structlog.testing import capture_logs
 
 from cell.core.assembly.stability import tips_over
@@ -40,6 +43,9 @@ def test_the_task_sampler_rejects_a_tongue_that_would_fall(seed: int) -> None:
     drv.setup()
     try:
         oracle = PyBulletOracle(drv, target_type="tongue")
+        # the sampler says why at debug level: let debug through whatever level an earlier test configured
+        # (the conftest fixture restores the configuration afterwards)
+        structlog.configure(wrapper_class=structlog.make_filtering_bound_logger(logging.DEBUG))
         with capture_logs() as logs:
             oracle.reset(seed)
         assert any(e["event"].startswith("task rejected: the target would tip") for e in logs)
