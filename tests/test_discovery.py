@@ -9,6 +9,8 @@ from cell.core.errors import PluginError, PluginImportError, UnknownPluginError
 
 
 def test_listing_reads_metadata_without_importing(toy_plugins):
+    for m in [m for m in sys.modules if m.startswith("toy_cell")]:  # imported by an earlier test in this process
+        del sys.modules[m]
     infos = installed_plugins()
     assert infos["toy-motion"].stages == ("grasp", "motion")
     assert infos["toy-driver"].distribution == "cell-toy-plugins"
