@@ -15,11 +15,12 @@ from cell.core.reader.labels import IGNORE, token_tags
 
 def _lists():
     for name in ("NOUNS", "COLOR_WORDS", "RELATION_WORDS", "VERBS", "PREPS", "PLACES", "SIDE_COMPLEMENTS",
-                 "PLACE_ADJECTIVES"):
+                 "PLACE_ADJECTIVES", "SHAPE_WORDS", "OPENING_DESCRIPTIONS"):
         for key, items in getattr(lx, name).items():
             yield f"{name}[{key}]", items
     for name in ("GENERIC_NOUNS", "SHAPE_NOUNS", "SIZE_WORDS", "UNPLACED", "PICKUP", "OPENERS", "CLOSERS", "BESIDE", "CLARIFY",
-                 "PURPOSES", "PREAMBLES"):
+                 "PURPOSES", "PREAMBLES", "AMBIGUOUS_NOUNS", "POSTURES", "NEAR_WORDS", "RELATIVE_PLACES",
+                 "EXCLUSIONS", "APPOSITIVES"):
         yield name, getattr(lx, name)
 
 
@@ -140,9 +141,19 @@ def test_a_side_said_after_the_base_decides_the_action_and_asides_stay_outside_t
     for e in asides:
         for ref in (e.reading.target, e.reading.base):
             assert "not the" not in e.text[ref.span[0]:ref.span[1]].lower(), e.text
-    above = [e for e in ex if re.search(r"\b(just above|right below|underneath)\b", e.text.lower())]
-    assert above
-    assert all(e.reading.action in ("front", "back") for e in above), [e.text for e in above if e.reading.action not in ("front", "back")][:3]
+    # said outside both references (inside one, "the box right below it" places a block and is no action;
+    # a remark about a block that takes no part may say it too: the rest of the 0.8 below; by chance,
+    # two actions in seven are front or back)
+    above = []
+    for e in ex:
+        outside = e.text.lower()
+        for ref in sorted((e.reading.target, e.reading.base), key=lambda r: -r.span[0]):
+            outside = outside[:ref.span[0]] + " | " + outside[ref.span[1]:]
+        if re.search(r"\b(just above|right below|underneath)\b", outside):
+            above.append(e)
+    assert len(above) > 50
+    side = [e.reading.action in ("front", "back") for e in above]
+    assert np.mean(side) > 0.8, [e.text for e in above if e.reading.action not in ("front", "back")][:3]
 
 
 def test_a_look_alike_said_by_its_place_means_the_colour_and_type_the_remark_named():
@@ -175,7 +186,7 @@ def test_a_base_called_by_its_shape_after_its_opening_is_the_holed_or_slotted_bl
     """"into the hole in the blue box": the box is the holed block (mostly: a request may also
     name a cube's hole that it does not have)."""
     found = holed = 0
-    for e in generate_operator_examples(20000, 12, "train"):
+    for e in generate_operator_examples(30000, 12, "train"):
         r = e.reading
         if e.source != "operator" or r.base is None:
             continue
@@ -187,3 +198,91 @@ def test_a_base_called_by_its_shape_after_its_opening_is_the_holed_or_slotted_bl
             found += 1
             holed += r.base.type == "hole_block"
     assert found > 10 and holed >= 0.6 * found
+
+
+@pytest.fixture(scope="module")
+def described():
+    """Training requests of the operator generator with their references' words."""
+    out = []
+    for e in generate_operator_examples(12000, 21, "train"):
+        if e.source != "operator":
+            continue
+        for ref in (e.reading.target, e.reading.base):
+            out.append((e, ref, e.text[ref.span[0]:ref.span[1]].lower()))
+    return out
+
+
+def test_a_shape_word_names_the_type_a_noun_of_several_types_does_not(described):
+    """"the long flat box" is a bar and "the thin board" a tongue: with a noun that fits several
+    types, the shape word before it (the longest that matches) decides the label."""
+    nouns = "|".join(re.escape(n) for n in lx.part(lx.AMBIGUOUS_NOUNS, "train"))
+    shapes = sorted(((w, kind) for kind, words in lx.SHAPE_WORDS.items() for w in lx.part(words, "train")),
+                    key=lambda x: -len(x[0]))
+    found: dict[str, list[bool]] = {}
+    for e, ref, words in described:
+        if re.search(r"\b(hole|opening|slot|groove|channel|notch)\b", e.text[:ref.span[0]].lower()[-30:]):
+            continue  # "into the groove of the square piece": the opening named before it says the type
+        for w, kind in shapes:
+            if re.match(rf"^(the |that |this |a |your )?(\S+ )?{re.escape(w)} (\S+ )?({nouns})$", words):
+                # the word before the shape word must not make a longer shape word of another type
+                if not any(x != w and x.endswith(" " + w) and re.search(rf"\b{re.escape(x)}\b", words) for x, _ in shapes):
+                    found.setdefault(kind, []).append(ref.type == kind)
+                break
+    assert set(found) == set(lx.SHAPE_WORDS), found.keys()
+    for kind, right in found.items():
+        assert len(right) >= 5 and np.mean(right) > 0.95, (kind, len(right), np.mean(right))
+
+
+def test_a_posture_of_a_type_names_it_where_the_noun_does_not(described):
+    """"the red piece standing on its edge" is a tongue: a posture only one type takes names it."""
+    checked = 0
+    for kind, postures in lx.TYPE_POSTURES.items():
+        pos = "|".join(re.escape(x) for x in lx.part(postures, "train"))
+        generic = "|".join(re.escape(x) for x in lx.part(lx.GENERIC_NOUNS, "train"))
+        for e, ref, words in described:
+            if re.match(rf"^(the |that |this |a |your )?\S+ ({generic}) ({pos})$", words) and ref.color is not None:
+                assert ref.type == kind, e.text
+                checked += 1
+    assert checked > 10
+
+
+def test_a_second_description_after_a_reference_says_its_place(described):
+    """"the yellow slab, the one up at the top": the appositive is part of the reference and its
+    place is the reference's."""
+    found = 0
+    for e, ref, words in described:
+        m = re.search(r", the one (.+)$", words)
+        if m is None or ref.relation is not None:
+            continue
+        tail = m.group(1).strip(" )")
+        places = [p for p, phrases in lx.PLACES.items() if any(tail == x for x in lx.part(phrases, "train"))]
+        if len(places) == 1:
+            found += 1
+            assert ref.place == places[0], e.text
+    assert found > 30
+
+
+def test_remarks_about_other_blocks_stay_outside_the_references():
+    """"the red cube is not involved", "leave the white slab where it is": a block that takes no
+    part is named outside both references, and the request keeps its action."""
+    ex = [e for e in generate_operator_examples(8000, 23, "train") if e.source == "operator"]
+    marks = re.compile(r"\b(is not involved|stays where it is|stays put|do not confuse it with|leave .+ where it is)\b")
+    hits = [e for e in ex if marks.search(e.text.lower())]
+    assert len(hits) > 30
+    for e in hits:
+        assert e.reading.action is not None
+        for ref in (e.reading.target, e.reading.base):
+            words = e.text[ref.span[0]:ref.span[1]].lower()
+            assert not marks.search(words), e.text
+
+
+def test_a_block_placed_from_the_other_by_a_pronoun_is_no_relation_and_no_action(described):
+    """"the purple box right above it": part of the reference, no relation is read from it, and
+    the request's action does not become front or back because of it."""
+    rel = "|".join(re.escape(x) for x in lx.part(lx.RELATIVE_PLACES, "train"))
+    pattern = re.compile(rf"\b({rel})$")
+    hits = [(e, ref) for e, ref, words in described if pattern.search(words)]
+    assert len(hits) > 30
+    assert all(ref.relation is None and ref.anchor_span is None for _, ref in hits)
+    actions = {e.reading.action for e, _ in hits}
+    assert {"stack", "insert", "combine"} & actions and {"front", "back"} & actions

@@ -33,9 +33,10 @@ def test_reads_the_template_language(reader):
     ("could you shove the lemon pin in the navy socket", "insert", ("yellow", "peg"), ("blue", "hole_block")),
     ("grab the crimson brick and set it on top of the white cube please", "stack", ("red", "bar"), ("white", "cube")),
     ("the green cube goes behind the orange cylinder", "back", ("green", "cube"), ("orange", "cylinder")),
-    # the opening named before it says which block "the red block" is
+    # "the red block" names no type; the opening named before it says it has a slot: either reading
+    # grounds the red block (the generator labels the shape noun "block" so, and the generic one not)
     ("pick up the purple tab, then slide it into the slot of the red block", "combine", ("purple", "tongue"),
-     ("red", "slot_block")),
+     {("red", "slot_block"), ("red", None)}),
     ("put the white block to the left of the green bar", "left", ("white", None), ("green", "bar")),
 ])
 def test_reads_operator_sentences_outside_the_templates(reader, text, action, target, base):
@@ -43,7 +44,7 @@ def test_reads_operator_sentences_outside_the_templates(reader, text, action, ta
     assert r.is_request, r
     assert r.action == action
     assert (r.target.color, r.target.type) == target
-    assert (r.base.color, r.base.type) == base
+    assert (r.base.color, r.base.type) in (base if isinstance(base, set) else {base})
 
 
 @pytest.mark.parametrize("text", ["what colour is the red cube?", "asdf jkl qwerty", "throw the red cube",
@@ -101,6 +102,38 @@ def test_training_on_a_small_set_writes_loadable_weights(tmp_path):
     assert len(m["history"]) == 2 and m["history"][1]["loss"] < m["history"][0]["loss"]
     r = InstructionReader(out).read("put the red cube on the blue bar")
     assert r.text == "put the red cube on the blue bar"
+
+
+def test_fine_tuning_starts_from_the_given_weights_and_records_them(tmp_path):
+    """``init``: the shipped reader fine-tuned on a few sentences reads far better after one
+    short epoch than a reader trained from scratch on the same sentences, and the file says
+    what it started from."""
+    import json
+
+    from safetensors import safe_open
+
+    from cell.core.reader.train import train_reader
+    from cell.core.weights import DIGEST_KEY
+
+    tuned, scratch = tmp_path / "tuned.safetensors", tmp_path / "scratch.safetensors"
+    m_tuned = train_reader(tuned, examples=200, val_examples=100, epochs=1, batch_size=64, lr=1e-4,
+                           init=DEFAULT_READER_WEIGHTS)
+    m_scratch = train_reader(scratch, examples=200, val_examples=100, epochs=1, batch_size=64, lr=1e-4)
+    assert m_tuned["val_train_variety"]["all"] > m_scratch["val_train_variety"]["all"] + 0.3
+    with safe_open(str(DEFAULT_READER_WEIGHTS), "pt") as f:
+        shipped = f.metadata()
+    with safe_open(str(tuned), "pt") as f:
+        meta = f.metadata()
+    assert meta["init"] == shipped[DIGEST_KEY]
+    assert json.loads(meta["init_record"])["examples"] == shipped["examples"]
+
+
+def test_fine_tuning_refuses_weights_of_another_text_model(tmp_path):
+    from cell.core.reader.train import train_reader
+
+    with pytest.raises(WeightsError, match="text model"):
+        train_reader(tmp_path / "x.safetensors", examples=50, val_examples=20, epochs=1,
+                     init=DEFAULT_READER_WEIGHTS, text_model=str(tmp_path / "other_model"))
 
 
 def test_cell_read_prints_the_reading_and_exits_1_for_no_request():

@@ -19,6 +19,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--val-examples", type=int, default=2000, help="sentences per reported split")
     t.add_argument("--epochs", type=int, default=10)
     t.add_argument("--seed", type=int, default=0, help="generator and initialisation seed")
+    t.add_argument("--lr", type=float, default=1e-3, help="peak learning rate of the one-cycle schedule")
+    t.add_argument("--init", default="", help="reader weights to fine-tune from (default: train from scratch)")
     t.add_argument("--text-model", default="minilm", help="'minilm' (bundled) or a local Hugging Face model folder")
     t.add_argument("--force", action="store_true", help="replace an existing --out")
     t.set_defaults(func=cmd_train_reader)
@@ -38,7 +40,8 @@ def cmd_train_reader(args: argparse.Namespace) -> int:
 
     check_out_file(Path(args.out), force=args.force)
     metrics = train_reader(args.out, examples=args.examples, seed=args.seed, epochs=args.epochs,
-                           val_examples=args.val_examples, text_model=args.text_model)
+                           val_examples=args.val_examples, text_model=args.text_model, lr=args.lr,
+                           init=args.init or None)
     from cell.core.cli.output import emit_json
     emit_json({k: metrics[k] for k in ("val_train_variety", "val_held_out_variety", "seconds")})
     return 0

@@ -49,18 +49,20 @@ def part(items: Sequence[T], variety: str) -> tuple[T, ...]:
 NOUNS: dict[str, tuple[str, ...]] = {
     "cube": ("cube", "box", "square block", "die", "cubic block", "square", "block cube", "dice",
              "small box", "cube block", "square piece", "chunk"),
-    "bar": ("bar", "brick", "long block", "slab", "beam", "cuboid", "plank", "rectangular block",
+    "bar": ("bar", "brick", "long block", "beam", "slab", "cuboid", "plank", "rectangular block",
             "long piece", "flat bar", "oblong", "rectangle"),
     "cylinder": ("cylinder", "round block", "drum", "can", "puck", "disc", "round piece", "barrel",
-                 "tube", "roller", "disk", "round thing"),
-    "hole_block": ("block with the hole", "socket", "holed block", "hole block", "block with a hole",
-                   "receptacle", "base with the hole", "square with a hole", "block that has a hole",
-                   "piece with the hole", "block with the round hole", "holder"),
+                 "tube", "roller", "disk", "round thing", "cyl", "round box", "round column", "cylindrical block"),
+    "hole_block": ("block with the hole", "socket", "holed block", "receptacle", "block with a hole",
+                   "hole block", "base with the hole", "square with a hole", "block that has a hole",
+                   "piece with the hole", "block with the round hole", "holder", "hole box", "box with the hole",
+                   "box with a hole", "holed box"),
     "peg": ("peg", "pin", "rod", "stick", "dowel", "post", "plug", "shaft", "little rod", "spike",
             "round stick", "pole"),
-    "slot_block": ("block with the slot", "slotted block", "channel block", "slot block",
-                   "block with a groove", "grooved block", "u block", "block with the channel",
-                   "block with a slot", "notched block", "u-shaped block", "piece with the slot"),
+    "slot_block": ("block with the slot", "slotted block", "channel block", "u block",
+                   "block with a groove", "grooved block", "slot block", "block with the channel",
+                   "block with a slot", "notched block", "u-shaped block", "piece with the slot", "grooved box",
+                   "slot box", "box with the groove", "notched box"),
     "tongue": ("tongue", "plate", "tab", "flat piece", "key", "blade", "fin", "thin plate",
                "tile", "flat plate", "wafer", "sheet"),
 }
@@ -81,33 +83,116 @@ COLOR_WORDS: dict[str, tuple[str, ...]] = {
     "yellow": ("yellow", "golden", "lemon", "gold", "mustard", "bright yellow", "yellowish", "sunny yellow"),
     "purple": ("purple", "violet", "lilac", "magenta", "plum", "lavender", "dark purple", "mauve"),
     "orange": ("orange", "amber", "tangerine", "orangey", "bright orange", "dark orange", "pumpkin", "rust orange"),
-    "white": ("white", "ivory", "cream", "off-white", "snow white", "pale", "whitish", "milky"),
+    "white": ("white", "ivory", "cream", "off-white", "snow white", "pale", "whitish", "milky", "grey",
+              "pale grey", "light grey", "greyish white"),
 }
 """Colour words per colour name (shades a person might use for the rendered colour)."""
 
-SIZE_WORDS: tuple[str, ...] = ("little", "small", "big", "large", "tall", "short", "long", "flat", "thin",
-                               "tiny", "chunky", "wooden", "plastic", "skinny", "fat", "wide")
-"""Adjectives that say nothing the reader transcribes."""
+SIZE_WORDS: tuple[str, ...] = ("little", "small", "big", "large", "shiny", "short", "plain", "painted", "solid",
+                               "tiny", "matte", "wooden", "plastic", "nice", "light", "smooth")
+"""Adjectives that say nothing the reader transcribes (none of them hints at a shape)."""
+
+SHAPE_WORDS: dict[str, tuple[str, ...]] = {
+    "cube": ("square", "small square", "cubic", "little square", "boxy", "square-shaped", "compact square",
+             "even-sided", "squat square", "chunky square", "cube-shaped", "blocky"),
+    "bar": ("long", "long flat", "rectangular", "oblong", "long low", "wide flat", "elongated", "lengthy",
+            "flat rectangular", "long wide", "brick-shaped", "flat"),
+    "cylinder": ("round", "short round", "wide round", "fat round", "circular", "drum-shaped", "stubby round",
+                 "squat round", "thick round", "round flat-topped", "disc-like", "chunky round"),
+    "peg": ("tall thin", "pencil-thin", "stick-like", "tall skinny", "needle-thin", "tall slim", "rod-like",
+            "pin-shaped", "tall narrow", "spindly", "thin tall", "pointy"),
+    "tongue": ("flat thin", "thin flat", "upright flat", "slim flat", "wafer-thin", "edge-on", "thin upright",
+               "paper-thin", "skinny flat", "slender flat", "thin", "flat upright"),
+}
+"""Words for a block's shape said before a noun ("the long flat box" is a bar, "the thin board"
+a tongue): they name the type even where the noun does not."""
+
+AMBIGUOUS_NOUNS: tuple[str, ...] = ("block", "piece", "box", "slab", "plate", "board", "thing", "shape",
+                                    "part", "hunk", "object", "bit")
+"""Nouns a person uses for blocks of several types: with a shape word the shape names the type."""
+
+OPENING_DESCRIPTIONS: dict[str, tuple[str, ...]] = {
+    "hole_block": ("with the round hole in its top", "with a hole in the top", "that has a hole in it",
+                   "with the hole in it", "with a round hole", "with the hole on top",
+                   "that has a round hole in the top", "with a hole drilled in it", "with an opening on top",
+                   "with the round opening", "that has the hole", "with a hole through the top"),
+    "slot_block": ("with the channel across it", "with the groove across it", "with the notch cut across its top",
+                   "that has a groove running across it", "with the channel cut across it",
+                   "with the line down the middle", "with the channel down its middle", "with a slot across the top",
+                   "with a groove in it", "that has a slot in it", "with the notch in it", "with a cut across the top"),
+}
+"""What a block with an opening is said to have, after a shape noun ("the square block with the
+round hole in its top")."""
+
+POSTURES: tuple[str, ...] = ("turned sideways", "sitting crooked", "at a tilt", "sitting at a slant", "turned crooked",
+                             "that is tilted", "lying diagonally", "at an angle", "set at an angle", "turned a bit",
+                             "rotated a little", "sitting by itself")
+"""How any block may sit, said after it: no attribute the reader transcribes."""
+
+TYPE_POSTURES: dict[str, tuple[str, ...]] = {
+    "tongue": ("standing on its edge", "standing on edge", "that stands on its edge", "standing upright",
+               "on its edge", "standing up on its edge", "upright on its edge", "standing on its thin side"),
+    "bar": ("lying flat", "lying down", "flat on the table", "lying on its side", "lying long-ways",
+            "lying flat on the table", "that lies flat", "laid flat"),
+    "peg": ("standing on end", "sticking up", "pointing up", "standing tall", "poking up", "standing straight up",
+            "that sticks up", "standing on its end"),
+}
+"""How a block of a type sits ("the thin slab standing on its edge" is a tongue): with a noun
+that names no type, the posture names it."""
+
+NEAR_WORDS: tuple[str, ...] = ("next to", "near", "by", "beside", "close to", "just below", "just above",
+                               "right under", "above", "below", "underneath", "between")
+"""Words that place a block by another one without a side the reader transcribes ("the pin next
+to the green cube", "the cube just below the red bar")."""
+
+RELATIVE_PLACES: tuple[str, ...] = ("just above it", "right below it", "to its right", "to the left of it",
+                                    "below and to its left", "above it on the left", "next to it", "just under it",
+                                    "that is above it", "right above it", "up and to the right of it", "beside it",
+                                    "below it", "to its upper left", "a bit to its right", "just left of it")
+"""Where a block is from the block named before it ("the purple box right above it"): no
+attribute the reader transcribes, and no action."""
+
+EXCLUSIONS: tuple[str, ...] = (". {X} is not involved", ". leave {X} where it is", ", not {X}", ", rather than {X}",
+                               ". do not confuse it with {X}", ", keeping it clear of {X}", "; ignore {X}",
+                               "; {X} stays where it is", ". don't touch {X}", ". do not use {X}",
+                               ", leaving {X} alone", " (not {X})", ". {X} is not the one", "; {X} stays put",
+                               ", and not {X}", ". careful with {X}")
+"""Remarks about a block that takes no part ({X}): words outside any reference."""
+
+APPOSITIVES: tuple[str, ...] = (", the one {PL}", ", the {S} one", ", the {S} one {PL}", ", that {S} thing",
+                                " - the one {PL}", ", the one that's {PL}", ", the {S} one {PO}", " (the one {PL})",
+                                ", the one {PO}", ", the {S} one, {PL}", " (the {S} one {PL})", ", i mean the one {PL}")
+"""A second description after a reference, of the same block ({S}: a shape word; {PL}: a place;
+{PO}: a posture): part of the reference."""
 
 PLACES: dict[str, tuple[str, ...]] = {
     "left": ("on the left", "to the left", "on the left side", "over on the left", "at the left",
-             "on the left of the picture", "furthest to the left", "on the far left"),
+             "on the left of the picture", "furthest to the left", "on the far left",
+               "near the left edge", "at the left edge of the table", "in the left area", "on the left of the table"),
     "right": ("on the right", "to the right", "on the right side", "over on the right", "at the right",
-              "on the right of the picture", "furthest to the right", "on the far right"),
+              "on the right of the picture", "furthest to the right", "on the far right",
+               "near the right edge", "at the right edge of the table", "in the right area", "on the right of the table"),
     "top": ("at the top", "at the top of the picture", "near the top", "up top", "at the top of the image",
-            "higher up in the picture", "up at the top", "near the top edge"),
+            "higher up in the picture", "up at the top", "near the top edge",
+               "at the top of the table", "up near the top", "in the top area", "higher up"),
     "bottom": ("at the bottom", "at the bottom of the picture", "near the bottom", "down at the bottom",
-               "at the bottom of the image", "lower down in the picture", "down below", "near the bottom edge"),
+               "at the bottom of the image", "lower down in the picture", "down below", "near the bottom edge",
+               "at the bottom of the table", "down by the bottom edge", "in the bottom area", "lower down"),
     "top left": ("in the top left", "in the top left corner", "at the top left", "in the upper left",
-                 "up in the top left", "top left", "in the upper left corner", "at the upper left"),
+                 "up in the top left", "top left", "in the upper left corner", "at the upper left",
+               "in the top left area", "in the upper left corner area", "near the top left", "up at the upper left"),
     "top right": ("in the top right", "in the top right corner", "at the top right", "in the upper right",
-                  "up in the top right", "top right", "in the upper right corner", "at the upper right"),
+                  "up in the top right", "top right", "in the upper right corner", "at the upper right",
+               "in the top right area", "in the upper right corner area", "near the top right", "up at the upper right"),
     "bottom left": ("in the bottom left", "in the bottom left corner", "at the bottom left", "in the lower left",
-                    "down in the bottom left", "bottom left", "in the lower left corner", "at the lower left"),
+                    "down in the bottom left", "bottom left", "in the lower left corner", "at the lower left",
+               "in the bottom left area", "in the lower left corner area", "near the bottom left", "down at the lower left"),
     "bottom right": ("in the bottom right", "in the bottom right corner", "at the bottom right", "in the lower right",
-                     "down in the bottom right", "bottom right", "in the lower right corner", "at the lower right"),
+                     "down in the bottom right", "bottom right", "in the lower right corner", "at the lower right",
+               "in the bottom right area", "in the lower right corner area", "near the bottom right", "down at the lower right"),
     "middle": ("in the middle", "in the centre", "in the center", "in the middle of the picture",
-               "at the centre of the image", "right in the middle", "near the middle", "in the center of the picture"),
+               "at the centre of the image", "right in the middle", "near the middle", "in the center of the picture",
+               "in the middle of the table", "in the centre of the table", "near the centre", "in the central area"),
 }
 """Where in the picture a block is, per place (as the image shows it: left / right, top / bottom)."""
 
@@ -165,10 +250,12 @@ VERBS: dict[str, tuple[str, ...]] = {
 PREPS: dict[str, tuple[str, ...]] = {
     "insert": ("into", "in", "inside", "down into", "into the hole of", "in the hole of", "into the hole in",
                "into the opening of", "inside of", "all the way into", "through the top of", "deep into",
-               "into the round hole of", "into the hole on top of", "in the hole in", "down the hole of"),
+               "into the round hole of", "into the hole on top of", "in the hole in", "down the hole of",
+               "into the hole on", "in the hole on", "down into the hole of", "right into the hole of"),
     "combine": ("into", "in", "into the slot of", "with", "into the groove of", "in the channel of",
                 "into the channel of", "in the slot of", "onto", "to", "into the notch of", "inside",
-                "into the groove in", "along the slot of", "into the slot in", "down the channel of"),
+                "into the groove in", "along the slot of", "into the slot in", "down the channel of",
+                "into the groove on", "into the slot on", "in the groove on", "along the groove of"),
     "join": ("with", "to", "and", "onto", "together with", "to fit", "into", "against"),
     "stack": ("on", "onto", "on top of", "upon", "atop", "on to", "over", "up on", "on the top of",
               "right on top of", "on the top face of", "down on top of", "stacked on", "on the upper face of",
@@ -189,10 +276,12 @@ PREPS: dict[str, tuple[str, ...]] = {
              "on the bottom side of", "just under", "straight below", "directly under", "down below"),
     "left": ("to the left of", "on the left of", "left of", "on the left side of", "to the left side of",
              "at the left of", "against the left side of", "by the left side of", "just left of",
-             "next to, on the left of", "on the left-hand side of", "along the left of"),
+             "next to, on the left of", "on the left-hand side of", "along the left of",
+              "left from", "to the left from", "on the left hand of", "at the left hand of"),
     "right": ("to the right of", "on the right of", "right of", "on the right side of", "to the right side of",
               "at the right of", "against the right side of", "by the right side of", "just right of",
-              "next to, on the right of", "on the right-hand side of", "along the right of"),
+              "next to, on the right of", "on the right-hand side of", "along the right of",
+              "right from", "to the right from", "on the right hand of", "at the right hand of"),
 }
 """Prepositions per action (``join``: those that go with the joining verbs)."""
 
@@ -222,7 +311,7 @@ SIDE_COMPLEMENTS: dict[str, tuple[str, ...]] = {
 for front and back, as the picture shows them."""
 
 CLARIFY: tuple[str, ...] = ("(not the {C} one)", ", not the {C} one", "- not the {C} one", "(the {C} one is another)",
-                            ", not the other one", "(not the one {PL})", ", the one {PL}", "— the plain one",
+                            ", not the other one", "(not the one {PL})", ", not this one", "— the plain one",
                             ", i mean the {C} one, no wait, this one", "(careful, not the {C} one)",
                             ", not that one {PL}", "(the other {C} one stays)")
 """Asides after a reference that only say which block it is not ({C}: another colour; {PL}: a place)."""
@@ -248,6 +337,11 @@ OPENERS: tuple[str, ...] = ("please", "could you", "can you", "would you", "i'd 
 CLOSERS: tuple[str, ...] = ("please", "thanks", "for me", "if you can", "thank you", "cheers", "now",
                             "when you're ready", "carefully", "gently", "right away", "ok?")
 """Words after the command."""
+
+SHORTHAND: dict[str, str] = {"block": "blk", "with": "w/", "cylinder": "cyl", "please": "pls", "thanks": "thx",
+                             "green": "grn", "yellow": "yel", "purple": "purp", "orange": "org", "bottom": "btm",
+                             "right": "rt", "left": "lft"}
+"""Words a terse writer shortens ("the red blk w/ the hole", "grn cyl")."""
 
 FILLERS: tuple[str, ...] = ("um", "uh", "like", "er", "you know", "hmm", "so", "well")
 """Spoken fillers that can appear between words."""

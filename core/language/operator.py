@@ -64,6 +64,29 @@ cubes here. move the one at the bottom below the one near the top")."""
 OPENING_NOUN_SHARE: float = 0.5
 """Share of joining requests whose preposition names the base's opening ("into the hole in") that
 call the base by its shape only ("the blue box"): the type meant is still the holed or slotted block."""
+SHAPE_SHARE: float = 0.25
+"""Share of references that say the block's shape before the noun ("the long flat bar"); a
+shape word with a noun of several types names the type ("the long green box" is a bar)."""
+AMBIGUOUS_NOUN_SHARE: float = 0.4
+"""Share of those that use a noun of several types ("slab", "board", "box") with the shape word,
+or, for a block with an opening, a shape noun and what opening it has ("the square block with
+the round hole in its top")."""
+APPOSITIVE_SHARE: float = 0.1
+"""Share of references followed by a second description of the same block ("the yellow slab, the
+one up at the top"); a place or shape it names is the reference's."""
+POSTURE_SHARE: float = 0.08
+"""Share of references that say how the block sits ("lying flat", "standing on its edge")."""
+NEAR_SHARE: float = 0.08
+"""Share of references placed by another block without a side ("the pin next to the green cube")."""
+RELATIVE_SHARE: float = 0.12
+"""Share of requests whose second-named block is placed from the first with a pronoun ("the
+purple box right above it"): no relation the reader transcribes, and not the action."""
+EXCLUSION_SHARE: float = 0.15
+"""Share of requests with a remark about a block that takes no part ("the red cube is not
+involved", "rather than the white slab on the left")."""
+DISTRACTOR_ASIDE_SHARE: float = 0.06
+"""Share of references followed by an aside naming another block in full ("(not the white one
+at the bottom left)", "rather than the big purple box")."""
 
 @dataclass(frozen=True)
 class RefReading:
@@ -115,6 +138,10 @@ class _Ref:
     """Said as one of look-alikes named before ("the left one"): colour and type come from there."""
     noun: str | None = None
     """The noun to say instead of one of the type's own."""
+    kind: str | None = None
+    """The block's type even where the words do not name it (what a shape word can say)."""
+    relative: bool = False
+    """Placed from the block named before it, by a pronoun ("the purple box right above it")."""
 
 
 @dataclass
@@ -177,12 +204,24 @@ def _reference(w: _Writer, ref: _Ref, tag: str, *, anchor: bool = False) -> None
     if ref.anaphoric and not anchor:
         _anaphor(w, ref, tag)
         return
+    opening = None
     if ref.noun is not None:
         noun = ref.noun
     else:
         noun = w.pick(lx.NOUNS[ref.type]) if ref.type is not None else w.pick(lx.GENERIC_NOUNS)
     color = w.pick(lx.COLOR_WORDS[ref.color]) if ref.color is not None else None
     size = w.pick(lx.SIZE_WORDS) if (not anchor and rng.random() < 0.15) else None
+    if ref.kind is not None and ref.noun is None and rng.random() < SHAPE_SHARE:
+        if ref.kind in lx.OPENING_DESCRIPTIONS:
+            if rng.random() < AMBIGUOUS_NOUN_SHARE:  # "the square block with the round hole in its top"
+                noun, opening = w.pick(lx.SHAPE_NOUNS), w.pick(lx.OPENING_DESCRIPTIONS[ref.kind])
+                ref.type = ref.kind
+        else:
+            shape = w.pick(lx.SHAPE_WORDS[ref.kind])
+            size = shape if size is None or rng.random() < 0.5 else f"{size} {shape}"
+            if rng.random() < AMBIGUOUS_NOUN_SHARE or ref.type is None:
+                noun = w.pick(lx.AMBIGUOUS_NOUNS)
+            ref.type = ref.kind  # the shape names it
     form = rng.random()
     place_adj = None
     if ref.place is not None and not anchor and rng.random() < PLACE_ADJECTIVE_SHARE:
@@ -192,6 +231,8 @@ def _reference(w: _Writer, ref: _Ref, tag: str, *, anchor: bool = False) -> None
         words = [det, place_adj, color, noun if rng.random() < 0.6 else _pick(("one", "piece"), rng)]
         if words[-1] in ("one", "piece"):
             ref.type = None
+    elif opening is not None:
+        words = [det, size, color, noun, opening]
     elif color is None or anchor or form < 0.72:
         words = [det, size, color, noun]
     elif form < 0.8:
@@ -200,24 +241,99 @@ def _reference(w: _Writer, ref: _Ref, tag: str, *, anchor: bool = False) -> None
         words = [det, size, f"{color}-coloured" if " " not in color else color, noun]
     elif form < 0.95:
         words = [det, size, color, _pick(("one", "thing", "piece"), rng)]
-        ref.type = None  # the noun no longer names the type
+        if size is None or size in lx.SIZE_WORDS:
+            ref.type = None  # the noun no longer names the type (a shape word still does)
     else:
         words = [det, color]
         ref.type = None
     w.add(" ".join(x for x in words if x), tag)
     if anchor:
         return
+    if rng.random() < POSTURE_SHARE:
+        if ref.kind in lx.TYPE_POSTURES and rng.random() < 0.6:
+            w.add(w.pick(lx.TYPE_POSTURES[ref.kind]), tag)
+            if ref.type is None and ref.color is not None:  # "the red piece standing on its edge"
+                ref.type = ref.kind
+        else:
+            w.add(w.pick(lx.POSTURES), tag)
     if ref.relation is not None and ref.anchor is not None:
         w.add(w.pick(lx.RELATION_WORDS[ref.relation]), tag)
         _reference(w, ref.anchor, tag + "A", anchor=True)
     elif ref.place is not None and place_adj is None:
         w.add(w.pick(lx.PLACES[ref.place]), tag)
+    elif ref.relative:
+        w.add(w.pick(lx.RELATIVE_PLACES), tag)
+    elif rng.random() < NEAR_SHARE:  # "next to the green cube": part of the reference, no relation read
+        w.add(w.pick(lx.NEAR_WORDS), tag)
+        _reference(w, _Ref(_pick(BLOCK_TYPES, rng), _pick([c for c in COLORS if c != ref.color], rng)), tag,
+                   anchor=True)
     elif rng.random() < 0.05:
         w.add(w.pick(lx.UNPLACED), tag)
+    if rng.random() < APPOSITIVE_SHARE:
+        _appositive(w, ref, tag)
     if rng.random() < CLARIFY_SHARE:  # an aside that only says which block it is not: outside the reference
         other = _pick([c for c in COLORS if c != ref.color], rng)
         aside = w.pick(lx.CLARIFY).replace("{C}", w.pick(lx.COLOR_WORDS[other]))
         w.add(aside.replace("{PL}", w.pick(lx.PLACES[_pick(tuple(lx.PLACES), rng)])))
+    elif rng.random() < DISTRACTOR_ASIDE_SHARE:  # "(not the white one at the bottom left)": outside it
+        lead = _pick(("(not", ", not", ", rather than", "- not", ", and not"), rng)
+        w.add(lead)
+        _distractor(w, ref)
+        if lead == "(not":
+            w.parts[-1] = (w.parts[-1][0] + ")", w.parts[-1][1])
+
+
+def _appositive(w: _Writer, ref: _Ref, tag: str) -> None:
+    """A second description of ``ref`` after it ("the yellow slab, the one up at the top"): a place
+    it names becomes the reference's where the reference had none; a shape word names the type."""
+    rng = w.rng
+    if ref.relation is not None:  # its anchor already says which block
+        return
+    frame = w.pick(lx.APPOSITIVES)
+    if "{S}" in frame:
+        if ref.kind not in lx.SHAPE_WORDS:
+            frame = ", the one {PL}"
+        else:
+            frame = frame.replace("{S}", w.pick(lx.SHAPE_WORDS[ref.kind]))
+            ref.type = ref.kind
+    if "{PO}" in frame:
+        frame = frame.replace("{PO}", w.pick(lx.POSTURES))
+    if "{PL}" in frame:
+        if ref.place is None:
+            ref.place = _pick(tuple(lx.PLACES), rng)
+        frame = frame.replace("{PL}", w.pick(lx.PLACES[ref.place]))
+    lead, rest = (frame[:1], frame[1:]) if frame[:1] in ",(" else ("", frame)
+    w.add(lead + rest.strip() if lead == "(" else (lead + " " + rest).strip(), tag)
+
+
+def _exclusion(w: _Writer, ref: _Ref) -> None:
+    """A remark about a block like ``ref`` that takes no part ("the red cube is not involved")."""
+    frame = w.pick(lx.EXCLUSIONS)
+    head, _, tail = frame.partition("{X}")
+    w.add(head)
+    _distractor(w, ref)
+    if tail.startswith(")"):
+        w.parts[-1] = (w.parts[-1][0] + ")", w.parts[-1][1])
+        tail = tail[1:]
+    w.add(tail)
+
+
+def _distractor(w: _Writer, ref: _Ref) -> None:
+    """A reference, outside any role, to a block that looks like ``ref`` (its type or its colour,
+    often with a place): what a person says to rule it out."""
+    rng = w.rng
+    kind = ref.kind or _pick(BLOCK_TYPES, rng)
+    if rng.random() < 0.5:
+        other = _Ref(kind, _pick([c for c in COLORS if c != ref.color], rng), kind=kind)
+    else:
+        other = _Ref(_pick([t for t in BLOCK_TYPES if t != kind], rng), ref.color, kind=None)
+        other.kind = other.type
+    if rng.random() < 0.5:
+        other.place = _pick(tuple(lx.PLACES), rng)
+    sub = _Writer(rng, w.variety, "clean")
+    _reference(sub, other, "O")
+    for text, _ in sub.parts:
+        w.add(text)
 
 
 def _anaphor(w: _Writer, ref: _Ref, tag: str) -> None:
@@ -242,7 +358,7 @@ def _random_ref(rng: np.random.Generator, type_: str | None, avoid_color: str | 
         named_type = None
     elif r < 0.3:
         color = None
-    ref = _Ref(named_type, color)
+    ref = _Ref(named_type, color, kind=type_)
     if rng.random() < relation_p:
         ref.relation = _pick(("left", "right", "front", "behind"), rng)
         a_type = _pick(BLOCK_TYPES, rng)
@@ -356,6 +472,18 @@ FRAMES: tuple[str, ...] = (
     "{T} --> {P} {B}",
     "{T} -> {V} it {P} {B}",
     "{T} => {P} {B}",
+    "{T}, it should be {P} {B}",
+    "{T}, you place it {P} {B}",
+    "{T}, it goes {P} {B}",
+    "{T} should be {P} {B}",
+    "what i want is {T} {P} {B}",
+    "what i want is for {T} to go {P} {B}",
+    "{T} should be placed {P} {B}",
+    "{T}, {P} {B}",
+    "i mean {T}. {V} it {P} {B}",
+    "the one to move is {T}; {V} it {P} {B}",
+    "{T} needs to be placed {P} {B}",
+    "{T} should be put {P} {B}",
 )
 """Sentence frames: ``{V}`` verb, ``{P}`` preposition, ``{T}`` target, ``{B}`` base, ``{PU}`` a
 pickup verb; "it" / "that" refers back to whichever block was named first ("take the bar and put
@@ -415,6 +543,11 @@ def _render(w: _Writer) -> tuple[str, dict[str, Span]]:
             words.append((_pick(lx.FILLERS, rng), "O"))
         if style in ("typo", "terse") and rng.random() < (0.12 if style == "typo" else 0.04):
             text = _typo(text, rng)
+        if style == "terse":
+            if text.lower() in lx.SHORTHAND and rng.random() < 0.35:
+                text = lx.SHORTHAND[text.lower()]
+            elif tag == "O" and text.lower() == "the" and rng.random() < 0.5:  # "to right of", "on top of"
+                continue
         words.append((text, tag))
     lower = style in ("spoken", "terse") or rng.random() < 0.3
     out = ""
@@ -484,7 +617,7 @@ def _operator(rng: np.random.Generator, variety: str) -> OperatorExample:
         alike = [placed]
         other = base if placed is target else target
         if rng.random() < TWIN_SHARE and other.relation is None:
-            other.color, other.type, other.noun = placed.color, placed.type, None
+            other.color, other.type, other.noun, other.kind = placed.color, placed.type, None, placed.kind
             other.place = _pick([p for p in lx.PLACES if p != placed.place], rng)
             alike.append(other)
         w.add(_preamble(w, placed))
@@ -492,9 +625,16 @@ def _operator(rng: np.random.Generator, variety: str) -> OperatorExample:
             ref.anaphoric = rng.random() < ANAPHORA_SHARE
     if rng.random() < 0.3:
         w.add(w.pick(lx.OPENERS))
-    _write_frame(w, w.pick(FRAMES), verb, prep, target, base)
+    frame = w.pick(FRAMES)
+    second = base if frame.index("{T}") < frame.index("{B}") else target
+    if (not beside and second.relation is None and second.place is None and not second.anaphoric
+            and rng.random() < RELATIVE_SHARE):
+        second.relative = True
+    _write_frame(w, frame, verb, prep, target, base)
     if beside or (side and rng.random() < CONFIRM_SHARE):
         w.add(_side_complement(w, action, base))
+    if rng.random() < EXCLUSION_SHARE:
+        _exclusion(w, target if rng.random() < 0.5 else base)
     said = _joining_action(verb, prep, base.type, action) if action in ("insert", "combine") else action
     if rng.random() < 0.15:
         w.add(w.pick(lx.CLOSERS))

@@ -144,9 +144,11 @@ def evaluate(net: Any, data: Encoded, batch_size: int = 256) -> dict[str, float]
 
 def train_reader(out: str | Path, *, examples: int = 40000, seed: int = 0, epochs: int = 8, batch_size: int = 128,
                  lr: float = 1e-3, val_examples: int = 2000, text_model: str = "minilm",
-                 max_tokens: int = 128) -> dict[str, Any]:
+                 max_tokens: int = 128, init: str | Path | None = None) -> dict[str, Any]:
     """Train the reader, write ``out`` (safetensors with the training record in its metadata)
-    and return the metrics."""
+    and return the metrics. ``init``: reader weights to start from (fine-tuning on the
+    generator's current sentences); their network configuration and text model are kept, and
+    raise :class:`~cell.core.errors.WeightsError` if they do not match ``text_model``."""
     import torch
     from safetensors.torch import save_file
     from tqdm import tqdm
@@ -157,12 +159,24 @@ def train_reader(out: str | Path, *, examples: int = 40000, seed: int = 0, epoch
 
     t0 = time.perf_counter()
     torch.manual_seed(seed)
+    if init is not None:
+        from cell.core.errors import WeightsError
+        from cell.core.reader.reader import load_reader_net
+
+        net, init_meta = load_reader_net(init)
+        if init_meta.get("text_model", "minilm") != text_model:
+            raise WeightsError(f"{init} was trained on text model {init_meta.get('text_model')!r}, not {text_model!r}")
     enc = TextEncoder(TextEncoderConfig(model=text_model, max_tokens=max_tokens)).load()
     train = Encoded(generate_operator_examples(examples, seed, "train"), enc, "train")
     val = Encoded(generate_operator_examples(val_examples, seed + 1, "train"), enc, "val")
     held = Encoded(generate_operator_examples(val_examples, seed + 2, "held_out"), enc, "held-out")
-    cfg = ReaderNetConfig(text_dim=enc.dim)
-    net = ReaderNet(cfg)
+    if init is not None:
+        cfg = net.cfg
+        if cfg.text_dim != enc.dim:
+            raise WeightsError(f"{init} takes {cfg.text_dim}-d text features; the encoder gives {enc.dim}")
+    else:
+        cfg = ReaderNetConfig(text_dim=enc.dim)
+        net = ReaderNet(cfg)
     opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=0.01)
     steps_per = (len(train) + batch_size - 1) // batch_size
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=epochs * steps_per,
@@ -195,6 +209,9 @@ def train_reader(out: str | Path, *, examples: int = 40000, seed: int = 0, epoch
     meta = {DIGEST_KEY: tensor_digest(state), "net_config": json.dumps(cfg.to_dict()), "text_model": text_model,
             "max_tokens": str(max_tokens), "examples": str(examples), "seed": str(seed), "epochs": str(epochs),
             "commit": source_commit(), "metrics": json.dumps(metrics)}
+    if init is not None:
+        meta["init"] = init_meta.get(DIGEST_KEY, "")
+        meta["init_record"] = json.dumps({k: init_meta.get(k, "") for k in ("examples", "seed", "epochs", "commit")})
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     save_file(state, str(out), metadata=meta)
     return metrics
