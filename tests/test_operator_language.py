@@ -286,3 +286,22 @@ def test_a_block_placed_from_the_other_by_a_pronoun_is_no_relation_and_no_action
     assert all(ref.relation is None and ref.anchor_span is None for _, ref in hits)
     actions = {e.reading.action for e, _ in hits}
     assert {"stack", "insert", "combine"} & actions and {"front", "back"} & actions
+
+
+def test_a_base_that_names_no_type_has_the_opening_the_preposition_names():
+    """"into the slot of the red block": the block meant has a slot, whatever noun says it."""
+    found = 0
+    for e in generate_operator_examples(20000, 27, "train"):
+        r = e.reading
+        if e.source != "operator" or r.base is None:
+            continue
+        before = e.text[:r.base.span[0]].lower()
+        m = re.search(r"\b(slot|groove|channel|notch|hole|opening)\b (in|of|on)\s*$", before)
+        if m is None or r.base.span[0] < r.target.span[0]:
+            continue
+        words = e.text[r.base.span[0]:r.base.span[1]].lower()
+        colour = re.fullmatch(r"(the |that |this |a |your )?(\S+) (block|one|piece|thing)", words)
+        if colour and any(colour.group(2) in shades for shades in lx.COLOR_WORDS.values()):
+            found += 1  # a colour and a generic noun: the look-alikes of a remark never say their colour again
+            assert r.base.type == ("hole_block" if m.group(1) in ("hole", "opening") else "slot_block"), e.text
+    assert found > 20

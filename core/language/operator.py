@@ -631,6 +631,9 @@ def _operator(rng: np.random.Generator, variety: str) -> OperatorExample:
             and rng.random() < RELATIVE_SHARE):
         second.relative = True
     _write_frame(w, frame, verb, prep, target, base)
+    if base.type is None and not base.anaphoric:  # "into the slot of the red block": the opening says its type
+        named = "slot_block" if _SLOT_WORDS.search(prep) else "hole_block" if _HOLE_WORDS.search(prep) else None
+        base.type = named
     if beside or (side and rng.random() < CONFIRM_SHARE):
         w.add(_side_complement(w, action, base))
     if rng.random() < EXCLUSION_SHARE:
