@@ -280,7 +280,13 @@ def _reference(w: _Writer, ref: _Ref, tag: str, *, anchor: bool = False) -> None
         w.add(lead)
         _distractor(w, ref)
         if lead == "(not":
-            w.parts[-1] = (w.parts[-1][0] + ")", w.parts[-1][1])
+            _close_paren(w)
+
+
+def _close_paren(w: _Writer) -> None:
+    """End the last word written with ")"."""
+    text, tag = w.parts[-1]
+    w.parts[-1] = (text + ")", tag)
 
 
 def _appositive(w: _Writer, ref: _Ref, tag: str) -> None:
@@ -313,7 +319,7 @@ def _exclusion(w: _Writer, ref: _Ref) -> None:
     w.add(head)
     _distractor(w, ref)
     if tail.startswith(")"):
-        w.parts[-1] = (w.parts[-1][0] + ")", w.parts[-1][1])
+        _close_paren(w)
         tail = tail[1:]
     w.add(tail)
 
@@ -326,8 +332,8 @@ def _distractor(w: _Writer, ref: _Ref) -> None:
     if rng.random() < 0.5:
         other = _Ref(kind, _pick([c for c in COLORS if c != ref.color], rng), kind=kind)
     else:
-        other = _Ref(_pick([t for t in BLOCK_TYPES if t != kind], rng), ref.color, kind=None)
-        other.kind = other.type
+        other_type = _pick([t for t in BLOCK_TYPES if t != kind], rng)
+        other = _Ref(other_type, ref.color, kind=other_type)
     if rng.random() < 0.5:
         other.place = _pick(tuple(lx.PLACES), rng)
     sub = _Writer(rng, w.variety, "clean")
