@@ -189,3 +189,53 @@ def test_find_block_says_why_nothing_was_refined() -> None:
     assert len(rows) >= 0.9 * 20 * 25
     z = depth[rows, cols]
     np.testing.assert_allclose(found.region.points[:, 2], z, atol=1e-6)
+
+
+
+def test_a_block_at_the_table_edge_is_measured_on_the_table_not_on_the_floor_beyond() -> None:
+    """Scene 3300: the tilted table's low corner lies below the floor, and the ring around the
+    cube standing at that edge shows more floor than table. The cube is found on the table it
+    stands on (its box, a cube's size), not grown into the table as if the table stood out of the
+    floor."""
+    from cell.core.blocks.identify import size_fits_type
+    from cell.core.depth.measure import measure_region
+    from cell.core.depth.plane import fit_plane, ring_points
+    from cell.core.depth.segment import find_block
+    from cell.plugins.hardware.pybullet.camera import D435I_COLOR_640x480
+    from cell.plugins.hardware.pybullet.world import PyBulletWorld
+
+    w = PyBulletWorld(intrinsics=D435I_COLOR_640x480)
+    try:
+        st = w.reset(3300, target_type="cube")
+        rgbd = w.render()
+        ys, xs = np.nonzero(rgbd.segmentation == w.scene.bodies[st.task.target_id])
+        truth = np.array([xs.min(), ys.min(), xs.max() + 1, ys.max() + 1], float)
+        depth, Kc = rgbd.depth, D435I_COLOR_640x480.K
+    finally:
+        w.close()
+    table_n = np.asarray(fit_plane(ring_points(depth, Kc, truth + np.array([40.0, 80, 40, 80]))).n)
+    most = fit_plane(ring_points(depth, Kc, truth, margin=1.0, max_points=1200), iterations=80)
+    assert most is not None and abs(float(most.n @ table_n)) < 0.99  # the ring shows the floor most
+    alone = find_block(depth, Kc, truth, BoxRefineConfig(plane_switch_iou=2.0))  # the floor's plane only
+    assert alone.status != "found" or box_iou(alone.box, truth) < 0.6
+    found = find_block(depth, Kc, truth)
+    assert found.status == "found" and box_iou(found.box, truth) > 0.85
+    assert size_fits_type(measure_region(found.region), "cube") is True
+
+
+def test_fit_planes_finds_a_second_surface_only_where_there_is_one() -> None:
+    from cell.core.depth.plane import fit_planes
+
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(-0.1, 0.1, size=(1200, 2))
+    table = np.column_stack([xy, np.full(1200, 0.5)])
+    assert len(fit_planes(table)) == 1
+    both = table.copy()
+    both[:500, 2] = 0.5 + 0.4 * (xy[:500, 0] - 0.02)  # 500 points on a tilted floor, the rest on the table
+    planes = fit_planes(both)
+    assert len(planes) == 2
+    normals = sorted(abs(float(p.n[2])) for p in planes)
+    assert normals[0] < 0.95 and normals[1] > 0.999
+    noisy = table.copy()
+    noisy[:300, 2] += rng.uniform(0.01, 0.05, 300)  # block tops at many heights: no second plane
+    assert len(fit_planes(noisy)) == 1

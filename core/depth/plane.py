@@ -74,6 +74,27 @@ def fit_plane(P: np.ndarray, threshold: float = 0.002, iterations: int = 150, mi
     return Plane(n=n, d=float(n @ c), inliers=int(inl.sum()))
 
 
+def fit_planes(P: np.ndarray, threshold: float = 0.002, iterations: int = 150, min_inliers: int = 150,
+               min_ratio: float = 0.3, second_ratio: float = 0.25, seed: int = 0) -> list[Plane]:
+    """The planes ``P`` (N×3 m) holds: :func:`fit_plane`'s, and a second one through the points
+    it leaves (beyond ``threshold``) when they are at least ``second_ratio`` of ``P`` and agree
+    on a plane (``min_inliers``, ``second_ratio`` of ``P``). A ring around a block near the table's
+    edge can hold two surfaces (the table and the floor or a fixture beyond it), and the one the
+    ring shows most need not be the one the block stands on. Empty when no plane is found."""
+    first = fit_plane(P, threshold=threshold, iterations=iterations, min_inliers=min_inliers,
+                      min_ratio=min_ratio, seed=seed)
+    if first is None:
+        return []
+    rest = P[np.abs(P @ first.n - first.d) >= threshold]
+    if len(rest) < max(min_inliers, second_ratio * len(P)):
+        return [first]
+    second = fit_plane(rest, threshold=threshold, iterations=iterations, min_inliers=min_inliers,
+                       min_ratio=second_ratio * len(P) / len(rest), seed=seed + 1)
+    if second is None or abs(float(second.n @ first.n)) > 0.999 and abs(second.d - first.d) < 2 * threshold:
+        return [first]
+    return [first, second]
+
+
 def plane_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Two unit vectors ``(e1, e2)`` spanning the plane with unit normal ``n``, with
     ``e1 × e2 = n`` (a turn by θ in (e1, e2) coordinates is a turn by θ about ``n``)."""

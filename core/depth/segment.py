@@ -3,7 +3,10 @@
 A block stands out of the table it rests on, and its outline is a depth jump wherever it stands
 in front of something else. Around a box (xyxy px) the table plane is fitted
 (:func:`~cell.core.depth.plane.fit_plane` on a ring ``ring_margin`` × the box's size wide: wide
-enough that the table outweighs the top face of a block the box covers only in part); the
+enough that the table outweighs the top face of a block the box covers only in part; where a
+second surface fills a quarter of the ring, the floor or a fixture beyond the table's edge, it is
+fitted too (:func:`~cell.core.depth.plane.fit_planes`) and the block found on it is taken when
+its box fits the given one better by IoU ``plane_switch_iou``); the
 pixels of a search window (the box grown by
 ``pad`` of its size each side) that lie more than ``min_height`` above the plane are linked to
 their 4-neighbours unless the depth between them jumps by more than ``jump`` (+ ``jump_rel`` ×
@@ -31,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cell.core.depth.plane import Plane, fit_plane, ring_points
+from cell.core.depth.plane import Plane, fit_planes, ring_points
 
 
 @dataclass(frozen=True)
@@ -53,6 +56,7 @@ class BoxRefineConfig:
     plane_points: int = 1200
     plane_iterations: int = 80
     occluded_inside: float = 0.3
+    plane_switch_iou: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -174,11 +178,22 @@ def find_block(depth: np.ndarray, K: np.ndarray, box_xyxy: np.ndarray, config: B
     inside = depth[y1:y2, x1:x2]
     if inside.size == 0 or float(np.mean(np.isfinite(inside) & (inside > 0.05))) < cfg.min_valid:
         return BlockFind("no_depth")
-    if plane is None:
-        plane = fit_plane(ring_points(depth, K, box, margin=cfg.ring_margin, max_points=cfg.plane_points),
-                          iterations=cfg.plane_iterations)
-        if plane is None:
-            return BlockFind("no_plane")
+    if plane is not None:
+        return _find_on_plane(depth, K, box, plane, cfg)
+    planes = fit_planes(ring_points(depth, K, box, margin=cfg.ring_margin, max_points=cfg.plane_points),
+                        iterations=cfg.plane_iterations)
+    if not planes:
+        return BlockFind("no_plane")
+    finds = [_find_on_plane(depth, K, box, pl, cfg) for pl in planes]
+    best = finds[0]
+    for f in finds[1:]:  # another surface around the box: the one whose block fits the box clearly better
+        if f.status == "found" and (best.status != "found"
+                                    or _overlaps(f.box, box)[0] > _overlaps(best.box, box)[0] + cfg.plane_switch_iou):
+            best = f
+    return best
+
+
+def _find_on_plane(depth: np.ndarray, K: np.ndarray, box: np.ndarray, plane: Plane, cfg: BoxRefineConfig) -> BlockFind:
     pad = cfg.pad
     for _ in range(2):
         out, touches, region = _refine_once(depth, K, box, plane, pad, cfg)
