@@ -137,7 +137,8 @@ class Grounder(Stage[ConfigT]):
     @abstractmethod
     def ground(self, observation: Observation, instruction: str) -> GroundingResult:
         """Return the target and base boxes (pixels, xyxy, inside the image) with scores and
-        the phrases they came from. Raise :class:`NothingGrounded` when a referenced block is
+        the phrases they came from, and each reference's block type where the grounder read one
+        (:attr:`~cell.core.data.grounding.GroundedPhrase.block_type`). Raise :class:`NothingGrounded` when a referenced block is
         not in view, :class:`AmbiguousReference` when a phrase fits several blocks equally,
         :class:`InstructionError` for an empty or unparseable instruction."""
 

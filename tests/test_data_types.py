@@ -1,5 +1,7 @@
 """Construction of the stage data types validates and raises typed errors."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -83,6 +85,23 @@ def test_grounding_checks():
         GroundingResult(g, g, (640, 480), "x" * 40, "juggle")
     with pytest.raises(ValidationError, match="span"):
         GroundingResult(GroundedPhrase([1, 1, 5, 5], 0.5, "a", (0, 99)), g, (640, 480), "short")
+    assert GroundedPhrase([10, 10, 50, 60], 0.9, "the orange box", block_type="hole_block").block_type == "hole_block"
+    with pytest.raises(ValidationError, match="block type"):
+        GroundedPhrase([10, 10, 50, 60], 0.9, "the orange box", block_type="box")
+
+
+def test_a_grounding_crosses_the_sunrise_service_with_its_block_types():
+    from cell.plugins.hardware.iiwa.simservice import grounding_from_json, grounding_to_json
+
+    g = GroundingResult(GroundedPhrase([10, 10, 50, 60], 0.9, "the white pin", block_type="peg"),
+                        GroundedPhrase([60, 10, 90, 60], 0.8, "the orange box", block_type="hole_block"),
+                        (640, 480), "insert the white pin into the hole of the orange box", "insert")
+    back = grounding_from_json(json.loads(json.dumps(grounding_to_json(g))))
+    assert (back.target.block_type, back.base.block_type, back.action) == ("peg", "hole_block", "insert")
+    bad = grounding_to_json(g)
+    bad["base"]["block_type"] = "socket"
+    with pytest.raises(ValidationError, match="block type"):
+        grounding_from_json(bad)
 
 
 def test_pose_grasp_checks():

@@ -131,6 +131,12 @@ def test_block_types_phrase_first_then_the_type_head() -> None:
     assert resolve_block_types(obs, g3, eye, P3)[0][1] == "hole_block"
     assert resolve_block_types(obs, g3, eye, P3, action="insert")[0] == ["peg", "hole_block"]
     assert resolve_block_types(obs, g3, eye, P3)[0][0] == "cylinder"
+    # the type the grounder read from the whole instruction comes before the phrase's own noun:
+    # "into the hole of the orange box" names a block with a hole
+    g4 = GroundingResult(GroundedPhrase(box, 1.0, "the white pin"),
+                         GroundedPhrase(box, 1.0, "the orange box", block_type="hole_block"), image_size=(64, 48),
+                         action="insert")
+    assert resolve_block_types(obs, g4, eye, P) == (["peg", "hole_block"], ["phrase", "grounding"])
     # no type head and no depth: what the phrases do not name stays unknown
     assert resolve_block_types(obs, g2, eye, None) == ([None, "slot_block"], ["unknown", "phrase"])
 

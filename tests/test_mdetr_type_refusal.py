@@ -59,3 +59,34 @@ def test_a_type_not_in_view_is_refused_and_the_true_instruction_is_not(grounder)
     assert refused_absent >= n / 2, (refused_absent, n)
     # the shipped weights refuse 14 % of true instructions on val (model card): at most 2 of these 8
     assert grounded_true >= n - 2, (grounded_true, n)
+
+
+def test_the_grounding_says_the_block_type_it_read(grounder):  # type: ignore[no-untyped-def]
+    """Each grounded reference carries the type the reader read from the whole instruction, so
+    the pose stage need not guess it from the phrase's noun: "the hole of the red box" is a block
+    with a hole, though "box" alone would say a cube."""
+    from cell.plugins.hardware.pybullet.datagen.config import DatagenConfig
+    from cell.plugins.hardware.pybullet.datagen.generator import ImageGenerator
+    gen = ImageGenerator(DatagenConfig())
+    checked = 0
+    try:
+        for i in range(12):
+            s = gen.generate(29, i)
+            t = s.task
+            if t.action != "insert" or t.base_span is None:
+                continue
+            obs = Observation(rgb=s.rgb, camera=Camera(CameraIntrinsics.from_K(s.K, s.rgb.shape[1], s.rgb.shape[0]),
+                                                       s.T_world_cam), depth=s.depth)
+            base = next(x for x in s.instances if x.block_id == t.base_id)
+            target = next(x for x in s.instances if x.block_id == t.target_id)
+            text = f"insert the {target.color} peg into the hole of the {base.color} box"
+            try:
+                g = grounder.ground(obs, text)
+            except GroundingError:
+                continue
+            assert (g.target.block_type, g.base.block_type) == ("peg", "hole_block")
+            assert g.base.phrase.endswith(f"the {base.color} box")
+            checked += 1
+    finally:
+        gen.close()
+    assert checked >= 1

@@ -18,13 +18,18 @@ class GroundedPhrase:
 
     ``box_xyxy``: (x1, y1, x2, y2) in pixels, x1 < x2 and y1 < y2. ``score`` in [0, 1].
     ``phrase``: the words of the instruction it came from; ``span``: their [start, end)
-    character offsets into the instruction, when known.
+    character offsets into the instruction, when known. ``block_type``: the block type (one of
+    :data:`cell.core.blocks.vocabulary.BLOCK_TYPES`) the grounder read the reference as naming,
+    from the whole instruction ("the hole of the orange box" names a block with a hole though the
+    phrase's noun is "box"), or None when it read none; a pose stage takes it over the phrase's
+    own words.
     """
 
     box_xyxy: np.ndarray
     score: float
     phrase: str = ""
     span: tuple[int, int] | None = None
+    block_type: str | None = None
 
     def __post_init__(self) -> None:
         box = frozen_array(self.box_xyxy, "box_xyxy", shape=(4,))
@@ -40,6 +45,11 @@ class GroundedPhrase:
             if len(s) != 2 or s[0] < 0 or s[1] < s[0]:
                 raise ValidationError(f"span must be [start, end) with 0 ≤ start ≤ end, got {self.span}", field="span")
             object.__setattr__(self, "span", s)
+        if self.block_type is not None:
+            from cell.core.blocks.vocabulary import BLOCK_TYPES
+            if self.block_type not in BLOCK_TYPES:
+                raise ValidationError(f"unknown block type {self.block_type!r}; known: {', '.join(BLOCK_TYPES)}",
+                                      field="block_type", value=self.block_type)
 
 
 @dataclass(frozen=True)

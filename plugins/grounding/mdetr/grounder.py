@@ -256,7 +256,8 @@ class MdetrGrounder(Grounder[MdetrConfig]):
                                          f"(scores {', '.join(f'{c[1]:.2f}' for c in cands)})",
                                          role=role, candidates=cands)
             box = _pixel_box(d.best.box_xyxy * scale, W, H)
-            phrases[role] = GroundedPhrase(box_xyxy=box, score=d.confidence(), phrase=phrase, span=ref.span)
+            phrases[role] = GroundedPhrase(box_xyxy=box, score=d.confidence(), phrase=phrase, span=ref.span,
+                                           block_type=ref.type)
         log.debug("grounded", ms=round(1000 * (time.perf_counter() - t0), 1))
         return GroundingResult(target=phrases["target"], base=phrases["base"], image_size=(W, H),
                                instruction=instruction,

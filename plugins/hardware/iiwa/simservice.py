@@ -222,7 +222,7 @@ def task_from_json(d: dict[str, Any]) -> Task:
 
 def _phrase_to_json(p: GroundedPhrase) -> dict[str, Any]:
     return {"box_xyxy": np.asarray(p.box_xyxy, dtype=np.float64).tolist(), "score": float(p.score),
-            "phrase": p.phrase, "span": p.span}
+            "phrase": p.phrase, "span": p.span, "block_type": p.block_type}
 
 
 def grounding_to_json(g: GroundingResult) -> dict[str, Any]:
@@ -232,8 +232,9 @@ def grounding_to_json(g: GroundingResult) -> dict[str, Any]:
 
 def grounding_from_json(d: dict[str, Any]) -> GroundingResult:
     def ph(x: dict[str, Any]) -> GroundedPhrase:
+        bt = x.get("block_type")
         return GroundedPhrase(np.asarray(x["box_xyxy"], dtype=np.float64), float(x["score"]), str(x.get("phrase", "")),
-                              _span(x.get("span")))
+                              _span(x.get("span")), None if bt is None else str(bt))
     w, h = d["image_size"]
     return GroundingResult(ph(d["target"]), ph(d["base"]), (int(w), int(h)), str(d.get("instruction", "")),
                            d.get("action"))

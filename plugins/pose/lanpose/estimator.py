@@ -117,10 +117,11 @@ def sized_types(observation: Observation, boxes: Sequence[np.ndarray]) -> list[l
 def resolve_block_types(observation: Observation, grounding: GroundingResult, T_cam_rgb: list[np.ndarray],
                         type_prob: np.ndarray | None = None, action: str | None = None
                         ) -> tuple[list[str | None], list[str]]:
-    """Types of the (target, base) blocks and where each came from (``"phrase"``, ``"network"``,
-    ``"depth"`` or ``"unknown"``).
+    """Types of the (target, base) blocks and where each came from (``"grounding"``, ``"phrase"``,
+    ``"network"``, ``"depth"`` or ``"unknown"``).
 
-    The grounded phrase first. For a generic phrase, with the network's type head
+    The type the grounder read first (``block_type``), else the one the grounded phrase's words
+    name. For a generic phrase, with the network's type head
     (``type_prob`` 2×T, BLOCK_TYPES order): the most probable pair that makes a valid assembly,
     the phrase-named types held fixed, among the types whose size fits the block's depth pixels
     (:func:`sized_types`) when the observation has depth. Without it, the type whose shape best explains the depth
@@ -133,8 +134,8 @@ def resolve_block_types(observation: Observation, grounding: GroundingResult, T_
     from cell.core.blocks.identify import measure_type
     from cell.core.blocks.vocabulary import BLOCK_TYPES
     roles = (grounding.target, grounding.base)
-    types: list[str | None] = [phrase_block_type(r.phrase) for r in roles]
-    src = ["phrase" if t else "unknown" for t in types]
+    types: list[str | None] = [r.block_type or phrase_block_type(r.phrase) for r in roles]
+    src = ["grounding" if r.block_type else "phrase" if t else "unknown" for r, t in zip(roles, types)]
     if None not in types:
         return types, src
     if type_prob is not None:
