@@ -298,7 +298,8 @@ SIDE_COMPLEMENTS: dict[str, tuple[str, ...]] = {
               "toward the camera", "on the camera side", "on the side facing the robot", "on the far side, toward the robot",
               "nearer the robot", "so it ends up above it in the picture", "(in front = the upper side, nearer the camera)",
               "i mean on its top side in the picture", "on the side of it toward the robot", "just above it in the view",
-              "up toward the top edge", "so above it, toward the camera"),
+              "up toward the top edge", "so above it, toward the camera", "top side of {N} as seen here",
+              "on the upper side of {N} in the picture", "above {N} in the view"),
     "back": ("on its bottom side in the picture", "on the side towards the bottom of the picture",
              "towards the bottom of the image", "on the lower side", "on the bottom-of-picture side",
              "on the side facing the bottom of the picture", "toward the bottom of the pic",
@@ -307,13 +308,15 @@ SIDE_COMPLEMENTS: dict[str, tuple[str, ...]] = {
              "away from the camera", "on the side away from the robot", "lower in the image", "so below it in the image",
              "closer to the bottom of the frame", "on the side of it away from the robot", "toward the bottom edge",
              "so it ends up below it in the picture", "(behind = the lower side, further from the camera)",
-             "i mean on its bottom side in the picture", "just under it in the view", "down toward the bottom edge"),
+             "i mean on its bottom side in the picture", "just under it in the view", "down toward the bottom edge",
+             "bottom side of {N} as seen here", "on the lower side of {N} in the picture", "below {N} in the view"),
     "left": ("on its left", "on its left side", "on the left-hand side", "to its left", "on the left side of it",
              "left side", "on {N}'s left", "on {N}'s left side", "to {N}'s left", "on {N}'s left-hand side",
-             "on the left of it", "(left side as seen)"),
+             "on the left of it", "(left side as seen)", "left side of {N} as seen here", "on the left of {N} in the picture"),
     "right": ("on its right", "on its right side", "on the right-hand side", "to its right", "on the right side of it",
               "right side", "on {N}'s right", "on {N}'s right side", "to {N}'s right", "on {N}'s right-hand side",
-              "on the right of it", "(right side as seen)"),
+              "on the right of it", "(right side as seen)", "right side of {N} as seen here",
+              "on the right of {N} in the picture"),
 }
 """Phrases after the base that say which side of it ({N}: the base's noun, "on the box's right");
 for front and back, as the picture shows them."""
