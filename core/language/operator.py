@@ -490,6 +490,14 @@ FRAMES: tuple[str, ...] = (
     "the one to move is {T}; {V} it {P} {B}",
     "{T} needs to be placed {P} {B}",
     "{T} should be put {P} {B}",
+    "{T} {P} {B}, {V} em",
+    "{P} {B}, thats where {T} goes",
+    "{T}, i need that {P} {B}",
+    "{T} {P} {B}, {V} it",
+    "{P} {B} is where {T} should end up",
+    "{P} {B} is where {T} goes, so {PU} it and {V} it there",
+    "so {T}, i need it {P} {B}",
+    "{T} {P} {B}, {V} it there",
 )
 """Sentence frames: ``{V}`` verb, ``{P}`` preposition, ``{T}`` target, ``{B}`` base, ``{PU}`` a
 pickup verb; "it" / "that" refers back to whichever block was named first ("take the bar and put
