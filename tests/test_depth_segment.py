@@ -193,10 +193,10 @@ def test_find_block_says_why_nothing_was_refined() -> None:
 
 
 def test_a_block_at_the_table_edge_is_measured_on_the_table_not_on_the_floor_beyond() -> None:
-    """Scene 3300: the tilted table's low corner lies below the floor, and the ring around the
-    cube standing at that edge shows more floor than table. The cube is found on the table it
-    stands on (its box, a cube's size), not grown into the table as if the table stood out of the
-    floor."""
+    """Scene 3300: the tilted table's low corner lies below the floor, and beyond the edge where
+    the cube stands the floor rises above the table. On one plane the cube's pixels join the
+    floor's and the block grows into it; with the floor told apart as a second surface the cube is
+    found as it is (its box, a cube's size)."""
     from cell.core.blocks.identify import size_fits_type
     from cell.core.depth.measure import measure_region
     from cell.core.depth.plane import fit_plane, ring_points
@@ -213,10 +213,8 @@ def test_a_block_at_the_table_edge_is_measured_on_the_table_not_on_the_floor_bey
         depth, Kc = rgbd.depth, D435I_COLOR_640x480.K
     finally:
         w.close()
-    table_n = np.asarray(fit_plane(ring_points(depth, Kc, truth + np.array([40.0, 80, 40, 80]))).n)
     most = fit_plane(ring_points(depth, Kc, truth, margin=1.0, max_points=1200), iterations=80)
-    assert most is not None and abs(float(most.n @ table_n)) < 0.99  # the ring shows the floor most
-    alone = find_block(depth, Kc, truth, BoxRefineConfig(plane_switch_iou=2.0))  # the floor's plane only
+    alone = find_block(depth, Kc, truth, plane=most)  # one plane, the floor's pixels beyond the edge not told apart
     assert alone.status != "found" or box_iou(alone.box, truth) < 0.6
     found = find_block(depth, Kc, truth)
     assert found.status == "found" and box_iou(found.box, truth) > 0.85

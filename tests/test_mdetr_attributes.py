@@ -313,3 +313,24 @@ def test_a_box_without_depth_is_undecided_not_empty() -> None:
     dec = {"target": RoleDecision(blind, (), (4, 16)), "base": RoleDecision(_cand(2, WHITE, 0.8), (), (20, 32))}
     out = verify_colors(dec, _image(), text, _iou, measure=m)
     assert out["target"].best.query == 0 and out["target"].color_fit is True
+
+
+def test_a_block_whose_type_depth_confirms_wins_over_one_it_cannot_measure() -> None:
+    """"the white bar" with two white blocks in view: one cut by the image border (its size says
+    nothing, None) that the network prefers, and the whole bar (its size fits): the bar is the
+    target, and without depth the network's ranking stands."""
+    text = "put the white bar left of the blue cube"
+    img = _image()
+    img[5:30, 180:200] = COLORS["white"]  # a white block at the right border
+    cut, bar, cube = _cand(0, [180, 5, 200, 30], 0.9), _cand(1, WHITE, 0.5), _cand(2, BLUE, 0.8)
+
+    def fits(c, type_name):  # type: ignore[no-untyped-def]
+        return {0: None, 1: type_name == "bar", 2: type_name == "cube"}[c.query]
+
+    dec = {"target": RoleDecision(cut, (bar,), _span(text, "the white bar"), pool=(cut, bar, cube)),
+           "base": RoleDecision(cube, (), _span(text, "the blue cube"), pool=(cube, cut, bar))}
+    out = verify_colors(dec, img, text, _iou, measure=DepthStub(fits=fits))
+    assert out["target"].best.query == 1 and out["target"].type_fit is True
+    assert out["base"].best.query == 2
+    plain = verify_colors(dec, img, text, _iou)
+    assert plain["target"].best.query == 0

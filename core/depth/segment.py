@@ -3,10 +3,13 @@
 A block stands out of the table it rests on, and its outline is a depth jump wherever it stands
 in front of something else. Around a box (xyxy px) the table plane is fitted
 (:func:`~cell.core.depth.plane.fit_plane` on a ring ``ring_margin`` × the box's size wide: wide
-enough that the table outweighs the top face of a block the box covers only in part; where a
-second surface fills a quarter of the ring, the floor or a fixture beyond the table's edge, it is
-fitted too (:func:`~cell.core.depth.plane.fit_planes`) and the block found on it is taken when
-its box fits the given one better by IoU ``plane_switch_iou``); the
+enough that the table outweighs the top face of a block the box covers only in part). Where a
+second surface fills a quarter of the ring (:func:`~cell.core.depth.plane.fit_planes`: the floor
+beyond a tilted table's low edge, a fixture), the block is looked for on each surface, the
+pixels of the other one left out when it meets this one at an angle (``cross_angle_deg``; a
+block's top face is parallel to its table), and the one found on the second surface is taken
+when its box fits the given one better by IoU ``plane_switch_iou``, or as well while more of the
+pixels around it lie on that surface (``plane_switch_support``: it stands on it). The
 pixels of a search window (the box grown by
 ``pad`` of its size each side) that lie more than ``min_height`` above the plane are linked to
 their 4-neighbours unless the depth between them jumps by more than ``jump`` (+ ``jump_rel`` ×
@@ -32,6 +35,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from cell.core.depth.plane import Plane, fit_planes, ring_points
@@ -57,19 +61,25 @@ class BoxRefineConfig:
     plane_iterations: int = 80
     occluded_inside: float = 0.3
     plane_switch_iou: float = 0.1
+    plane_switch_support: float = 0.2
+    support_band: int = 4
+    cross_angle_deg: float = 2.0
 
 
 @dataclass(frozen=True)
 class BlockRegion:
     """The pixels found for a block: their camera-frame ``points`` (N×3 m), their ``heights``
     above the table (N, m), the table ``plane``, and their image ``rows`` / ``cols`` (N, px of
-    the depth image)."""
+    the depth image). ``support``: the fraction of the measured pixels just around the block
+    (a band ``support_band`` px wide) that lie on the plane: near 1 for the surface the block
+    stands on, lower for another one it is merely seen against."""
 
     points: np.ndarray
     heights: np.ndarray
     plane: Plane
     rows: np.ndarray | None = None
     cols: np.ndarray | None = None
+    support: float | None = None
 
 
 @dataclass(frozen=True)
@@ -184,19 +194,35 @@ def find_block(depth: np.ndarray, K: np.ndarray, box_xyxy: np.ndarray, config: B
                         iterations=cfg.plane_iterations)
     if not planes:
         return BlockFind("no_plane")
-    finds = [_find_on_plane(depth, K, box, pl, cfg) for pl in planes]
+    finds = [_find_on_plane(depth, K, box, pl, cfg, [q for q in planes if q is not pl and _crosses(q, pl, cfg)])
+             for pl in planes]
     best = finds[0]
-    for f in finds[1:]:  # another surface around the box: the one whose block fits the box clearly better
-        if f.status == "found" and (best.status != "found"
-                                    or _overlaps(f.box, box)[0] > _overlaps(best.box, box)[0] + cfg.plane_switch_iou):
+    for f in finds[1:]:  # another surface around the box: the one whose block fits the box clearly better,
+        if f.status != "found":  # or as well and stands on it clearly more
+            continue
+        if best.status != "found":
+            best = f
+            continue
+        gain = _overlaps(f.box, box)[0] - _overlaps(best.box, box)[0]
+        more = (f.region.support or 0.0) - (best.region.support or 0.0)
+        if gain > cfg.plane_switch_iou or (gain > -cfg.plane_switch_iou and more > cfg.plane_switch_support):
             best = f
     return best
 
 
-def _find_on_plane(depth: np.ndarray, K: np.ndarray, box: np.ndarray, plane: Plane, cfg: BoxRefineConfig) -> BlockFind:
+def _crosses(q: Plane, plane: Plane, cfg: BoxRefineConfig) -> bool:
+    """Whether surface ``q`` meets ``plane`` at more than ``cross_angle_deg`` (the floor beyond a
+    tilted table's edge does; a block's top face, parallel to the table it stands on, does not)."""
+    return abs(float(q.n @ plane.n)) < np.cos(np.deg2rad(cfg.cross_angle_deg))
+
+
+def _find_on_plane(depth: np.ndarray, K: np.ndarray, box: np.ndarray, plane: Plane, cfg: BoxRefineConfig,
+                   others: list[Plane] | None = None) -> BlockFind:
+    """The block in ``box`` standing out of ``plane``; pixels lying on one of the ``others`` (another
+    surface around the box, the floor beyond the table's edge) are no block pixels."""
     pad = cfg.pad
     for _ in range(2):
-        out, touches, region = _refine_once(depth, K, box, plane, pad, cfg)
+        out, touches, region = _refine_once(depth, K, box, plane, pad, cfg, others or [])
         if out is None or not touches:
             break
         pad = 2.5 * pad
@@ -209,7 +235,8 @@ def _find_on_plane(depth: np.ndarray, K: np.ndarray, box: np.ndarray, plane: Pla
 
 
 def _refine_once(depth: np.ndarray, K: np.ndarray, box: np.ndarray, plane: Plane, pad: float,
-                 cfg: BoxRefineConfig) -> tuple[np.ndarray | None, bool, "BlockRegion | None"]:
+                 cfg: BoxRefineConfig,
+                 others: list[Plane] | None = None) -> tuple[np.ndarray | None, bool, "BlockRegion | None"]:
     H, W = depth.shape
     bw, bh = box[2] - box[0], box[3] - box[1]
     X1, Y1 = int(max(0, np.floor(box[0] - pad * bw - 2))), int(max(0, np.floor(box[1] - pad * bh - 2)))
@@ -217,11 +244,14 @@ def _refine_once(depth: np.ndarray, K: np.ndarray, box: np.ndarray, plane: Plane
     if X2 - X1 < 3 or Y2 - Y1 < 3:
         return None, False, None
     z = depth[Y1:Y2, X1:X2].astype(np.float64)
+    measured = (z > 0.05) & np.isfinite(z)
     vv, uu = np.mgrid[Y1:Y2, X1:X2]
     u, v = uu + 0.5, vv + 0.5
     P = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], axis=-1)
     height = P @ plane.n - plane.d
     has = (z > 0.05) & np.isfinite(z)
+    for q in others or []:  # pixels on another surface (the floor beyond the table's edge) are no block
+        has &= np.abs(P @ q.n - q.d) >= cfg.min_height
     above = has & (height > cfg.min_height)
     thr = cfg.jump + cfg.jump_rel * z
     n, labels = _components(above, z, thr)
@@ -240,8 +270,6 @@ def _refine_once(depth: np.ndarray, K: np.ndarray, box: np.ndarray, plane: Plane
     keep |= split & (n_in >= cfg.occluded_inside * np.maximum(total, 1)) & (total >= cfg.min_pixels)
     mask = keep[labels] & above
     if cfg.grow > 0:
-        import cv2
-
         k = np.ones((2 * cfg.grow + 1, 2 * cfg.grow + 1), np.uint8)
         grown = cv2.dilate(mask.astype(np.uint8), k) > 0
         mask = mask | (grown & has & (height > cfg.base_height) & ~(above & ~keep[labels]))
@@ -249,5 +277,9 @@ def _refine_once(depth: np.ndarray, K: np.ndarray, box: np.ndarray, plane: Plane
     x1, x2, y1, y2 = xs.min(), xs.max(), ys.min(), ys.max()
     touches = (x1 == 0 and X1 > 0) or (y1 == 0 and Y1 > 0) or (x2 == mask.shape[1] - 1 and X2 < W) \
         or (y2 == mask.shape[0] - 1 and Y2 < H)
-    region = BlockRegion(points=P[mask], heights=height[mask], plane=plane, rows=Y1 + ys, cols=X1 + xs)
+    kb = np.ones((2 * cfg.support_band + 1, 2 * cfg.support_band + 1), np.uint8)
+    band = (cv2.dilate(mask.astype(np.uint8), kb) > 0) & ~mask & measured
+    support = float(np.mean(np.abs(height[band]) < cfg.min_height)) if band.any() else None
+    region = BlockRegion(points=P[mask], heights=height[mask], plane=plane, rows=Y1 + ys, cols=X1 + xs,
+                         support=support)
     return np.array([X1 + x1, Y1 + y1, X1 + x2 + 1, Y1 + y2 + 1], float), bool(touches), region

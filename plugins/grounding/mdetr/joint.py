@@ -176,6 +176,14 @@ class Checks:
             return False
         return not (ev.related.get(id(chosen)) is True and ev.related.get(id(x)) is not True)
 
+    def sure(self, role: str, x: Any) -> bool:
+        """Whether depth confirms the type the role's phrase names for ``x`` (its size measured to
+        fit). A block the image border cuts, or one depth cannot measure, is allowed but not
+        confirmed, and where both roles are satisfied either way yields to one that is ("the flat
+        white bar" is the whole bar in view, not a white block cut by the border)."""
+        ev = self.roles[role]
+        return ev.type is not None and ev.typed.get(id(x)) is True
+
     def apart(self, a: Any, b: Any) -> bool:
         """Whether two candidates are distinct blocks (other queries, box IoU ≤ 0.5)."""
         return a.query != b.query and self.iou_fn(a.box_xyxy, b.box_xyxy) <= 0.5
@@ -183,14 +191,17 @@ class Checks:
 
 def best_pair(checks: Checks) -> tuple[Any, Any] | None:
     """The (target, base) pair of distinct blocks from the two pools with the most satisfied
-    roles, then the highest product of role scores (the first such pair in pool order); None when
-    no two distinct blocks are in the pools."""
+    roles, then (both satisfied) the most whose type depth confirms (:meth:`Checks.sure`), then the highest
+    product of role scores (the first such pair in pool order); None when no two distinct blocks
+    are in the pools."""
     pair, key = None, None
     for t in checks.roles["target"].pool:
         for b in checks.roles["base"].pool:
             if not checks.apart(t, b):
                 continue
-            k = (checks.satisfies("target", t) + checks.satisfies("base", b), t.score * b.score)
+            ok_t, ok_b = checks.satisfies("target", t), checks.satisfies("base", b)
+            sure = checks.sure("target", t) + checks.sure("base", b) if ok_t and ok_b else 0
+            k = (ok_t + ok_b, sure, t.score * b.score)
             if key is None or k > key:
                 pair, key = (t, b), k
     return pair
