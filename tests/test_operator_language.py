@@ -307,3 +307,18 @@ def test_a_base_that_names_no_type_has_the_opening_the_preposition_names():
             found += 1  # a colour and a generic noun: the look-alikes of a remark never say their colour again
             assert r.base.type == ("hole_block" if m.group(1) in ("hole", "opening") else "slot_block"), e.text
     assert found > 20
+
+
+def test_a_reference_among_a_pair_says_its_place_colour_and_type(described):
+    """"the lower of the two blue bars": the place is the adjective's, colour and type the plural's."""
+    from cell.core.language.operator import _plural
+
+    assert (_plural("box"), _plural("block with the slot"), _plural("key")) == ("boxes", "blocks with the slot", "keys")
+    found = 0
+    for kind, adjectives in lx.PLACE_ADJECTIVES.items():
+        adj = "|".join(re.escape(x) for x in lx.part(adjectives, "train"))
+        for e, ref, words in described:
+            if re.match(rf"^the ({adj}) (one )?of (the two|both|the 2) ", words):
+                assert ref.place == kind, e.text
+                found += 1
+    assert found > 20

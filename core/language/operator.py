@@ -48,6 +48,9 @@ after the base ("next to the bar, on its left"; "beside the cube, towards the to
 CONFIRM_SHARE: float = 0.2
 """Share of the other side actions that say the side again after the base ("above the bar, on its
 top side in the picture")."""
+PAIR_SHARE: float = 0.25
+"""Of the references said by a place adjective, the share said among a pair ("the lower of
+the two blue bars")."""
 PURPOSE_SHARE: float = 0.05
 """Share of requests that start with a reason ("for the next test, …")."""
 PLACE_ADJECTIVE_SHARE: float = 0.35
@@ -227,7 +230,10 @@ def _reference(w: _Writer, ref: _Ref, tag: str, *, anchor: bool = False) -> None
     if ref.place is not None and not anchor and rng.random() < PLACE_ADJECTIVE_SHARE:
         place_adj = w.pick(lx.PLACE_ADJECTIVES[ref.place])  # "the left one", "the upper red cube"
         det = "the"
-    if place_adj is not None:
+    if place_adj is not None and rng.random() < PAIR_SHARE:  # "the lower of the two blue bars"
+        words = [det, place_adj, _pick(("of the two", "one of the two", "of both", "of the 2"), rng), color,
+                 _plural(noun)]
+    elif place_adj is not None:
         words = [det, place_adj, color, noun if rng.random() < 0.6 else _pick(("one", "piece"), rng)]
         if words[-1] in ("one", "piece"):
             ref.type = None
@@ -340,6 +346,15 @@ def _distractor(w: _Writer, ref: _Ref) -> None:
     _reference(sub, other, "O")
     for text, _ in sub.parts:
         w.add(text)
+
+
+def _plural(noun: str) -> str:
+    """The plural of a noun phrase ("box" → "boxes", "block with the slot" → "blocks with the slot")."""
+    words = noun.split(" ")
+    i = next((k - 1 for k, x in enumerate(words) if k > 0 and x in ("with", "that", "of", "w/")), len(words) - 1)
+    x = words[i]
+    words[i] = x + "es" if x.endswith(("s", "x", "sh", "ch")) else x[:-1] + "ies" if x.endswith("y") and x[-2:-1] not in "aeiou" else x + "s"
+    return " ".join(words)
 
 
 def _anaphor(w: _Writer, ref: _Ref, tag: str) -> None:
