@@ -33,7 +33,7 @@ def _load(path: Path) -> list[dict]:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     ap.add_argument("--plugins", default="mdetr,pybullet")
     ap.add_argument("--set", action="append", default=[], dest="sets")
     ap.add_argument("--limit", type=int, default=0)

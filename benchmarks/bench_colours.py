@@ -45,7 +45,7 @@ def nominal_hue_rule(pixels: np.ndarray, reference: np.ndarray) -> np.ndarray:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     ap.add_argument("--data", required=True, help="datagen folders, comma-separated")
     ap.add_argument("--images", type=int, default=300)
     ap.add_argument("--weights", default="")

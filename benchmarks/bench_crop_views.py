@@ -22,7 +22,7 @@ CROP = (480, 360)
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     ap.add_argument("--data", required=True)
     ap.add_argument("--limit", type=int, default=0)
     ap.add_argument("--no-depth", action="store_true")

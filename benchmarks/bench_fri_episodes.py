@@ -39,7 +39,7 @@ def _free_udp_port() -> int:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     ap.add_argument("--episodes", type=int, default=20)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--quality", default="strict", choices=("strict", "tolerant", "simulation"))

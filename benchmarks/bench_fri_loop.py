@@ -173,7 +173,7 @@ def run_variant(variant: str, seconds: float, work: Workload, seed0: int) -> dic
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--variants", default="process,thread")
     ap.add_argument("--repeats", type=int, default=1)

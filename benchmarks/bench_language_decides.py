@@ -97,7 +97,7 @@ ROWS = {  # name: (read_action, network_only, randomised outputs)
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     ap.add_argument("--data", required=True)
     ap.add_argument("--images", type=int, default=300)
     ap.add_argument("--rows", default=";".join(ROWS), help="subset of the rows, separated by semicolons")

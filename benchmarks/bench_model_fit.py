@@ -76,7 +76,7 @@ def _run(data: Path, max_images: int, fixed: bool, min_trim: float | None = None
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     ap.add_argument("--data", type=Path, required=True)
     ap.add_argument("--max-images", type=int, default=300)
     args = ap.parse_args()

@@ -93,7 +93,7 @@ def score(examples, read) -> dict:  # type: ignore[no-untyped-def]
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     ap.add_argument("--n", type=int, default=1000, help="sentences per set")
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--weights", default="", help="reader weights (default: the shipped ones)")

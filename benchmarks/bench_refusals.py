@@ -77,7 +77,7 @@ def ambiguous_variant(caption: str, spans: dict[str, tuple[int, int]], blocks: l
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     ap.add_argument("--data", required=True)
     ap.add_argument("--plugins", default="mdetr")
     ap.add_argument("--limit", type=int, default=300)

@@ -45,7 +45,7 @@ def noisy(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, scale: float, seed:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     ap.add_argument("--data", required=True)
     ap.add_argument("--images", type=int, default=150)
     ap.add_argument("--scales", default="0,0.5,1,2")

@@ -21,7 +21,7 @@ MIN_PX = 250
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     ap.add_argument("--scenes", type=int, default=100)
     ap.add_argument("--seed", type=int, default=0, help="first scene seed")
     ap.add_argument("--out", default="")

@@ -31,7 +31,7 @@ def _scene_types(ex) -> set[str]:  # type: ignore[no-untyped-def]
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     ap.add_argument("--data", required=True)
     ap.add_argument("--limit", type=int, default=0)
     args = ap.parse_args()

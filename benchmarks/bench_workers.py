@@ -41,7 +41,7 @@ def _run(plugins: str, n: int, workers: int, threads_for: int) -> tuple[dict[str
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     ap.add_argument("--episodes", type=int, default=16)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--plugins", default="mdetr,lanpose,pybullet")
