@@ -200,8 +200,10 @@ def find_block(depth: np.ndarray, K: np.ndarray, box_xyxy: np.ndarray, config: B
     for f in finds[1:]:  # another surface around the box: the one whose block fits the box clearly better,
         if f.status != "found":  # or as well and stands on it clearly more
             continue
-        if best.status != "found":
+        if best.status != "found" or best.box is None or best.region is None:
             best = f
+            continue
+        if f.box is None or f.region is None:
             continue
         gain = _overlaps(f.box, box)[0] - _overlaps(best.box, box)[0]
         more = (f.region.support or 0.0) - (best.region.support or 0.0)
