@@ -1,6 +1,6 @@
 """Why a grounder refuses, and whether it refuses what it should.
 
-    python benchmarks/bench_refusals.py --data data/calib [--plugins mdetr] [--limit 300] [--out FILE]
+    python benchmarks/bench_refusals.py --data data/calib [--plugins mdetr] [--limit 300] [--out FILE] [--rows FILE]
 
 On every image of a ``cell datagen`` folder, through ``ground`` as a user meets the stage:
 
@@ -12,7 +12,9 @@ On every image of a ``cell datagen`` folder, through ``ground`` as a user meets 
   block" or "the <noun>" where two or more well-visible blocks other than the other role's
   block share that colour or type (:func:`ambiguous_variant`); the right answer is a refusal.
 
-Prints one JSON object: counts and rates per kind.
+Prints one JSON object: counts and rates per kind. ``--rows FILE`` also writes one JSON line per image
+(its caption, the outcome of each caption, the refusal's message, the boxes grounded and the true ones), to
+read where the false refusals and the wrong answers come from.
 """
 
 from __future__ import annotations
@@ -83,6 +85,7 @@ def main() -> int:
     ap.add_argument("--limit", type=int, default=300)
     ap.add_argument("--set", dest="sets", action="append", default=[], help="config overrides (KEY=VALUE)")
     ap.add_argument("--out", default="")
+    ap.add_argument("--rows", default="", help="write one JSON line per image to this file")
     args = ap.parse_args()
 
     from tqdm import tqdm
@@ -103,6 +106,7 @@ def main() -> int:
     absent_c: Counter = Counter()
     amb_c: Counter = Counter()
     amb_kind: Counter = Counter()
+    rows: list[dict[str, Any]] = []
     t0 = time.perf_counter()
     for ex in tqdm(exs, desc="refusals", unit="img"):
         obs = example_observation(ex)
@@ -111,8 +115,16 @@ def main() -> int:
         if own.result is not None:
             kind = "right" if all(role_hits(own.result, ex.boxes).values()) else "wrong"
         true_c[kind] += 1
-        absent_c[ground_outcome(stage, obs, absent_variant(ex)[1]).kind] += 1
+        absent_caption = absent_variant(ex)[1]
+        absent = ground_outcome(stage, obs, absent_caption)
+        absent_c[absent.kind] += 1
         rel = str(ex.path.relative_to(Path(args.data))).replace("\\", "/")
+        row: dict[str, Any] = {
+            "image": rel, "caption": ex.caption, "true": kind, "message": own.message,
+            "true_boxes": {r: [float(v) for v in ex.boxes[r]] for r in ("target", "base")},
+            "boxes": ({r: [float(v) for v in getattr(own.result, r).box_xyxy] for r in ("target", "base")}
+                      if own.result is not None else None),
+            "absent_caption": absent_caption, "absent": absent.kind}
         anns = blocks.get(rel, [])
         var = ambiguous_variant(ex.caption, ex.spans, anns, ex.width, ex.height,
                                 np.random.default_rng([ex.image_id, 11]))
@@ -120,6 +132,8 @@ def main() -> int:
             k = ground_outcome(stage, obs, var[1]).kind
             amb_c[k] += 1
             amb_kind[(var[2], k != "grounded")] += 1
+            row.update(ambiguous_caption=var[1], ambiguous=k)
+        rows.append(row)
     stage.close()
     n = max(len(exs), 1)
     na = max(sum(amb_c.values()), 1)
@@ -139,6 +153,8 @@ def main() -> int:
     }
     if args.out:
         Path(args.out).write_text(json.dumps(res, indent=1))
+    if args.rows:
+        Path(args.rows).write_text("".join(json.dumps(r) + "\n" for r in rows))
     sys.stdout.write(json.dumps(res) + "\n")
     return 0
 
