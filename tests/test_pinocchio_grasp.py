@@ -91,6 +91,24 @@ def test_block_wider_than_the_stroke_has_no_grasp() -> None:
     assert any("stroke" in w for w in why)
 
 
+def test_the_type_the_grounding_read_beats_the_phrase_noun(planner: PinocchioGraspPlanner) -> None:
+    """"Orange peg into the hole of the purple box": the grounder reads a block with a hole, while
+    "box" alone is a cube's noun; the planner must check the assembly against the hole block (a
+    peg on the hole's floor), not against a solid cube it would sit 30 mm inside."""
+    Tb = on_table(0.6, 0.0, "hole_block")
+    Ta = Tb @ make_transform(t=[0.0, 0.0, 0.015])
+    req = request(on_table(0.5, -0.15, "peg"), Tb, Ta, target="peg", base="box", action="insert")
+    gr = req.grounding
+    read = dataclasses.replace(gr, base=dataclasses.replace(gr.base, block_type="hole_block"))
+    scene = estimate_scene(dataclasses.replace(req, grounding=read))
+    assert scene.base.type == "hole_block" and scene.type_source["base"] == "grounding"
+    planner.planning.grasps.check_assembly_pose(scene)  # the peg stands in the hole: no collision
+    cube = estimate_scene(req)  # no type read: the phrase's noun, a cube the peg would sit inside
+    assert cube.base.type == "cube" and cube.type_source["base"] == "phrase"
+    with pytest.raises(NoGraspFound, match="assembly pose is in collision"):
+        planner.planning.grasps.check_assembly_pose(cube)
+
+
 def test_side_action_approach_points_at_the_base() -> None:
     Tb = on_table(0.6, 0.0, "cube")
     Ta = Tb @ make_transform(t=[0.0, -0.0403, 0.0])
