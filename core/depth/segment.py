@@ -251,7 +251,7 @@ def _refine_once(depth: np.ndarray, K: np.ndarray, box: np.ndarray, plane: Plane
     u, v = uu + 0.5, vv + 0.5
     P = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], axis=-1)
     height = P @ plane.n - plane.d
-    has = (z > 0.05) & np.isfinite(z)
+    has = measured.copy()
     for q in others or []:  # pixels on another surface (the floor beyond the table's edge) are no block
         has &= np.abs(P @ q.n - q.d) >= cfg.min_height
     above = has & (height > cfg.min_height)

@@ -68,18 +68,18 @@ class SceneEstimate:
 def resolve_types(request: GraspRequest, world: dict[str, np.ndarray]) -> tuple[str, str, dict[str, str]]:
     """(target type, base type, how each was found). The type the grounding read from the whole
     instruction (``GroundedPhrase.block_type``: "the hole of the purple box" names a block with a
-    hole, though "box" alone is a cube's noun) first; then the types the pose stage reported
-    (``PoseResult.target_type`` / ``base_type``); then the phrase's own noun; depth measurement for
-    the rest, the action restricting the candidates to valid assemblies."""
+    hole, though "box" alone is a cube's noun) first, as the pose stage takes it; then the phrase's
+    own noun; then the types the pose stage reported (``PoseResult.target_type`` / ``base_type``);
+    depth measurement for the rest, the action restricting the candidates to valid assemblies."""
     g = request.grounding
     action = g.action
     src: dict[str, str] = {}
     types: dict[str, str | None] = {}
     for role in ("target", "base"):
         phrase = getattr(g, role)
-        found: list[tuple[str, str | None]] = [("grounding", getattr(phrase, "block_type", None)),
-                                               ("pose", getattr(request.poses, f"{role}_type", None)),
-                                               ("phrase", type_from_phrase(phrase.phrase))]
+        found: list[tuple[str, str | None]] = [("grounding", phrase.block_type),
+                                               ("phrase", type_from_phrase(phrase.phrase)),
+                                               ("pose", getattr(request.poses, f"{role}_type"))]
         types[role] = None
         for source, t in found:
             if t is not None:
