@@ -55,6 +55,27 @@ def test_a_block_cut_in_two_by_an_occluder_keeps_both_parts() -> None:
     assert out is not None and box_iou(out, truth["a"]) > 0.95
 
 
+def test_what_stands_in_front_of_a_block_and_above_it_is_not_the_block() -> None:
+    """A card held 15 cm above the table over the middle of block ``a`` (3 cm tall), wholly
+    inside its box, and a small block resting on ``a``: neither is part of ``a``, whose
+    measured height stays its own. Two parts of a block at the same height, on either side of a
+    groove 2 cm deep, are one block."""
+    from cell.core.depth.measure import measure_region
+    from cell.core.depth.segment import segment_block
+
+    depth, truth = table_with_blocks()
+    depth[212:240, 312:340] = 0.35  # the card
+    depth[242:258, 330:358] = 0.45  # a 2 cm block resting on a
+    found = segment_block(depth, K, truth["a"] + np.array([-3.0, -2, 3, 2]))
+    assert found is not None and box_iou(found[0], truth["a"]) > 0.95
+    assert abs(measure_region(found[1]).height - 0.03) < 0.003
+    depth, truth = table_with_blocks()
+    depth[200:260, 320:340] = 0.49  # a groove across a, its floor 1 cm above the table
+    found = segment_block(depth, K, truth["a"] + np.array([-3.0, -2, 3, 2]))
+    assert found is not None and box_iou(found[0], truth["a"]) > 0.95
+    assert abs(measure_region(found[1]).height - 0.03) < 0.003
+
+
 def test_a_part_hidden_behind_an_occluder_outside_the_box_joins_the_block() -> None:
     """A block half hidden by one in front of it: the detector's box covers the upper part; the
     lower part, mostly outside that box, lies beyond the occluder and joins the block (a region

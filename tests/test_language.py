@@ -293,6 +293,26 @@ def test_borderline_relation_not_used():
         generate_instruction(scene, 2, 0, "front", np.random.default_rng(0))
 
 
+def test_relations_name_only_the_anchors_allowed():
+    """Two red cubes, told apart only by a relation to the bar or to the peg: with the bar out
+    of the picture (not among ``anchors``) every expression for a cube anchors on the peg; with
+    neither allowed, no expression exists; uniqueness is still over every block."""
+    scene = [SceneBlock(0, "bar", "blue", (0.0, 0, 0.5)), SceneBlock(1, "cube", "red", (-0.05, 0, 0.5)),
+             SceneBlock(2, "cube", "red", (0.05, 0, 0.5)), SceneBlock(3, "peg", "green", (0.0, 0, 0.4))]
+    def anchor_ids(exprs):
+        return {resolve(e.relation.anchor, scene)[0] for e in exprs}
+
+    assert anchor_ids(referring_expressions(scene, 1)) == {0, 3}
+    assert anchor_ids(referring_expressions(scene, 1, anchors={1, 2, 3})) == {3}
+    assert referring_expressions(scene, 1, anchors={1, 2}) == []
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        ins = generate_instruction(scene, 1, 3, "front", rng, anchors={1, 2, 3})
+        assert resolve(ins.target_expression.relation.anchor, scene) == [3]
+    with pytest.raises(NoUniqueReferenceError):
+        generate_instruction(scene, 1, 3, "front", rng, anchors={1, 2})
+
+
 def test_identical_blocks_side_by_side_raise():
     scene = [SceneBlock(0, "cube", "red", (0.0, 0, 0.5)), SceneBlock(1, "cube", "red", (0.045, 0, 0.5))]
     with pytest.raises(NoUniqueReferenceError) as info:

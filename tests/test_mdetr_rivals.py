@@ -70,30 +70,40 @@ def test_a_rival_must_fit_the_type_as_surely_as_the_choice() -> None:
     assert [x.query for x in out["target"].alternatives] == [1]  # two measured cylinders: ambiguous
 
 
-def _two_blocks(second_height: float) -> tuple[np.ndarray, np.ndarray]:
-    """A red 40 mm cube and a second red block (``second_height`` m tall) on a grey table."""
+def _two_blocks(second: str) -> tuple[np.ndarray, np.ndarray]:
+    """A red 40 mm cube and a second red block on a grey table 0.5 m away: another 40 mm cube
+    (``second="cube"``), a bar lying flat (80 × 40 × 20 mm, ``"bar"``), or a 5 mm sheet as large
+    as the bar's footprint (``"sheet"``: no block of the catalogue, e.g. the edge of a raised
+    table)."""
     from cell.core.blocks.vocabulary import COLORS
 
     depth = _table()
     rgb = np.full((480, 640, 3), 120, np.uint8)
     depth[100:148, 100:148] = 0.46
-    depth[100:148, 300:348] = 0.5 - second_height
     rgb[100:148, 100:148] = COLORS["red"]
-    rgb[100:148, 300:348] = COLORS["red"]
+    if second == "cube":
+        depth[100:148, 300:348] = 0.46
+        rgb[100:148, 300:348] = COLORS["red"]
+    else:
+        depth[100:148, 300:396] = 0.48 if second == "bar" else 0.495
+        rgb[100:148, 300:396] = COLORS["red"]
     return depth, rgb
 
 
 def test_two_blocks_that_decidedly_fit_the_phrase_are_peers() -> None:
     """"the red cube" with two red 40 mm cubes in view: ambiguous whatever the scores; with the
-    second red block a flat 10 mm plate, "the red cube" names one block and "the red block" two."""
+    second red block a bar lying flat, "the red cube" names one block and "the red block" two;
+    a red sheet that measures as no block of the catalogue is no second "red block"."""
     from cell.plugins.grounding.mdetr.grounder import decided_peers
 
     a, b = _cand(0, [98, 98, 150, 150], 0.9), _cand(1, [298, 98, 350, 150], 0.1)
     d = RoleDecision(a, (b,), (0, 12))
-    depth, rgb = _two_blocks(0.04)
+    depth, rgb = _two_blocks("cube")
     assert [p.query for p in decided_peers(d, "the red cube", DepthMeasure(depth, K), rgb)] == [1]
-    depth, rgb = _two_blocks(0.01)
+    depth, rgb = _two_blocks("bar")
     meas = DepthMeasure(depth, K)
     assert decided_peers(d, "the red cube", meas, rgb) == ()
     assert [p.query for p in decided_peers(d, "the red block", meas, rgb)] == [1]
     assert decided_peers(d, "the red block left of the cube", meas, rgb) == ()  # a relation: the ratio rule decides
+    depth, rgb = _two_blocks("sheet")
+    assert decided_peers(d, "the red block", DepthMeasure(depth, K), rgb) == ()

@@ -92,17 +92,49 @@ def test_episode_camera_is_the_same_for_every_task(world):
 
 
 def test_training_views_are_drawn_per_image_and_show_both_referents(world):
-    from cell.plugins.hardware.pybullet.world import MIN_VISIBLE_PX
+    """Target and base show MIN_VISIBLE_PX pixels and MIN_VISIBLE_FRACTION of themselves (the
+    fraction from the datasets' own annotation, BOP's visib_fract)."""
+    from cell.core.datagen.annotate import instance_gt
+    from cell.plugins.hardware.pybullet.world import MIN_VISIBLE_FRACTION, MIN_VISIBLE_PX
     poses = []
     for seed in range(4):
         st = world.reset(seed, view_rng=np.random.default_rng(seed))
         seg = world.last_render.segmentation
         spec = world.scene.spec
+        T_cam_world = invert(world.robot.camera_pose())
         for bid in (spec.target_id, spec.base_id):
             assert np.count_nonzero(seg == world.scene.bodies[bid]) >= MIN_VISIBLE_PX
+            gt = instance_gt(bid, spec.block(bid).type, spec.block(bid).color,
+                             T_cam_world @ world.scene.T_world_block(world.client, bid), seg,
+                             world.last_render.depth, world.scene.bodies[bid], world.intrinsics.K)
+            assert gt.visib_fract >= MIN_VISIBLE_FRACTION
         np.testing.assert_allclose(st.T_world_cam, world.robot.camera_pose(), atol=1e-9)
         poses.append(st.T_world_cam[:3, 3])
     assert min(np.linalg.norm(a - b) for i, a in enumerate(poses) for b in poses[i + 1:]) > 1e-3
+
+
+def test_training_captions_name_only_blocks_the_picture_shows(world):
+    """The anchor of every spatial relation in a training image's caption is a block the image
+    shows recognisably (a caption describes its picture), read back from the caption's text."""
+    from cell.core.language import SceneBlock
+    from cell.core.language.parsing import parse_expression
+    from cell.core.language.referring import resolve
+
+    relations = 0
+    for seed in range(12):
+        st = world.reset(100 + seed, view_rng=np.random.default_rng(seed))
+        shown = world.recognisable(world.last_render, world.scene)
+        T_cam_world = invert(world.robot.camera_pose())
+        blocks = [SceneBlock(b.id, b.type, b.color, (T_cam_world @ world.scene.T_world_block(world.client, b.id))[:3, 3])
+                  for b in world.scene.spec.blocks]
+        t = st.task
+        for s, e in (t.target_span, t.base_span):
+            rel = parse_expression(t.instruction[s:e]).relation
+            if rel is None:
+                continue
+            relations += 1
+            assert set(resolve(rel.anchor, blocks)) <= shown
+    assert relations >= 2
 
 
 class _BlindUntil(Grounder):

@@ -64,6 +64,7 @@ class BoxRefineConfig:
     plane_switch_support: float = 0.2
     support_band: int = 4
     cross_angle_deg: float = 2.0
+    occluder_rise: float = 0.01
 
 
 @dataclass(frozen=True)
@@ -130,21 +131,30 @@ def _components(valid: np.ndarray, z: np.ndarray, thr: np.ndarray) -> tuple[int,
     return n, labels
 
 
-def _split_by_occluder(labels: np.ndarray, above: np.ndarray, z: np.ndarray, thr: np.ndarray, main: int) -> np.ndarray:
-    """Per region: whether it and region ``main`` are both bordered by a third region lying in
-    front of them (nearer the camera across a depth jump), so that they may be one block cut in
-    two by what stands in front of it."""
-    n = int(labels.max()) + 1
-    out = np.zeros(n, bool)
+def _jump_pairs(labels: np.ndarray, above: np.ndarray, z: np.ndarray, thr: np.ndarray) -> np.ndarray:
+    """K×2 (near, far) region pairs that border each other across a depth jump, the first
+    nearer the camera."""
     pairs = []
     for la, lb, za, zb, ok in ((labels[:, :-1], labels[:, 1:], z[:, :-1], z[:, 1:], above[:, :-1] & above[:, 1:]),
                                (labels[:-1, :], labels[1:, :], z[:-1, :], z[1:, :], above[:-1, :] & above[1:, :])):
         t = thr[: la.shape[0], : la.shape[1]]
         jump = ok & (la != lb) & (np.abs(za - zb) >= t)
         a, b, front = la[jump], lb[jump], za[jump] < zb[jump]
-        pairs.append(np.stack([np.where(front, a, b), np.where(front, b, a)], axis=1))  # (near, far)
-    near_far = np.unique(np.concatenate(pairs), axis=0)
-    occluders = set(near_far[near_far[:, 1] == main, 0].tolist()) - {main}
+        pairs.append(np.stack([np.where(front, a, b), np.where(front, b, a)], axis=1))
+    return np.unique(np.concatenate(pairs), axis=0)
+
+
+def _occluders_of(near_far: np.ndarray, main: int) -> set[int]:
+    """The regions that stand in front of region ``main`` across a depth jump."""
+    return set(near_far[near_far[:, 1] == main, 0].tolist()) - {main}
+
+
+def _split_by_occluder(near_far: np.ndarray, n: int, main: int) -> np.ndarray:
+    """Per region (``n`` of them): whether it and region ``main`` are both bordered by a third
+    region lying in front of them (``near_far``: :func:`_jump_pairs`), so that they may be one
+    block cut in two by what stands in front of it."""
+    out = np.zeros(n, bool)
+    occluders = _occluders_of(near_far, main)
     if not occluders:
         return out
     behind = near_far[np.isin(near_far[:, 0], list(occluders)), 1]
@@ -267,8 +277,13 @@ def _refine_once(depth: np.ndarray, K: np.ndarray, box: np.ndarray, plane: Plane
     if n_in[main] < cfg.min_pixels:
         return None, False, None
     keep = (n_in >= cfg.inside_fraction * np.maximum(total, 1)) & (total >= 0.15 * total[main])
+    near_far = _jump_pairs(labels, above, z, thr)
+    top = np.full(n, -np.inf)
+    np.maximum.at(top, lab, height[above])
+    # what stands in front of the block and above its top (an object held over it, a block resting on it) is not the block
+    keep[[r for r in _occluders_of(near_far, main) if top[r] > top[main] + cfg.occluder_rise]] = False
     keep[main] = True
-    split = _split_by_occluder(labels, above, z, thr, main)
+    split = _split_by_occluder(near_far, n, main)
     keep |= split & (n_in >= cfg.occluded_inside * np.maximum(total, 1)) & (total >= cfg.min_pixels)
     mask = keep[labels] & above
     if cfg.grow > 0:

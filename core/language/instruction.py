@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Collection, Sequence
 
 import numpy as np
 
@@ -57,7 +57,7 @@ def _pick(items: Sequence, rng: np.random.Generator):
 
 def generate_instruction(scene: Sequence[SceneBlock], target_id: int, base_id: int, action: str,
                          rng: np.random.Generator, *, split: str = "train",
-                         template_id: str | None = None) -> Instruction:
+                         template_id: str | None = None, anchors: Collection[int] | None = None) -> Instruction:
     """Generate a CLEVR-Ref+-style instruction to do ``action`` with target on base.
 
     ``scene``: the blocks, positions in the OpenCV camera frame (metres); relations in the text
@@ -65,7 +65,10 @@ def generate_instruction(scene: Sequence[SceneBlock], target_id: int, base_id: i
     expression forms; ``split="held_out"`` uses held-out phrasings and expression forms and,
     unless ``template_id`` names one (any template is allowed there), a held-out template;
     ``split="novel"`` is the same as ``"held_out"`` except that the template is drawn from the
-    novel ones. The output depends only on the inputs and the state of ``rng``.
+    novel ones. ``anchors``: the ids of the blocks a spatial relation may name as its anchor
+    (None: any block of ``scene``), e.g. the blocks the picture shows recognisably; a
+    reference is still unique among all of ``scene``. The output depends only on the inputs
+    and the state of ``rng``.
 
     Raises :class:`~cell.core.language.errors.UnknownActionError`, ``UnknownSplitError``,
     ``UnknownTemplateError``, ``TemplateSplitError`` (held-out or novel template with ``split="train"``),
@@ -88,8 +91,8 @@ def generate_instruction(scene: Sequence[SceneBlock], target_id: int, base_id: i
     else:
         template = _pick(templates_for(split), rng)
     phrase = _pick(phrasings(action, held_out=held_out), rng)
-    target_expr, target_text = describe(blocks, target_id, rng, held_out=held_out)
-    base_expr, base_text = describe(blocks, base_id, rng, held_out=held_out)
+    target_expr, target_text = describe(blocks, target_id, rng, held_out=held_out, anchors=anchors)
+    base_expr, base_text = describe(blocks, base_id, rng, held_out=held_out, anchors=anchors)
     text, target_span, base_span = fill(template, verb=phrase.verb, prep=phrase.prep,
                                         obj1=target_text, obj2=base_text)
     if rng.random() < 0.5:

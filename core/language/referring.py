@@ -20,7 +20,7 @@ blocks apart.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Collection, Sequence
 
 import numpy as np
 
@@ -145,13 +145,16 @@ def _unique_attribute_expressions(blocks: tuple[SceneBlock, ...], block: SceneBl
     return out
 
 
-def referring_expressions(scene: Sequence[SceneBlock], block_id: int) -> list[RefExp]:
+def referring_expressions(scene: Sequence[SceneBlock], block_id: int,
+                          anchors: Collection[int] | None = None) -> list[RefExp]:
     """Every expression the generator may use for ``block_id``, simplest tier first.
 
     Attribute-only expressions must match only this block. Relational ones (one hop, anchor
     described by a unique attribute-only expression) must satisfy :func:`denotes_uniquely` and
     be non-degenerate: their head alone must *not* already be unique (CLEVR-Ref+'s redundancy
-    rejection). Raises :class:`~cell.core.language.errors.BlockNotInSceneError`.
+    rejection). ``anchors``: the ids of the blocks a relation may name as its anchor (None: any
+    block), e.g. the blocks a picture shows recognisably; uniqueness is still over the whole
+    ``scene``. Raises :class:`~cell.core.language.errors.BlockNotInSceneError`.
     """
     blocks = check_scene(scene)
     target = block_by_id(blocks, block_id)
@@ -164,6 +167,8 @@ def referring_expressions(scene: Sequence[SceneBlock], block_id: int) -> list[Re
         for kind in RELATIONS:
             for anchor in blocks:
                 if anchor.id == block_id or not anchor_exprs[anchor.id]:
+                    continue
+                if anchors is not None and anchor.id not in anchors:
                     continue
                 if relation_offset(kind, target, anchor) <= RELATION_MARGIN_M:
                     continue
@@ -178,8 +183,10 @@ def _pick(items: Sequence, rng: np.random.Generator):
     return items[int(rng.integers(len(items)))]
 
 
-def choose_expression(scene: Sequence[SceneBlock], block_id: int, rng: np.random.Generator) -> RefExp:
-    """Sample a unique expression for ``block_id``.
+def choose_expression(scene: Sequence[SceneBlock], block_id: int, rng: np.random.Generator,
+                      anchors: Collection[int] | None = None) -> RefExp:
+    """Sample a unique expression for ``block_id`` (relation anchors among ``anchors``, see
+    :func:`referring_expressions`).
 
     The complexity tier is drawn with weight ``PREFERENCE**k`` for the k-th tier above the
     simplest one available. In the relational tier a (head, relation, anchor block) triple is
@@ -187,7 +194,7 @@ def choose_expression(scene: Sequence[SceneBlock], block_id: int, rng: np.random
     :class:`~cell.core.language.errors.NoUniqueReferenceError` when no expression exists.
     """
     blocks = check_scene(scene)
-    exprs = referring_expressions(blocks, block_id)
+    exprs = referring_expressions(blocks, block_id, anchors)
     if not exprs:
         raise NoUniqueReferenceError(
             f"no referring expression denotes block {block_id} uniquely (identical blocks with no "
@@ -231,7 +238,8 @@ def render(expr: RefExp, rng: np.random.Generator, *, held_out: bool = False) ->
 
 
 def describe(scene: Sequence[SceneBlock], block_id: int, rng: np.random.Generator,
-             *, held_out: bool = False) -> tuple[RefExp, str]:
-    """Sample a unique expression for ``block_id`` (:func:`choose_expression`) and render it."""
-    expr = choose_expression(scene, block_id, rng)
+             *, held_out: bool = False, anchors: Collection[int] | None = None) -> tuple[RefExp, str]:
+    """Sample a unique expression for ``block_id`` (:func:`choose_expression`, relation anchors
+    among ``anchors``) and render it."""
+    expr = choose_expression(scene, block_id, rng, anchors)
     return expr, render(expr, rng, held_out=held_out)

@@ -442,7 +442,9 @@ def decided_peers(d: Any, phrase: str, meas: DepthMeasure, rgb: np.ndarray) -> t
     """The role's alternatives that depth and colour show to be what ``phrase`` says as surely
     as its chosen block: for a phrase the rule reader reads whole, naming a colour and/or a type
     and no relation, the other blocks (:meth:`DepthMeasure.same_block` excluded) whose depth
-    pixels show that colour (:data:`PEER_COLOR_FRACTION`) and measure as that type and no other.
+    pixels measure as one block of some type (:meth:`DepthMeasure.single_block`: not the edge of
+    a raised table seen against the floor, not blocks piled or touching), show that colour
+    (:data:`PEER_COLOR_FRACTION`) and measure as that type and no other.
     Such a phrase fits them all, whatever the network's scores: the reference is ambiguous.
     Empty when the chosen block itself is not decidedly so."""
     from cell.plugins.grounding.mdetr.attributes import (phrase_color, phrase_is_read, phrase_relation,
@@ -456,7 +458,7 @@ def decided_peers(d: Any, phrase: str, meas: DepthMeasure, rgb: np.ndarray) -> t
 
     def decided(x: Any) -> bool:
         px = meas.pixels(x)
-        if px is None:
+        if px is None or not meas.single_block(x):
             return False
         if color is not None and pixel_color_fraction(rgb, px[0], px[1], color) < PEER_COLOR_FRACTION:
             return False

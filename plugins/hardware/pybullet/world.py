@@ -36,6 +36,11 @@ RESTING_ACTIONS = frozenset(SIDE_ACTIONS) | {"stack"}
 """Actions that leave the target resting on a face (the plane or the base's top), free to tip;
 insert and combine hold it in the base's hole or slot."""
 MIN_VISIBLE_PX = 250
+"""px: a training image's target and base, and any block its instruction names, show at least
+this many pixels."""
+MIN_VISIBLE_FRACTION = 0.1
+"""... and at least this fraction of their full silhouette (BOP's rule for a visible instance):
+a sliver of a block at the image edge shows neither its type nor, often, its colour."""
 VIEW_TRIES = 40
 
 
@@ -140,8 +145,10 @@ class PyBulletWorld:
         the task; the instruction is phrased in that view's camera frame whether or not the
         blocks are in it (all survey views share its orientation). Training images
         (``view_rng`` given): the camera pose is drawn from :attr:`views` over the workspace
-        (independent of the task) until target and base each show ≥ ``MIN_VISIBLE_PX``
-        pixels, and the instruction is phrased in that view.
+        (independent of the task) until target and base are each recognisable in the picture
+        (:meth:`recognisable`), and the instruction is phrased in that view, naming as the
+        anchor of a spatial relation only blocks the picture shows recognisably: a caption
+        describes what its image shows.
 
         Rejects and resamples (deterministically) layouts where a block did not settle
         upright, no unique referring expression exists, or the target would tip over where the
@@ -158,11 +165,13 @@ class PyBulletWorld:
             scene = build_scene(self.client, spec, self.scene_config, texture_cache=self._textures,
                                 restore_dt=self.physics.time_step)
             ok = upright_and_on_plane(self.client, scene, plane_size=self.scene_config.plane_size)
+            shown: set[int] | None = None
             if ok and view_rng is None:
                 self.robot.reset_joints(self.survey_q[0])
                 self.render()
             elif ok and view_rng is not None:
-                ok = self._sampled_view(scene, spec, view_rng)
+                shown = self._sampled_view(scene, spec, view_rng)
+                ok = shown is not None
             if ok:
                 T_world_cam = self.robot.camera_pose()
                 T_cam_world = invert(T_world_cam)
@@ -170,7 +179,8 @@ class PyBulletWorld:
                           for b in spec.blocks]
                 rng = np.random.default_rng([seed, attempt, 7])
                 try:
-                    ins = generate_instruction(blocks, spec.target_id, spec.base_id, spec.action, rng, split=split)
+                    ins = generate_instruction(blocks, spec.target_id, spec.base_id, spec.action, rng, split=split,
+                                               anchors=shown)
                 except NoUniqueReferenceError:
                     ok = False
             if not ok:
@@ -195,17 +205,36 @@ class PyBulletWorld:
             return self.sim_task
         raise DriverFault(f"could not build a valid scene for seed {seed} in {MAX_ATTEMPTS} attempts")
 
-    def _sampled_view(self, scene: BuiltScene, spec: SceneSpec, rng: np.random.Generator) -> bool:
-        """Draw camera poses until one is reachable and shows target and base; False after
+    def recognisable(self, rgbd: RGBD, scene: BuiltScene) -> set[int]:
+        """Ids of the blocks of ``scene`` that the render ``rgbd`` (taken from the current
+        camera pose) shows recognisably: at least :data:`MIN_VISIBLE_PX` visible pixels and
+        :data:`MIN_VISIBLE_FRACTION` of the block's full silhouette."""
+        from cell.core.datagen.annotate import silhouette
+
+        T_cam_world = invert(self.robot.camera_pose())
+        K, W, H = self.intrinsics.K, self.intrinsics.width, self.intrinsics.height
+        out = set()
+        for b in scene.spec.blocks:
+            n_vis = self._visible(rgbd, scene.bodies[b.id])
+            if n_vis < MIN_VISIBLE_PX:
+                continue
+            full, _ = silhouette(b.type, T_cam_world @ scene.T_world_block(self.client, b.id), K, W, H, margin=(W, H))
+            if n_vis >= MIN_VISIBLE_FRACTION * max(int(np.count_nonzero(full)), 1):
+                out.add(b.id)
+        return out
+
+    def _sampled_view(self, scene: BuiltScene, spec: SceneSpec, rng: np.random.Generator) -> set[int] | None:
+        """Draw camera poses until one is reachable and shows target and base recognisably;
+        the ids of the blocks that view shows recognisably (:meth:`recognisable`), or None after
         ``VIEW_TRIES`` draws."""
         for _ in range(VIEW_TRIES):
             if not self.move_camera_to(sample_camera_pose(rng, self.workspace, self.views)):
                 continue
             rgbd = self.render()
-            if min(self._visible(rgbd, scene.bodies[spec.target_id]),
-                   self._visible(rgbd, scene.bodies[spec.base_id])) >= MIN_VISIBLE_PX:
-                return True
-        return False
+            shown = self.recognisable(rgbd, scene)
+            if spec.target_id in shown and spec.base_id in shown:
+                return shown
+        return None
 
     def T_world_assembly_now(self) -> np.ndarray:
         """Where the target belongs given the base's *current* pose (the camera view the task
