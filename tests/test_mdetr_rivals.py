@@ -107,3 +107,18 @@ def test_two_blocks_that_decidedly_fit_the_phrase_are_peers() -> None:
     assert decided_peers(d, "the red block left of the cube", meas, rgb) == ()  # a relation: the ratio rule decides
     depth, rgb = _two_blocks("sheet")
     assert decided_peers(d, "the red block", DepthMeasure(depth, K), rgb) == ()
+
+
+def test_a_long_thin_sheet_is_no_block() -> None:
+    """A strip 3 mm wide and 12 cm long standing out of the table (the side face of a raised
+    table seen edge-on) holds no block; a 40 mm cube and a tongue standing on its thin side do."""
+    depth = _table()
+    depth[200:204, 100:250] = 0.47  # the sheet
+    depth[300:348, 100:148] = 0.46  # a cube
+    depth[300:312, 300:360] = 0.46  # a tongue standing on its thin side: a 10 × 50 mm footprint
+    meas = DepthMeasure(depth, K)
+    sheet, cube = _cand(0, [98, 198, 252, 206], 0.5), _cand(1, [98, 298, 150, 350], 0.5)
+    tongue = _cand(2, [298, 298, 362, 314], 0.5)
+    assert meas.is_sheet(sheet) and not meas.is_block(sheet)
+    assert meas.is_block(cube) and not meas.is_sheet(cube)
+    assert meas.is_block(tongue) and not meas.is_sheet(tongue)

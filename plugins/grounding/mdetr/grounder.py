@@ -385,8 +385,24 @@ class DepthMeasure:
 
     def is_block(self, c: Any) -> bool:
         """Whether the candidate's box holds a block standing out of the table (True where
-        depth cannot tell, :meth:`unmeasured`)."""
-        return self._region(c) is not None or self.unmeasured(c)
+        depth cannot tell, :meth:`unmeasured`): pixels stand out, and they are no sheet
+        (:meth:`is_sheet`)."""
+        if self.unmeasured(c):
+            return True
+        return self._region(c) is not None and not self.is_sheet(c)
+
+    def is_sheet(self, c: Any) -> bool:
+        """Whether the candidate's pixels are a long thin sheet no block of the catalogue makes:
+        a footprint thinner than half the thinnest block side and longer than the longest one
+        (the side face of a raised table seen edge-on against the floor)."""
+        from cell.core.blocks.catalog import get_block
+        from cell.core.blocks.vocabulary import BLOCK_TYPES
+
+        if self._region(c) is None:
+            return False
+        size = self._measured(c)
+        sides = [float(v) for t in BLOCK_TYPES for v in get_block(t).extents]
+        return size.short < 0.5 * min(sides) and size.long > max(sides)
 
     def locate(self, c: Any) -> np.ndarray | None:
         """The centre (camera frame, m) of the candidate's block pixels, or None."""
