@@ -97,7 +97,7 @@ def test_training_views_are_drawn_per_image_and_show_both_referents(world):
     from cell.core.datagen.annotate import instance_gt
     from cell.plugins.hardware.pybullet.world import MIN_VISIBLE_FRACTION, MIN_VISIBLE_PX
     poses = []
-    for seed in range(4):
+    for seed in (0, 1, 2, 3, 21, 26):  # 21 and 26: without the fraction rule a referent shows under 10 % of itself
         st = world.reset(seed, view_rng=np.random.default_rng(seed))
         seg = world.last_render.segmentation
         spec = world.scene.spec
@@ -115,15 +115,18 @@ def test_training_views_are_drawn_per_image_and_show_both_referents(world):
 
 def test_training_captions_name_only_blocks_the_picture_shows(world):
     """The anchor of every spatial relation in a training image's caption is a block the image
-    shows recognisably (a caption describes its picture), read back from the caption's text."""
+    shows recognisably (a caption describes its picture): read back from the caption's text, it
+    shows MIN_VISIBLE_PX pixels and MIN_VISIBLE_FRACTION of itself by the datasets' own annotation."""
+    from cell.core.datagen.annotate import instance_gt
     from cell.core.language import SceneBlock
     from cell.core.language.parsing import parse_expression
     from cell.core.language.referring import resolve
+    from cell.plugins.hardware.pybullet.world import MIN_VISIBLE_FRACTION, MIN_VISIBLE_PX
 
     relations = 0
-    for seed in range(12):
+    for seed in (*range(12), 14, 74):  # 14 and 74: without the rule their captions anchor on a block out of view
         st = world.reset(100 + seed, view_rng=np.random.default_rng(seed))
-        shown = world.recognisable(world.last_render, world.scene)
+        seg, depth = world.last_render.segmentation, world.last_render.depth
         T_cam_world = invert(world.robot.camera_pose())
         blocks = [SceneBlock(b.id, b.type, b.color, (T_cam_world @ world.scene.T_world_block(world.client, b.id))[:3, 3])
                   for b in world.scene.spec.blocks]
@@ -133,7 +136,11 @@ def test_training_captions_name_only_blocks_the_picture_shows(world):
             if rel is None:
                 continue
             relations += 1
-            assert set(resolve(rel.anchor, blocks)) <= shown
+            for bid in resolve(rel.anchor, blocks):
+                b = world.scene.spec.block(bid)
+                gt = instance_gt(bid, b.type, b.color, T_cam_world @ world.scene.T_world_block(world.client, bid),
+                                 seg, depth, world.scene.bodies[bid], world.intrinsics.K)
+                assert gt.px_count_visib >= MIN_VISIBLE_PX and gt.visib_fract >= MIN_VISIBLE_FRACTION
     assert relations >= 2
 
 

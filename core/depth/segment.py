@@ -149,12 +149,12 @@ def _occluders_of(near_far: np.ndarray, main: int) -> set[int]:
     return set(near_far[near_far[:, 1] == main, 0].tolist()) - {main}
 
 
-def _split_by_occluder(near_far: np.ndarray, n: int, main: int) -> np.ndarray:
+def _split_by_occluder(near_far: np.ndarray, n: int, main: int, occluders: set[int]) -> np.ndarray:
     """Per region (``n`` of them): whether it and region ``main`` are both bordered by a third
-    region lying in front of them (``near_far``: :func:`_jump_pairs`), so that they may be one
-    block cut in two by what stands in front of it."""
+    region lying in front of them (``near_far``: :func:`_jump_pairs`; ``occluders``: the regions
+    in front of ``main``, :func:`_occluders_of`), so that they may be one block cut in two by what
+    stands in front of it."""
     out = np.zeros(n, bool)
-    occluders = _occluders_of(near_far, main)
     if not occluders:
         return out
     behind = near_far[np.isin(near_far[:, 0], list(occluders)), 1]
@@ -278,12 +278,13 @@ def _refine_once(depth: np.ndarray, K: np.ndarray, box: np.ndarray, plane: Plane
         return None, False, None
     keep = (n_in >= cfg.inside_fraction * np.maximum(total, 1)) & (total >= 0.15 * total[main])
     near_far = _jump_pairs(labels, above, z, thr)
+    occluders = _occluders_of(near_far, main)
     top = np.full(n, -np.inf)
     np.maximum.at(top, lab, height[above])
     # what stands in front of the block and above its top (an object held over it, a block resting on it) is not the block
-    keep[[r for r in _occluders_of(near_far, main) if top[r] > top[main] + cfg.occluder_rise]] = False
+    keep[[r for r in occluders if top[r] > top[main] + cfg.occluder_rise]] = False
     keep[main] = True
-    split = _split_by_occluder(near_far, n, main)
+    split = _split_by_occluder(near_far, n, main, occluders)
     keep |= split & (n_in >= cfg.occluded_inside * np.maximum(total, 1)) & (total >= cfg.min_pixels)
     mask = keep[labels] & above
     if cfg.grow > 0:
