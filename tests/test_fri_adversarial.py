@@ -477,7 +477,8 @@ def test_invalid_datagrams_dropped(make_client, peers, category):
     g, _ = genuine_and_spoofer(client, peers)
     assert g.walk_to_active(), f"session walk failed: {status(client)}"
     g.run(10, ACTIVE)
-    c0 = dict(status(client).get("counters", {}))
+    st0 = status(client)
+    c0, s0 = dict(st0.get("counters", {})), st0["superseded_datagrams"]
     failures, n_bad, bad_seqs, afters = [], 0, [], {}
     for name, make in INVALID_CASES[category].items():
         for _ in range(3):
@@ -504,8 +505,11 @@ def test_invalid_datagrams_dropped(make_client, peers, category):
         note(f"invalid[{name}]", reply_fraction_after=frac)
         if frac < 0.8:
             failures.append(f"{name}: genuine cycles answered afterwards {frac:.0%}")
-    c1 = dict(status(client).get("counters", {}))
+    st1 = status(client)
+    c1 = dict(st1.get("counters", {}))
+    # a datagram already followed by a newer one when the client reads it is never evaluated
     dropped = sum(c1.get(k, 0) - c0.get(k, 0) for k in ("decode_errors", "invalid"))
+    dropped += st1["superseded_datagrams"] - s0
     note(f"invalid[{category}]", counted_dropped=dropped, sent_bad=n_bad)
     assert not failures, "; ".join(failures)
     assert_clean(g, category)
@@ -580,6 +584,42 @@ def test_stream_baseline_follows_limits(make_client, peers):
     win = assert_speed(g, "baseline stream")
     note("stream_baseline", step_ratio=win, final_a1=last[0])
     assert_clean(g, "baseline")
+
+
+def test_a_late_client_answers_only_the_newest_of_queued_datagrams(make_client, peers):
+    """Every tenth cycle the controller sends eight datagrams at once, as a client that was
+    descheduled finds them queued: the client answers at most the last two of each burst (one
+    stream row per answer), the stream completes at its planned speed and the rest are counted
+    as superseded."""
+    client = make_client()
+    g = peers(client.address, name="genuine")
+    assert g.walk_to_active(), f"session walk failed: {status(client)}"
+    g.run(10, ACTIVE)
+    job = client.submit(cosine_stream(Q0, 0, 0.3, 200))  # peak 0.47 rad/s at 5 ms per row
+    bursts: list[list[int]] = []
+    for k in range(600):
+        if k % 10 == 5:
+            mons = [g.build(ACTIVE, seq=g.seq + i) for i in range(8)]
+            wire = [(m.encode(), m.seq) for m in mons]
+            g.seq += len(wire)
+            for data, seq in wire:
+                g.send_bytes(data, seq, "good")
+            bursts.append([seq for _, seq in wire])
+            g.wait_tick()
+        else:
+            g.cycle(ACTIVE)
+        if job.done:
+            break
+    g.run(5, ACTIVE)
+    st = check_alive(client, "bursts")
+    assert job.done and job.error is None, f"stream under bursts: done {job.done}, error {job.error!r}"
+    answered = [len(set(b) & g.replied()) for b in bursts]
+    assert len(bursts) >= 10 and max(answered) <= 2, f"replies per burst of 8: {answered}"
+    assert st["superseded_datagrams"] >= 6 * len(bursts), st
+    win = assert_speed(g, "bursts")
+    note("queued_bursts", bursts=len(bursts), max_answered=max(answered), step_ratio=win,
+         superseded=st["superseded_datagrams"])
+    assert_clean(g, "bursts")
 
 
 def test_declared_period_longer_than_real(make_client, peers):

@@ -369,6 +369,7 @@ class FriClient:
     def status(self) -> dict[str, Any]:
         """The loop's state as a JSON-ready dict: ``loop_alive``, ``lost``, ``last_error``,
         ``connected``, ``controller`` (the pinned [host, port] or None), ``foreign_datagrams``,
+        ``superseded_datagrams`` (queued behind a newer one while the loop was late, unanswered),
         ``counters``, session fields and timing."""
         i, f, t = self._snap()
         s = self.session
@@ -377,6 +378,7 @@ class FriClient:
             pinned = [socket.inet_ntoa(int(i[I.PINNED_IP]).to_bytes(4, "big")), int(i[I.PINNED_PORT])]
         return {"loop_alive": self.running, "lost": self.lost, "last_error": SharedLink._decode(t[T.LAST_ERROR]),
                 "connected": bool(i[I.CONNECTED]), "controller": pinned, "foreign_datagrams": int(i[I.FOREIGN]),
+                "superseded_datagrams": int(i[I.SUPERSEDED]),
                 "counters": {**vars(s.counters), "refused_by_guard": int(i[I.REFUSED]),
                              "socket_errors": int(i[I.SOCKET_ERRORS]), "send_errors": int(i[I.SEND_ERRORS])},
                 "session_state": s.state.name, "quality": s.quality.name, "safety_state": s.safety_state.name,

@@ -78,6 +78,8 @@ class I(enum.IntEnum):
     PID = 37
     HAS_EXTERNAL = 38
     """1 when the last monitoring message carried ``externalTorque``."""
+    SUPERSEDED = 39
+    """The controller's datagrams left unanswered because a newer one had queued up behind them."""
     # requests (written by the driving process only)
     SUBMIT = 48
     ROWS = 49

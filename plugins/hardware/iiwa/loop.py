@@ -14,6 +14,11 @@ From then on every datagram from another address or port is dropped, counted
 **What ends the loop:** the socket failing, the controller silent for the receive timeout
 (only accepted datagrams count), or the driving process closing the control pipe (or dying).
 Nothing a datagram contains ends it.
+
+**Late loop.** When several of the controller's datagrams queued up while the loop was late
+(a busy machine), only the newest is answered; the older ones are counted
+(``superseded_datagrams``). Each answer advances a stream by one row, so answering the backlog
+would hand the controller several rows inside one of its cycles.
 """
 
 from __future__ import annotations
@@ -35,6 +40,9 @@ from cell.plugins.hardware.iiwa.streamer import JointStreamer, StreamJob
 
 log = get_logger(__name__)
 
+MAX_QUEUED = 64
+"""Datagrams read in one go when several queued up behind the first (the rest wait a cycle)."""
+
 _COUNTERS = (("received", I.RECEIVED), ("replies", I.REPLIES), ("decode_errors", I.DECODE_ERRORS),
              ("bad_id", I.BAD_ID), ("stale", I.STALE), ("seq_jump", I.SEQ_JUMP), ("invalid", I.INVALID),
              ("unanswered", I.UNANSWERED), ("client_errors", I.CLIENT_ERRORS))
@@ -50,6 +58,13 @@ class LoopSettings:
     controller_port: int | None
     receive_timeout: float | None
     connect_timeout: float
+
+
+def _quiet_drops(session: FriSession) -> int:
+    """Datagrams the session dropped before they could change anything (undecodable, another
+    identifier, stale, too far ahead); an implausible one (``invalid``) aborts a stream."""
+    c = session.counters
+    return c.decode_errors + c.bad_id + c.stale + c.seq_jump
 
 
 class FriLoop:
@@ -69,6 +84,8 @@ class FriLoop:
         self.pinned: tuple[str, int] | None = (
             (settings.controller_host, settings.controller_port) if settings.controller_port else None)
         self.foreign = 0
+        self.superseded = 0
+        """The controller's datagrams never answered because a newer one had already arrived."""
         self._job: StreamJob | None = None
         self._job_id = 0
         self._cancel_seen = 0
@@ -124,6 +141,7 @@ class FriLoop:
         for name, idx in _COUNTERS:
             li[idx] = getattr(c, name)
         li[I.FOREIGN] = self.foreign
+        li[I.SUPERSEDED] = self.superseded
         li[I.REFUSED] = st.refused
         li[I.N_TIMING] = self._n_timing
         li[I.SOCKET_ERRORS] = self._socket_errors
@@ -217,6 +235,46 @@ class FriLoop:
             return self.settings.receive_timeout or max(0.010, 5 * s.sample_time)
         return self.settings.connect_timeout
 
+    # --- datagrams that queued up ----------------------------------------------------------------
+
+    def _from_controller(self, addr: tuple[str, int]) -> bool:
+        return addr[0] == self.settings.controller_host and (self.pinned is None or addr[1] == self.pinned[1])
+
+    def _queued(self, sock: socket.socket) -> list[tuple[bytes, float]]:
+        """The controller's datagrams already waiting behind the one just read (oldest first,
+        at most :data:`MAX_QUEUED`), each with the time it was read; foreign ones are counted and
+        dropped. Normally none: one ``recv`` that finds the socket empty."""
+        out: list[tuple[bytes, float]] = []
+        while len(out) < MAX_QUEUED:
+            try:
+                data, addr = sock.recvfrom(2048, socket.MSG_DONTWAIT)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                break  # the next blocking read reports a failing socket
+            if self._from_controller(addr):
+                out.append((data, time.monotonic()))
+            else:
+                self.foreign += 1
+        return out
+
+    def _step_newest(self, queued: list[tuple[bytes, float]]) -> tuple[bytes | None, bool]:
+        """Answer only the newest of datagrams that queued up while the loop was late: each
+        reply advances a stream by one row, so answering every stale datagram at once would send
+        the controller several rows inside one of its cycles. The newest is tried first; one the
+        session drops (changing nothing) gives way to the next older. The rest are counted
+        (``superseded``) and never answered. Returns (reply, accepted)."""
+        session = self.session
+        for k in range(len(queued) - 1, -1, -1):
+            data, t_rx = queued[k]
+            before, quiet = session.counters.received, _quiet_drops(session)
+            reply = session.step(data, len(data), t_rx)
+            accepted = session.counters.received != before
+            if accepted or reply is not None or _quiet_drops(session) == quiet:
+                self.superseded += k
+                return reply, accepted
+        return None, False
+
     def _loop(self) -> str:
         sock, ctl = self.sock, self.control
         buf = bytearray(2048)
@@ -258,13 +316,17 @@ class FriLoop:
                 return f"the FRI socket failed: {exc}"
             t_rx = time.monotonic()
             self._requests()
-            if addr[0] != host or (self.pinned is not None and addr[1] != self.pinned[1]):
+            if not self._from_controller(addr):
                 self.foreign += 1
                 self._publish()
                 continue
-            before = session.counters.received
-            reply = session.step(view, n, t_rx)
-            accepted = session.counters.received != before
+            queued = self._queued(sock)
+            if queued:
+                reply, accepted = self._step_newest([(bytes(view[:n]), t_rx)] + queued)
+            else:
+                before = session.counters.received
+                reply = session.step(view, n, t_rx)
+                accepted = session.counters.received != before
             if accepted:
                 if self.pinned is None:
                     self.pinned = (addr[0], addr[1])
