@@ -477,8 +477,7 @@ def test_invalid_datagrams_dropped(make_client, peers, category):
     g, _ = genuine_and_spoofer(client, peers)
     assert g.walk_to_active(), f"session walk failed: {status(client)}"
     g.run(10, ACTIVE)
-    st0 = status(client)
-    c0, s0 = dict(st0.get("counters", {})), st0["superseded_datagrams"]
+    c0 = dict(status(client).get("counters", {}))
     failures, n_bad, bad_seqs, afters = [], 0, [], {}
     for name, make in INVALID_CASES[category].items():
         for _ in range(3):
@@ -505,11 +504,8 @@ def test_invalid_datagrams_dropped(make_client, peers, category):
         note(f"invalid[{name}]", reply_fraction_after=frac)
         if frac < 0.8:
             failures.append(f"{name}: genuine cycles answered afterwards {frac:.0%}")
-    st1 = status(client)
-    c1 = dict(st1.get("counters", {}))
-    # a datagram already followed by a newer one when the client reads it is never evaluated
+    c1 = dict(status(client).get("counters", {}))
     dropped = sum(c1.get(k, 0) - c0.get(k, 0) for k in ("decode_errors", "invalid"))
-    dropped += st1["superseded_datagrams"] - s0
     note(f"invalid[{category}]", counted_dropped=dropped, sent_bad=n_bad)
     assert not failures, "; ".join(failures)
     assert_clean(g, category)
@@ -586,16 +582,19 @@ def test_stream_baseline_follows_limits(make_client, peers):
     assert_clean(g, "baseline")
 
 
-def test_a_late_client_answers_only_the_newest_of_queued_datagrams(make_client, peers):
+def test_a_late_client_advances_a_stream_only_on_the_newest_of_queued_datagrams(make_client, peers):
     """Every tenth cycle the controller sends eight datagrams at once, as a client that was
-    descheduled finds them queued: the client answers at most the last two of each burst (one
-    stream row per answer), the stream completes at its planned speed and the rest are counted
-    as superseded."""
+    descheduled finds them queued: the client answers them all, but a batch it reads at once
+    advances the stream only on its newest datagram (the others get the hold), the stream completes
+    at its planned speed and the held answers are counted as superseded."""
     client = make_client()
     g = peers(client.address, name="genuine")
     assert g.walk_to_active(), f"session walk failed: {status(client)}"
     g.run(10, ACTIVE)
-    job = client.submit(cosine_stream(Q0, 0, 0.3, 200))  # peak 0.47 rad/s at 5 ms per row
+    # peak 0.16 rad/s at 5 ms per row, a tenth of A1's limit: a burst the loaded machine splits
+    # into a few batches still passes the per-cycle check; one row per datagram (0.1-0.3 ms
+    # apart) would not
+    job = client.submit(cosine_stream(Q0, 0, 0.1, 200))
     bursts: list[list[int]] = []
     for k in range(600):
         if k % 10 == 5:
@@ -611,13 +610,19 @@ def test_a_late_client_answers_only_the_newest_of_queued_datagrams(make_client, 
         if job.done:
             break
     g.run(5, ACTIVE)
+    g.settle(0.1)
     st = check_alive(client, "bursts")
     assert job.done and job.error is None, f"stream under bursts: done {job.done}, error {job.error!r}"
-    answered = [len(set(b) & g.replied()) for b in bursts]
-    assert len(bursts) >= 10 and max(answered) <= 2, f"replies per burst of 8: {answered}"
-    assert st["superseded_datagrams"] >= 6 * len(bursts), st
+    assert len(bursts) >= 10, bursts
+    answered = [g.reply_fraction(b) for b in bursts]
+    assert min(answered) == 1.0, f"share of each burst answered: {answered}"
+    # the client reads a burst in one or two batches (more on a loaded machine); each batch
+    # advances the stream once; answering every datagram with a row would give eight
+    distinct = sorted(len(set(g.commands_for(b))) for b in bursts)
+    assert distinct[len(distinct) // 2] <= 2, f"distinct commands per burst of 8: {distinct}"
+    assert st["superseded_datagrams"] >= 3 * len(bursts), st
     win = assert_speed(g, "bursts")
-    note("queued_bursts", bursts=len(bursts), max_answered=max(answered), step_ratio=win,
+    note("queued_bursts", bursts=len(bursts), max_distinct=max(distinct), step_ratio=win,
          superseded=st["superseded_datagrams"])
     assert_clean(g, "bursts")
 

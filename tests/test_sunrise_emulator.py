@@ -455,8 +455,10 @@ def test_delay_adds_latency_without_throttling():
         finally:
             emu.close()
             sock.close()
+    # a send path that waited out the delay would fall to 1 / (5 ms + 20 ms) = 40 Hz; a loaded
+    # 2-core machine makes the emulator miss a few cycles of its own (191 Hz seen), hence 10 %
     for delay, rate in rates.items():
-        assert rate == pytest.approx(200.0, rel=0.04), rates
+        assert rate == pytest.approx(200.0, rel=0.10), rates
     assert p50[0.02] - p50[0.0] == pytest.approx(0.02, abs=0.003), p50
 
 

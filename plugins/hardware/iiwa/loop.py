@@ -16,9 +16,9 @@ From then on every datagram from another address or port is dropped, counted
 Nothing a datagram contains ends it.
 
 **Late loop.** When several of the controller's datagrams queued up while the loop was late
-(a busy machine), only the newest is answered; the older ones are counted
-(``superseded_datagrams``). Each answer advances a stream by one row, so answering the backlog
-would hand the controller several rows inside one of its cycles.
+(a busy machine), all are handled in order, but only the newest may advance a stream; the older
+ones are answered with the hold and counted (``superseded_datagrams``). Answering the backlog
+with stream rows would hand the controller several rows inside one of its cycles.
 """
 
 from __future__ import annotations
@@ -60,13 +60,6 @@ class LoopSettings:
     connect_timeout: float
 
 
-def _quiet_drops(session: FriSession) -> int:
-    """Datagrams the session dropped before they could change anything (undecodable, another
-    identifier, stale, too far ahead); an implausible one (``invalid``) aborts a stream."""
-    c = session.counters
-    return c.decode_errors + c.bad_id + c.stale + c.seq_jump
-
-
 class FriLoop:
     """The loop over ``sock`` (bound, non-blocking) for ``streamer``'s arm; ``control`` is the
     read end of the pipe from the driving process (a byte: look at the requests; end of file:
@@ -85,7 +78,7 @@ class FriLoop:
             (settings.controller_host, settings.controller_port) if settings.controller_port else None)
         self.foreign = 0
         self.superseded = 0
-        """The controller's datagrams never answered because a newer one had already arrived."""
+        """Accepted datagrams answered with the hold because a newer one had already arrived."""
         self._job: StreamJob | None = None
         self._job_id = 0
         self._cancel_seen = 0
@@ -240,11 +233,11 @@ class FriLoop:
     def _from_controller(self, addr: tuple[str, int]) -> bool:
         return addr[0] == self.settings.controller_host and (self.pinned is None or addr[1] == self.pinned[1])
 
-    def _queued(self, sock: socket.socket) -> list[tuple[bytes, float]]:
-        """The controller's datagrams already waiting behind the one just read (oldest first,
-        at most :data:`MAX_QUEUED`), each with the time it was read; foreign ones are counted and
-        dropped. Normally none: one ``recv`` that finds the socket empty."""
-        out: list[tuple[bytes, float]] = []
+    def _queued(self, sock: socket.socket) -> list[tuple[bytes, tuple[str, int], float]]:
+        """The datagrams already waiting behind the one just read (oldest first, at most
+        :data:`MAX_QUEUED`), each with its source and the time it was read. Normally none: one
+        ``recv`` that finds the socket empty."""
+        out: list[tuple[bytes, tuple[str, int], float]] = []
         while len(out) < MAX_QUEUED:
             try:
                 data, addr = sock.recvfrom(2048, socket.MSG_DONTWAIT)
@@ -252,35 +245,46 @@ class FriLoop:
                 break
             except OSError:
                 break  # the next blocking read reports a failing socket
-            if self._from_controller(addr):
-                out.append((data, time.monotonic()))
-            else:
-                self.foreign += 1
+            out.append((data, addr, time.monotonic()))
         return out
 
-    def _step_newest(self, queued: list[tuple[bytes, float]]) -> tuple[bytes | None, bool]:
-        """Answer only the newest of datagrams that queued up while the loop was late: each
-        reply advances a stream by one row, so answering every stale datagram at once would send
-        the controller several rows inside one of its cycles. The newest is tried first; one the
-        session drops (changing nothing) gives way to the next older. The rest are counted
-        (``superseded``) and never answered. Returns (reply, accepted)."""
-        session = self.session
-        for k in range(len(queued) - 1, -1, -1):
-            data, t_rx = queued[k]
-            before, quiet = session.counters.received, _quiet_drops(session)
-            reply = session.step(data, len(data), t_rx)
-            accepted = session.counters.received != before
-            if accepted or reply is not None or _quiet_drops(session) == quiet:
-                self.superseded += k
-                return reply, accepted
-        return None, False
+    def _pin(self, addr: tuple[str, int]) -> None:
+        if self.pinned is None:
+            self.pinned = (addr[0], addr[1])
+            log.info("fri controller endpoint pinned", host=addr[0], port=addr[1])
+
+    def _send(self, sock: socket.socket, reply: bytes, addr: tuple[str, int]) -> None:
+        try:
+            sock.sendto(reply, self.pinned or addr)
+        except OSError as exc:
+            self._send_errors += 1
+            self._last_error = f"send failed: {exc}"
+
+    def _step_backlog(self, sock: socket.socket,
+                      backlog: list[tuple[bytes, tuple[str, int], float]]) -> tuple[bytes, tuple[str, int], float] | None:
+        """Handle datagrams that queued up while the loop was late, in the order they arrived:
+        all but the controller's newest are stepped ``behind`` (the client answers with the hold)
+        and answered; the newest is returned for the normal path (None if there is none)."""
+        mine = [item for item in backlog if self._from_controller(item[1])]
+        self.foreign += len(backlog) - len(mine) - (0 if mine else 1)
+        for data, addr, t_rx in mine[:-1]:
+            if not self._from_controller(addr):  # another port, once the first pinned one
+                self.foreign += 1
+                continue
+            before = self.session.counters.received
+            reply = self.session.step(data, len(data), t_rx, behind=True)
+            if self.session.counters.received != before:
+                self.superseded += 1
+                self._pin(addr)
+            if reply is not None:
+                self._send(sock, reply, addr)
+        return mine[-1] if mine else None  # None: all foreign (the caller counts one of them)
 
     def _loop(self) -> str:
         sock, ctl = self.sock, self.control
         buf = bytearray(2048)
         view = memoryview(buf)
         session = self.session
-        host = self.settings.controller_host
         proc, gap = self.link.proc, self.link.gap
         win = proc.shape[0]
         t_start = time.monotonic()
@@ -316,32 +320,29 @@ class FriLoop:
                 return f"the FRI socket failed: {exc}"
             t_rx = time.monotonic()
             self._requests()
+            payload: bytes | memoryview = view
+            queued = self._queued(sock)
+            if queued:  # the loop was late: the backlog is answered with the hold
+                newest = self._step_backlog(sock, [(bytes(view[:n]), addr, t_rx)] + queued)
+                if newest is not None:
+                    payload, addr, t_rx = newest
+                    n = len(payload)
             if not self._from_controller(addr):
                 self.foreign += 1
                 self._publish()
                 continue
-            queued = self._queued(sock)
-            if queued:
-                reply, accepted = self._step_newest([(bytes(view[:n]), t_rx)] + queued)
-            else:
-                before = session.counters.received
-                reply = session.step(view, n, t_rx)
-                accepted = session.counters.received != before
+            before = session.counters.received
+            reply = session.step(payload, n, t_rx)
+            accepted = session.counters.received != before
             if accepted:
-                if self.pinned is None:
-                    self.pinned = (addr[0], addr[1])
-                    log.info("fri controller endpoint pinned", host=addr[0], port=addr[1])
+                self._pin(addr)
                 self._last_ok = t_rx
                 self.link.f[F.LAST_RX] = time.time()
             elif session.last_drop and session.last_drop != self._last_error:
                 self._last_error = session.last_drop
                 log.debug("fri datagram dropped", why=session.last_drop)
             if reply is not None:
-                try:
-                    sock.sendto(reply, self.pinned or addr)
-                except OSError as exc:
-                    self._send_errors += 1
-                    self._last_error = f"send failed: {exc}"
+                self._send(sock, reply, addr)
             if accepted:
                 t_done = time.monotonic()
                 i = self._n_timing % win
