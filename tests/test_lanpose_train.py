@@ -185,9 +185,23 @@ def test_cli_eval_pose_network_only(tiny_data, tiny_weights, capsys) -> None:
 def test_cli_eval_pose_json(tiny_data, tiny_weights, capsys, tmp_path) -> None:
     from cell.core.cli.main import main
     rc = main(["eval", "pose", "--plugins", "lanpose", "--data", str(tiny_data), "--json", "--no-progress",
-               "--weights", str(tiny_weights[0]), "--plots", str(tmp_path / "plots")])
+               "--weights", str(tiny_weights[0]), "--plots", str(tmp_path / "plots"), "--rows", str(tmp_path / "rows.jsonl")])
     assert rc == 0
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    rows = [json.loads(line) for line in (tmp_path / "rows.jsonl").read_text().splitlines()]
+    assert len(rows) == res["images"]
+    by_type: dict[str, list[bool]] = {}  # the per-image rows give the table's object column back
+    for r in rows:
+        for role in ("target", "base"):
+            if "error" in r:
+                continue
+            e = r[role]
+            assert e["add_m"] >= 0 and e["rot_deg"] >= 0 and e["trans_m"] >= 0 and 0 <= e["visib_fract"] <= 1
+            by_type.setdefault(e["type"], []).append(e["right_0.1d"])
+    assert not any("error" in r for r in rows) or res["failures"] > 0
+    if not res["failures"]:
+        for ty, right in by_type.items():
+            assert res["object"]["per_block"][ty]["add_0.1d"] == pytest.approx(100 * sum(right) / len(right), abs=0.01)
     keys = {"add_0.02d", "add_0.05d", "add_0.1d", "deg2cm2", "deg5cm5"}
     for part in ("object", "assembly"):
         assert set(res[part]) >= {"mean", "per_block"}

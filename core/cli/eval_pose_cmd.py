@@ -23,6 +23,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--grounding", default=None, metavar="NAME", help="take boxes from this grounding plugin")
     e.add_argument("--plots", type=Path, default=None, metavar="DIR", help="write accuracy curves and overlays")
     e.add_argument("--weights", type=Path, default=None, metavar="FILE", help="weights of the pose plugin (= --set PLUGIN.weights=FILE)")
+    e.add_argument("--rows", type=Path, default=None, metavar="FILE",
+                   help="also write one JSON line per image: each pose's ADD(-S) error, rotation and translation "
+                        "error, or why the estimate failed")
     e.add_argument("--max-images", type=int, default=0, help="evaluate only the first N images")
     e.add_argument("--threads", type=int, default=0, help="torch threads (0 = default)")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -65,7 +68,8 @@ def cmd_eval_pose(args: argparse.Namespace) -> int:
             from cell.core.evaluation.pose import make_grounder
             grounder = make_grounder(args.grounding)
         res = evaluate(args.data, est, grounder=grounder, plots=args.plots, max_images=args.max_images,
-                       progress=not args.no_progress, read_action=args.read_action, network_only=args.network_only)
+                       progress=not args.no_progress, read_action=args.read_action, network_only=args.network_only,
+                       rows=args.rows)
         res["plugin"] = pose_names[0]
     except CellError as exc:
         err(str(exc))

@@ -9,6 +9,7 @@ plugin's boxes): the object pose of the target and of the base block, and the as
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -35,13 +36,16 @@ def summarise(rows: list[tuple[str, dict[str, Any]]]) -> dict[str, Any]:
 
 def evaluate(data_dir: Path, estimator: Any, *, grounder: Any = None, plots: Path | None = None,
              max_images: int = 0, progress: bool = True, read_action: bool = False,
-             network_only: bool = False) -> dict[str, Any]:
+             network_only: bool = False, rows: Path | None = None) -> dict[str, Any]:
     """Table II on a datagen folder through the :class:`PoseEstimator` contract: ``estimator``
     (set up) gets each image with the ground-truth boxes (or ``grounder``'s) and the
     instruction. ``read_action``: the ground-truth-box grounding also carries the action the
     learned instruction reader reads from the instruction (as the mdetr grounder reports it).
     ``network_only``: the estimator's network alone (:meth:`PoseEstimator.estimate_network`:
     RGB, regressed poses, the paper's setting) instead of :meth:`PoseEstimator.estimate`.
+    ``rows``: also write one JSON line per image to this file (index, instruction, the failure
+    or, per pose, the block type, ADD(-S) error in m and in diameters, rotation error in °,
+    translation error in m, the visible fraction, and whether it is right at 0.1d).
     Returns {"object": …, "assembly": …, "images": n, "failures": n}; a failed estimate or
     grounding counts as wrong for every metric."""
     import cv2
@@ -63,6 +67,10 @@ def evaluate(data_dir: Path, estimator: Any, *, grounder: Any = None, plots: Pat
         from tqdm import tqdm
         it = tqdm(recs, desc="eval pose", unit="img", mininterval=5)
     wrong = {m: False for m in METRICS}
+    out = None
+    if rows is not None:
+        Path(rows).parent.mkdir(parents=True, exist_ok=True)
+        out = open(rows, "w", encoding="utf-8")  # noqa: SIM115 - closed below, written per image
     for rec in it:
         roles = {d["role"]: d for d in rec.instances}
         if "target" not in roles or "base" not in roles:
@@ -93,15 +101,26 @@ def evaluate(data_dir: Path, estimator: Any, *, grounder: Any = None, plots: Pat
             failures += 1
             obj_rows += [(tt, wrong), (bt, wrong)]
             asm_rows.append((tt, wrong))
+            if out is not None:
+                out.write(json.dumps({"image": rec.index, "instruction": rec.instruction,
+                                      "error": f"{type(exc).__name__}: {exc}"}) + "\n")
             continue
         Tt, Tb, Ta = roles["target"]["T"], roles["base"]["T"], rec.T_cam_assembly
-        obj_rows.append((tt, pose_correct(p.T_cam_target[:3, :3], p.T_cam_target[:3, 3], Tt[:3, :3], Tt[:3, 3], tt)))
-        obj_rows.append((bt, pose_correct(p.T_cam_base[:3, :3], p.T_cam_base[:3, 3], Tb[:3, :3], Tb[:3, 3], bt)))
-        asm_rows.append((tt, pose_correct(p.T_cam_assembly[:3, :3], p.T_cam_assembly[:3, 3], Ta[:3, :3], Ta[:3, 3], tt)))
+        ct = pose_correct(p.T_cam_target[:3, :3], p.T_cam_target[:3, 3], Tt[:3, :3], Tt[:3, 3], tt)
+        cb = pose_correct(p.T_cam_base[:3, :3], p.T_cam_base[:3, 3], Tb[:3, :3], Tb[:3, 3], bt)
+        ca = pose_correct(p.T_cam_assembly[:3, :3], p.T_cam_assembly[:3, 3], Ta[:3, :3], Ta[:3, 3], tt)
+        obj_rows += [(tt, ct), (bt, cb)]
+        asm_rows.append((tt, ca))
+        if out is not None:
+            out.write(json.dumps({"image": rec.index, "instruction": rec.instruction, "action": g.action,
+                                  "target": _row(tt, ct, roles["target"]), "base": _row(bt, cb, roles["base"]),
+                                  "assembly": _row(tt, ca, None)}) + "\n")
         if plots is not None and len(examples) < 6:
             examples.append({"rgb": rgb, "K": rec.K, "instruction": rec.instruction,
                              "est": [(tt, p.T_cam_target), (bt, p.T_cam_base), (tt, p.T_cam_assembly)],
                              "gt": [(tt, Tt), (bt, Tb), (tt, Ta)]})
+    if out is not None:
+        out.close()
     result = {"object": summarise(obj_rows), "assembly": summarise(asm_rows), "images": len(recs) - skipped,
               "failures": failures, "boxes": "grounding" if grounder is not None else "ground_truth",
               "read_action": bool(read_action and grounder is None), "network_only": bool(network_only)}
@@ -111,6 +130,16 @@ def evaluate(data_dir: Path, estimator: Any, *, grounder: Any = None, plots: Pat
         accuracy_curves(obj_rows, asm_rows, Path(plots))
         overlays(examples, Path(plots))
     return result
+
+
+def _row(block_type: str, c: dict[str, Any], inst: dict[str, Any] | None) -> dict[str, Any]:
+    from cell.core.blocks.catalog import get_block
+    d = get_block(block_type).diameter
+    row = {"type": block_type, "add_m": round(float(c["_add"]), 5), "add_d": round(float(c["_add"]) / d, 4),
+           "rot_deg": round(float(c["_re"]), 3), "trans_m": round(float(c["_te"]), 5), "right_0.1d": bool(c["add_0.1d"])}
+    if inst is not None and "visib_fract" in inst:
+        row["visib_fract"] = round(float(inst["visib_fract"]), 3)
+    return row
 
 
 def make_grounder(name: str):  # type: ignore[no-untyped-def]
