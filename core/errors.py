@@ -90,7 +90,12 @@ class GroundingError(StageError):
 
 
 class NothingGrounded(GroundingError):
-    """The instruction refers to something that is not found in the image."""
+    """The instruction refers to something that is not found in the image. ``role``: the
+    phrase that found nothing (``"target"`` / ``"base"``), where the grounder says."""
+
+    def __init__(self, message: str, *, role: str | None = None) -> None:
+        super().__init__(message)
+        self.role = role
 
 
 class AmbiguousReference(GroundingError):

@@ -25,6 +25,7 @@ scores and decisions are unchanged.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from typing import Any, ClassVar
 
@@ -34,6 +35,8 @@ import structlog
 
 from cell.core.data import GroundedPhrase, GroundingResult, Observation
 from cell.core.errors import AmbiguousReference, ConfigError, GroundingError, InstructionError, NothingGrounded
+from cell.core.reader.canonical import canonical_instruction
+from cell.core.reader.loose import loose_noun
 from cell.core.stages import Grounder, StageContext
 from cell.plugins.grounding.mdetr.config import DEFAULT_WEIGHTS, MdetrConfig
 
@@ -227,8 +230,30 @@ class MdetrGrounder(Grounder[MdetrConfig]):
 
     def ground(self, observation: Observation, instruction: str) -> GroundingResult:
         t0 = time.perf_counter()
-        W, H = observation.width, observation.height
         reading, text = self.read(instruction)
+        try:
+            result = self._ground_reading(observation, instruction, reading, text)
+        except NothingGrounded as exc:
+            role = exc.role if exc.role in ROLES else None
+            ref = getattr(reading, role) if role is not None else None
+            if role is None or ref is None or ref.type is None or not loose_noun(ref, instruction):
+                raise
+            # "the green box": a noun people use for blocks of several types; the reader's type
+            # was one guess, so the block is looked for again by everything else the phrase says
+            retry = dataclasses.replace(reading, **{role: dataclasses.replace(ref, type=None)})
+            log.debug("type dropped for a loose noun", role=role, type=ref.type, why=str(exc))
+            try:
+                result = self._ground_reading(observation, instruction, retry, canonical_instruction(retry)[0])
+            except AmbiguousReference:
+                raise
+            except GroundingError:
+                raise exc from None
+        log.debug("grounded", ms=round(1000 * (time.perf_counter() - t0), 1))
+        return result
+
+    def _ground_reading(self, observation: Observation, instruction: str, reading: Any, text: str) -> GroundingResult:
+        """:meth:`ground` for one reading of the instruction and its canonical ``text``."""
+        W, H = observation.width, observation.height
         decisions, _ = self.infer(observation.rgb, text, observation.depth, observation.camera.intrinsics.K,
                                   places={r: getattr(reading, r).place for r in ROLES})
         scale = np.array([W, H, W, H], float)
@@ -241,14 +266,14 @@ class MdetrGrounder(Grounder[MdetrConfig]):
             note = f" (read as {read_as!r})" if read_as.lower() != phrase.lower() else ""
             if d.color_fit is False:
                 raise NothingGrounded(f"no block in view matches the {role} phrase {phrase!r}{note} "
-                                      f"(no candidate box shows {d.color})")
+                                      f"(no candidate box shows {d.color})", role=role)
             if d.type_in_view is False:
                 raise NothingGrounded(f"no block in view matches the {role} phrase {phrase!r}{note} "
-                                      f"(depth measures no candidate as a {d.type_name})")
+                                      f"(depth measures no candidate as a {d.type_name})", role=role)
             floor = self.score_floor(d)
             if d.best.score < floor:
                 raise NothingGrounded(f"no block in view matches the {role} phrase {phrase!r}{note} "
-                                      f"(best score {d.best.score:.2f} < {floor:.2f})")
+                                      f"(best score {d.best.score:.2f} < {floor:.2f})", role=role)
             rivals = self.rivals(d)
             if rivals:
                 cands = [(_float_box(c.box_xyxy * scale), float(c.score)) for c in [d.best] + rivals]
@@ -258,7 +283,6 @@ class MdetrGrounder(Grounder[MdetrConfig]):
             box = _pixel_box(d.best.box_xyxy * scale, W, H)
             phrases[role] = GroundedPhrase(box_xyxy=box, score=d.confidence(), phrase=phrase, span=ref.span,
                                            block_type=ref.type)
-        log.debug("grounded", ms=round(1000 * (time.perf_counter() - t0), 1))
         return GroundingResult(target=phrases["target"], base=phrases["base"], image_size=(W, H),
                                instruction=instruction,
                                action=reading.action)
