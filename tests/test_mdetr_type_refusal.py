@@ -95,8 +95,8 @@ def test_the_grounding_says_the_block_type_it_read(grounder):  # type: ignore[no
 def test_a_loose_noun_is_looked_for_by_the_rest_of_the_phrase(grounder):  # type: ignore[no-untyped-def]
     """"the green box" for a green block with a hole: the reader reads "box" as a cube, which
     is not in view; the noun is one people use for several types, so the block is found by its
-    colour instead of refused. "the green cube" (a noun of one type) is never looked for again
-    without its type."""
+    colour instead of refused. "the green cube" (a noun of one type) and "the box" (nothing but
+    the loose noun) are never looked for again without their type."""
     from cell.core.data.grounding import box_iou
     from cell.plugins.hardware.pybullet.datagen.config import DatagenConfig
     from cell.plugins.hardware.pybullet.datagen.generator import ImageGenerator
@@ -126,6 +126,11 @@ def test_a_loose_noun_is_looked_for_by_the_rest_of_the_phrase(grounder):  # type
                 try:
                     g = grounder.ground(obs, t.instruction[:a] + f"the {base.color} cube" + t.instruction[b:])
                     retried += int(g.base.block_type != "cube")
+                except GroundingError:
+                    pass
+                try:  # a loose noun and nothing else: without its type it would be any block
+                    g = grounder.ground(obs, t.instruction[:a] + "the box" + t.instruction[b:])
+                    retried += int(g.base.block_type is None)
                 except GroundingError:
                     pass
     finally:

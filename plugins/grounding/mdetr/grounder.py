@@ -238,6 +238,8 @@ class MdetrGrounder(Grounder[MdetrConfig]):
             ref = getattr(reading, role) if role is not None else None
             if role is None or ref is None or ref.type is None or not loose_noun(ref, instruction):
                 raise
+            if ref.color is None and ref.place is None and ref.relation is None:
+                raise  # "the plate" and nothing else: without its type it would be any block
             # "the green box": a noun people use for blocks of several types; the reader's type
             # was one guess, so the block is looked for again by everything else the phrase says
             retry = dataclasses.replace(reading, **{role: dataclasses.replace(ref, type=None)})
