@@ -67,10 +67,7 @@ def evaluate(data_dir: Path, estimator: Any, *, grounder: Any = None, plots: Pat
         from tqdm import tqdm
         it = tqdm(recs, desc="eval pose", unit="img", mininterval=5)
     wrong = {m: False for m in METRICS}
-    out = None
-    if rows is not None:
-        Path(rows).parent.mkdir(parents=True, exist_ok=True)
-        out = open(rows, "w", encoding="utf-8")  # noqa: SIM115 - closed below, written per image
+    lines: list[dict[str, Any]] = []
     for rec in it:
         roles = {d["role"]: d for d in rec.instances}
         if "target" not in roles or "base" not in roles:
@@ -101,9 +98,7 @@ def evaluate(data_dir: Path, estimator: Any, *, grounder: Any = None, plots: Pat
             failures += 1
             obj_rows += [(tt, wrong), (bt, wrong)]
             asm_rows.append((tt, wrong))
-            if out is not None:
-                out.write(json.dumps({"image": rec.index, "instruction": rec.instruction,
-                                      "error": f"{type(exc).__name__}: {exc}"}) + "\n")
+            lines.append({"image": rec.index, "instruction": rec.instruction, "error": f"{type(exc).__name__}: {exc}"})
             continue
         Tt, Tb, Ta = roles["target"]["T"], roles["base"]["T"], rec.T_cam_assembly
         ct = pose_correct(p.T_cam_target[:3, :3], p.T_cam_target[:3, 3], Tt[:3, :3], Tt[:3, 3], tt)
@@ -111,16 +106,16 @@ def evaluate(data_dir: Path, estimator: Any, *, grounder: Any = None, plots: Pat
         ca = pose_correct(p.T_cam_assembly[:3, :3], p.T_cam_assembly[:3, 3], Ta[:3, :3], Ta[:3, 3], tt)
         obj_rows += [(tt, ct), (bt, cb)]
         asm_rows.append((tt, ca))
-        if out is not None:
-            out.write(json.dumps({"image": rec.index, "instruction": rec.instruction, "action": g.action,
-                                  "target": _row(tt, ct, roles["target"]), "base": _row(bt, cb, roles["base"]),
-                                  "assembly": _row(tt, ca, None)}) + "\n")
+        lines.append({"image": rec.index, "instruction": rec.instruction, "action": g.action,
+                      "target": _row(tt, ct, roles["target"]), "base": _row(bt, cb, roles["base"]),
+                      "assembly": _row(tt, ca, None)})
         if plots is not None and len(examples) < 6:
             examples.append({"rgb": rgb, "K": rec.K, "instruction": rec.instruction,
                              "est": [(tt, p.T_cam_target), (bt, p.T_cam_base), (tt, p.T_cam_assembly)],
                              "gt": [(tt, Tt), (bt, Tb), (tt, Ta)]})
-    if out is not None:
-        out.close()
+    if rows is not None:
+        Path(rows).parent.mkdir(parents=True, exist_ok=True)
+        Path(rows).write_text("".join(json.dumps(x) + "\n" for x in lines), encoding="utf-8")
     result = {"object": summarise(obj_rows), "assembly": summarise(asm_rows), "images": len(recs) - skipped,
               "failures": failures, "boxes": "grounding" if grounder is not None else "ground_truth",
               "read_action": bool(read_action and grounder is None), "network_only": bool(network_only)}

@@ -22,7 +22,7 @@ OPENING_WORDS: frozenset[str] = frozenset({"hole", "holed", "holes", "opening", 
 """Words that name a block's opening, and with it its type."""
 
 _LOOSE = frozenset(n for n in AMBIGUOUS_NOUNS if " " not in n)
-_TYPE_WORDS = frozenset(w for names in NOUNS.values() for n in names if " " not in n for w in [n]) - _LOOSE
+_TYPE_WORDS = frozenset(n for names in NOUNS.values() for n in names if " " not in n) - _LOOSE
 
 
 def _words(text: str) -> list[str]:

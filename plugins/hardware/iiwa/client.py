@@ -369,7 +369,7 @@ class FriClient:
     def status(self) -> dict[str, Any]:
         """The loop's state as a JSON-ready dict: ``loop_alive``, ``lost``, ``last_error``,
         ``connected``, ``controller`` (the pinned [host, port] or None), ``foreign_datagrams``,
-        ``superseded_datagrams`` (queued behind a newer one while the loop was late, unanswered),
+        ``superseded_datagrams`` (queued behind a newer one while the loop was late: answered with the hold),
         ``counters``, session fields and timing."""
         i, f, t = self._snap()
         s = self.session

@@ -79,7 +79,7 @@ class I(enum.IntEnum):
     HAS_EXTERNAL = 38
     """1 when the last monitoring message carried ``externalTorque``."""
     SUPERSEDED = 39
-    """The controller's datagrams left unanswered because a newer one had queued up behind them."""
+    """The controller's datagrams answered with the hold because a newer one had queued up behind them."""
     # requests (written by the driving process only)
     SUBMIT = 48
     ROWS = 49

@@ -264,11 +264,12 @@ class FriLoop:
                       backlog: list[tuple[bytes, tuple[str, int], float]]) -> tuple[bytes, tuple[str, int], float] | None:
         """Handle datagrams that queued up while the loop was late, in the order they arrived:
         all but the controller's newest are stepped ``behind`` (the client answers with the hold)
-        and answered; the newest is returned for the normal path (None if there is none)."""
+        and answered; the newest is returned for the normal path, None when every one of them
+        came from another endpoint (all counted as foreign)."""
         mine = [item for item in backlog if self._from_controller(item[1])]
-        self.foreign += len(backlog) - len(mine) - (0 if mine else 1)
+        self.foreign += len(backlog) - len(mine)
         for data, addr, t_rx in mine[:-1]:
-            if not self._from_controller(addr):  # another port, once the first pinned one
+            if not self._from_controller(addr):  # another port, once the first one pinned
                 self.foreign += 1
                 continue
             before = self.session.counters.received
@@ -278,7 +279,10 @@ class FriLoop:
                 self._pin(addr)
             if reply is not None:
                 self._send(sock, reply, addr)
-        return mine[-1] if mine else None  # None: all foreign (the caller counts one of them)
+        if mine and self._from_controller(mine[-1][1]):
+            return mine[-1]
+        self.foreign += len(mine)
+        return None
 
     def _loop(self) -> str:
         sock, ctl = self.sock, self.control
@@ -322,12 +326,14 @@ class FriLoop:
             self._requests()
             payload: bytes | memoryview = view
             queued = self._queued(sock)
-            if queued:  # the loop was late: the backlog is answered with the hold
+            if queued:  # the loop was late: the older ones are answered with the hold
                 newest = self._step_backlog(sock, [(bytes(view[:n]), addr, t_rx)] + queued)
-                if newest is not None:
-                    payload, addr, t_rx = newest
-                    n = len(payload)
-            if not self._from_controller(addr):
+                if newest is None:
+                    self._publish()
+                    continue
+                payload, addr, t_rx = newest
+                n = len(payload)
+            elif not self._from_controller(addr):
                 self.foreign += 1
                 self._publish()
                 continue

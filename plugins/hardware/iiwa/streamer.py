@@ -73,6 +73,11 @@ class StreamJob:
         return self.done.wait(timeout)
 
 
+def _bad(session: "FriSession") -> bool:
+    """A cycle no stream may advance in: quality below GOOD or a safety state other than normal."""
+    return session.quality < ConnectionQuality.GOOD or session.safety_state != SafetyState.NORMAL_OPERATION
+
+
 class JointStreamer:
     """Joint-position overlay client application (see the module docstring).
 
@@ -95,9 +100,6 @@ class JointStreamer:
         self.abort_reason: str | None = None
         self.refused = 0
         """Commands the guard refused (each one replaced by a hold or by no reply)."""
-        self.held_behind = 0
-        """COMMANDING_ACTIVE datagrams answered with the hold because a newer one had already
-        arrived (the reader was late); the stream advanced on the newer one."""
         self._times = np.zeros(clock_window + 1)
         self._nt = 0
 
@@ -226,12 +228,8 @@ class JointStreamer:
         if session.behind and self.hold is not None:
             # a newer datagram is already waiting: answer this one with the hold and advance on
             # that one, so a late reader never sends several stream rows inside one cycle
-            self.held_behind += 1
-            if self.job is not None and (session.quality < ConnectionQuality.GOOD
-                                         or session.safety_state != SafetyState.NORMAL_OPERATION):
-                self._finish(self.job, DriverFault(
-                    f"stopped streaming: connection quality {session.quality.name}, safety state "
-                    f"{session.safety_state.name}; the arm holds"))
+            if self.job is not None and _bad(session):
+                self._stop_bad(self.job, session)
             return Command(self.hold.tolist())
         if not session.behind:
             self._tick(session.rx_time)
@@ -253,18 +251,20 @@ class JointStreamer:
             self.hold = cand
             self.last_good = cand
         prev = self.hold
-        bad = session.quality < ConnectionQuality.GOOD or session.safety_state != SafetyState.NORMAL_OPERATION
+        bad = _bad(session)
         if self._pending is not None and self.job is None:
             self._start(prev, bad, session)
         job = self.job
         if job is not None:
             if bad:
-                self._finish(job, DriverFault(
-                    f"stopped streaming: connection quality {session.quality.name}, safety state "
-                    f"{session.safety_state.name}; the arm holds"))
+                self._stop_bad(job, session)
             else:
                 self._advance(job, prev, dt)
         return Command(self.hold.tolist())
+
+    def _stop_bad(self, job: StreamJob, session: "FriSession") -> None:
+        self._finish(job, DriverFault(f"stopped streaming: connection quality {session.quality.name}, safety "
+                                      f"state {session.safety_state.name}; the arm holds"))
 
     def _start(self, prev: np.ndarray, bad: bool, session: "FriSession") -> None:
         job, self._pending = self._pending, None
