@@ -814,8 +814,8 @@ class Controller(PeerCore):
 
     def wait_tick(self) -> None:
         now = time.monotonic()
-        if self._next is None or now > self._next + 10 * self.period:
-            self._next = now  # (re)start the schedule rather than burst to catch up
+        if self._next is None or now > self._next + self.period:
+            self._next = now  # (re)start the schedule rather than burst to catch up (as a controller)
         self._next += self.period
         self.pump(self._next)
 

@@ -582,21 +582,57 @@ def test_stream_baseline_follows_limits(make_client, peers):
     assert_clean(g, "baseline")
 
 
-def test_a_late_client_advances_a_stream_only_on_the_newest_of_queued_datagrams(make_client, peers):
-    """Every tenth cycle the controller sends eight datagrams at once, as a client that was
-    descheduled finds them queued: the client answers them all, but a batch it reads at once
-    advances the stream only on its newest datagram (the others get the hold), the stream completes
-    at its planned speed and the held answers are counted as superseded."""
+def test_a_late_client_answers_each_queued_datagram_as_its_own_cycle(make_client, peers):
+    """The FRI loop process is stopped for 25 ms several times while an honest 5 ms controller
+    streams: the datagrams that queued up meanwhile are each answered, in order, as the
+    controller cycle they are. Their kernel arrival stamps keep the client's clock at the
+    controller's period, so the stream (peak 0.6 × A1's limit) completes without a refusal; timed
+    by when the loop read them (microseconds apart) the per-cycle check would refuse it."""
+    import signal
     client = make_client()
     g = peers(client.address, name="genuine")
     assert g.walk_to_active(), f"session walk failed: {status(client)}"
     g.run(10, ACTIVE)
-    # peak 0.16 rad/s at 5 ms per row, a tenth of A1's limit: a burst the loaded machine splits
-    # into a few batches still passes the per-cycle check; one row per datagram (0.1-0.3 ms
-    # apart) would not
-    job = client.submit(cosine_stream(Q0, 0, 0.1, 200))
+    pid = status(client)["loop_pid"]
+    assert pid > 0 and pid != os.getpid(), status(client)
+    stops = 0
+    with g.running(ACTIVE) as seqs:
+        job = client.submit(cosine_stream(Q0, 0, 0.2, 70))  # peak 0.9 rad/s at 5 ms per row
+        time.sleep(0.05)
+        while not job.done and stops < 40:
+            os.kill(pid, signal.SIGSTOP)
+            time.sleep(0.025)
+            os.kill(pid, signal.SIGCONT)
+            stops += 1
+            time.sleep(0.03)
+        job.wait(2.0)
+        time.sleep(0.05)
+    g.settle(0.05)
+    st = check_alive(client, "stopped loop")
+    assert job.done and job.error is None, f"stream with a late loop: done {job.done}, error {job.error!r}"
+    assert stops >= 3, stops
+    assert st["queued_datagrams"] >= 2 * stops, st
+    assert st["counters"]["refused_by_guard"] == 0, st
+    assert g.reply_fraction(seqs[:-2]) >= 0.99, "queued datagrams left unanswered"
+    last = g.active_cmds[-1][1]
+    assert abs(last[0] - (Q0[0] + 0.2)) <= 2e-3, f"final command {last} is not the last stream row"
+    win = assert_speed(g, "late loop")
+    note("late_loop", stops=stops, queued=st["queued_datagrams"], step_ratio=win)
+    assert_clean(g, "late loop")
+
+
+def test_a_controller_that_sends_bursts_is_answered_and_its_stream_refused(make_client, peers):
+    """Every tenth cycle the controller sends eight datagrams at once. Each one is answered, but
+    on the client's clock (kernel arrival stamps) eight cycles took a fraction of a millisecond,
+    so the per-cycle check refuses the stream (peak 0.3 × A1's limit at the declared period)
+    instead of moving the arm eight rows inside one controller period; the arm then holds."""
+    client = make_client()
+    g = peers(client.address, name="genuine")
+    assert g.walk_to_active(), f"session walk failed: {status(client)}"
+    g.run(10, ACTIVE)
+    job = client.submit(cosine_stream(Q0, 0, 0.1, 70))  # peak 0.45 rad/s at 5 ms per row
     bursts: list[list[int]] = []
-    for k in range(600):
+    for k in range(300):
         if k % 10 == 5:
             mons = [g.build(ACTIVE, seq=g.seq + i) for i in range(8)]
             wire = [(m.encode(), m.seq) for m in mons]
@@ -607,23 +643,20 @@ def test_a_late_client_advances_a_stream_only_on_the_newest_of_queued_datagrams(
             g.wait_tick()
         else:
             g.cycle(ACTIVE)
-        if job.done:
+        if job.done and len(bursts) >= 3:
             break
-    g.run(5, ACTIVE)
+    tail = g.run(20, ACTIVE)
     g.settle(0.1)
     st = check_alive(client, "bursts")
-    assert job.done and job.error is None, f"stream under bursts: done {job.done}, error {job.error!r}"
-    assert len(bursts) >= 10, bursts
+    assert job.done, f"stream under bursts did not end: {st}"
+    assert type(job.error).__name__ == "SafetyViolation", f"bursts: the stream was not refused: {job.error!r}"
     answered = [g.reply_fraction(b) for b in bursts]
     assert min(answered) == 1.0, f"share of each burst answered: {answered}"
-    # the client reads a burst in one or two batches (more on a loaded machine); each batch
-    # advances the stream once; answering every datagram with a row would give eight
-    distinct = sorted(len(set(g.commands_for(b))) for b in bursts)
-    assert distinct[len(distinct) // 2] <= 2, f"distinct commands per burst of 8: {distinct}"
-    assert st["superseded_datagrams"] >= 3 * len(bursts), st
+    held = g.commands_for(tail)
+    assert len(held) == len(tail) and len(set(held)) == 1, f"the arm does not hold after the refusal: {held[:3]}"
+    assert st["counters"]["refused_by_guard"] >= 1, st
     win = assert_speed(g, "bursts")
-    note("queued_bursts", bursts=len(bursts), max_distinct=max(distinct), step_ratio=win,
-         superseded=st["superseded_datagrams"])
+    note("bursts", bursts=len(bursts), step_ratio=win, error=str(job.error))
     assert_clean(g, "bursts")
 
 

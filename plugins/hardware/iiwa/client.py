@@ -369,8 +369,8 @@ class FriClient:
     def status(self) -> dict[str, Any]:
         """The loop's state as a JSON-ready dict: ``loop_alive``, ``lost``, ``last_error``,
         ``connected``, ``controller`` (the pinned [host, port] or None), ``foreign_datagrams``,
-        ``superseded_datagrams`` (queued behind a newer one while the loop was late: answered with the hold),
-        ``counters``, session fields and timing."""
+        ``queued_datagrams`` (found queued behind another while the loop was late; each handled as its own cycle),
+        ``loop_pid`` (the FRI loop process, e.g. for ``chrt``), ``counters``, session fields and timing."""
         i, f, t = self._snap()
         s = self.session
         pinned = None
@@ -378,7 +378,7 @@ class FriClient:
             pinned = [socket.inet_ntoa(int(i[I.PINNED_IP]).to_bytes(4, "big")), int(i[I.PINNED_PORT])]
         return {"loop_alive": self.running, "lost": self.lost, "last_error": SharedLink._decode(t[T.LAST_ERROR]),
                 "connected": bool(i[I.CONNECTED]), "controller": pinned, "foreign_datagrams": int(i[I.FOREIGN]),
-                "superseded_datagrams": int(i[I.SUPERSEDED]),
+                "queued_datagrams": int(i[I.QUEUED]), "loop_pid": int(i[I.PID]),
                 "counters": {**vars(s.counters), "refused_by_guard": int(i[I.REFUSED]),
                              "socket_errors": int(i[I.SOCKET_ERRORS]), "send_errors": int(i[I.SEND_ERRORS])},
                 "session_state": s.state.name, "quality": s.quality.name, "safety_state": s.safety_state.name,
@@ -388,8 +388,9 @@ class FriClient:
                 "realtime": bool(i[I.REALTIME]), "timing": self.timing()}
 
     def timing(self) -> dict[str, float]:
-        """Loop timing (ms): processing time receive → reply sent, and the gap between
-        accepted datagrams, as p50 / p99 / max over the recent window."""
+        """Loop timing (ms): the time from a datagram's arrival (the kernel's receive stamp) to its
+        reply being sent, and the gap between the arrivals of accepted datagrams, as p50 / p99 / max
+        over the recent window."""
         if self._link is None:
             return {"cycles": float(self._snap()[0][I.N_TIMING])}
         total = int(self._link.i[I.N_TIMING])

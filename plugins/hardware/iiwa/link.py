@@ -78,8 +78,8 @@ class I(enum.IntEnum):
     PID = 37
     HAS_EXTERNAL = 38
     """1 when the last monitoring message carried ``externalTorque``."""
-    SUPERSEDED = 39
-    """The controller's datagrams answered with the hold because a newer one had queued up behind them."""
+    QUEUED = 39
+    """The controller's datagrams the loop found already queued behind the one it read (it was late)."""
     # requests (written by the driving process only)
     SUBMIT = 48
     ROWS = 49

@@ -15,10 +15,11 @@ From then on every datagram from another address or port is dropped, counted
 (only accepted datagrams count), or the driving process closing the control pipe (or dying).
 Nothing a datagram contains ends it.
 
-**Late loop.** When several of the controller's datagrams queued up while the loop was late
-(a busy machine), all are handled in order, but only the newest may advance a stream; the older
-ones are answered with the hold and counted (``superseded_datagrams``). Answering the backlog
-with stream rows would hand the controller several rows inside one of its cycles.
+**Late loop.** Every datagram is timed by the kernel's receive stamp (:mod:`.stamps`), not by
+the moment the loop read it. When several of the controller's datagrams queued up while the loop
+was late (a busy machine), each is handled in order as the controller cycle it is, with its own
+arrival time, so the client's clock still sees the controller's period and the stream advances a
+row per controller cycle; they are counted (``queued_datagrams``).
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cell.core.errors import NotConnected, SafetyViolation
+from cell.plugins.hardware.iiwa import stamps
 from cell.plugins.hardware.iiwa._log import get_logger
 from cell.plugins.hardware.iiwa.link import ErrKind, F, I, SharedLink, T
 from cell.plugins.hardware.iiwa.session import DEFAULT_MAX_SEQUENCE_JUMP, FriSession
@@ -68,6 +70,7 @@ class FriLoop:
     def __init__(self, sock: socket.socket, control: int, link: SharedLink, streamer: JointStreamer,
                  settings: LoopSettings, max_sequence_jump: int | None = None) -> None:
         self.sock = sock
+        stamps.enable(sock)
         self.control = control
         self.link = link
         self.streamer = streamer
@@ -77,13 +80,15 @@ class FriLoop:
         self.pinned: tuple[str, int] | None = (
             (settings.controller_host, settings.controller_port) if settings.controller_port else None)
         self.foreign = 0
-        self.superseded = 0
-        """Accepted datagrams answered with the hold because a newer one had already arrived."""
+        self.queued = 0
+        """Datagrams from the controller host found already queued behind the one the loop read
+        (the loop was late for them); each was handled as its own cycle."""
         self._job: StreamJob | None = None
         self._job_id = 0
         self._cancel_seen = 0
         self._last_ok: float | None = None
         self._n_timing = 0
+        self._last_rx: float | None = None
         self._last_error: str | None = None
         self._published_error: str | None = None
         self._socket_errors = 0
@@ -134,7 +139,7 @@ class FriLoop:
         for name, idx in _COUNTERS:
             li[idx] = getattr(c, name)
         li[I.FOREIGN] = self.foreign
-        li[I.SUPERSEDED] = self.superseded
+        li[I.QUEUED] = self.queued
         li[I.REFUSED] = st.refused
         li[I.N_TIMING] = self._n_timing
         li[I.SOCKET_ERRORS] = self._socket_errors
@@ -235,17 +240,17 @@ class FriLoop:
 
     def _queued(self, sock: socket.socket) -> list[tuple[bytes, tuple[str, int], float]]:
         """The datagrams already waiting behind the one just read (oldest first, at most
-        :data:`MAX_QUEUED`), each with its source and the time it was read. Normally none: one
+        :data:`MAX_QUEUED`), each with its source and its kernel arrival time. Normally none: one
         ``recv`` that finds the socket empty."""
         out: list[tuple[bytes, tuple[str, int], float]] = []
         while len(out) < MAX_QUEUED:
             try:
-                data, addr = sock.recvfrom(2048, socket.MSG_DONTWAIT)
+                data, anc, _, addr = sock.recvmsg(2048, stamps.ANCILLARY_SIZE, socket.MSG_DONTWAIT)
             except (BlockingIOError, InterruptedError):
                 break
             except OSError:
                 break  # the next blocking read reports a failing socket
-            out.append((data, addr, time.monotonic()))
+            out.append((data, addr, stamps.arrival(anc)))
         return out
 
     def _pin(self, addr: tuple[str, int]) -> None:
@@ -260,39 +265,47 @@ class FriLoop:
             self._send_errors += 1
             self._last_error = f"send failed: {exc}"
 
-    def _step_backlog(self, sock: socket.socket,
-                      backlog: list[tuple[bytes, tuple[str, int], float]]) -> tuple[bytes, tuple[str, int], float] | None:
-        """Handle datagrams that queued up while the loop was late, in the order they arrived:
-        all but the controller's newest are stepped ``behind`` (the client answers with the hold)
-        and answered; the newest is returned for the normal path, None when every one of them
-        came from another endpoint (all counted as foreign)."""
-        mine = [item for item in backlog if self._from_controller(item[1])]
-        self.foreign += len(backlog) - len(mine)
-        for data, addr, t_rx in mine[:-1]:
-            if not self._from_controller(addr):  # another port, once the first one pinned
+    def _step_queued(self, sock: socket.socket, queued: list[tuple[bytes, tuple[str, int], float]]) -> None:
+        """Handle datagrams that queued up while the loop was late, in the order they arrived,
+        each as its own controller cycle (its kernel arrival time on the client's clock)."""
+        for data, addr, t_rx in queued:
+            if not self._from_controller(addr):
                 self.foreign += 1
                 continue
-            before = self.session.counters.received
-            reply = self.session.step(data, len(data), t_rx, behind=True)
-            if self.session.counters.received != before:
-                self.superseded += 1
-                self._pin(addr)
-            if reply is not None:
-                self._send(sock, reply, addr)
-        if mine and self._from_controller(mine[-1][1]):
-            return mine[-1]
-        self.foreign += len(mine)
-        return None
+            self.queued += 1
+            self._handle(sock, data, len(data), addr, t_rx)
+
+    def _handle(self, sock: socket.socket, payload: bytes | memoryview, n: int, addr: tuple[str, int],
+                t_rx: float) -> None:
+        """Step the session on one datagram from the controller host and send its reply."""
+        session = self.session
+        before = session.counters.received
+        reply = session.step(payload, n, t_rx)
+        accepted = session.counters.received != before
+        if accepted:
+            self._pin(addr)
+            self._last_ok = t_rx
+            self.link.f[F.LAST_RX] = time.time()
+        elif session.last_drop and session.last_drop != self._last_error:
+            self._last_error = session.last_drop
+            log.debug("fri datagram dropped", why=session.last_drop)
+        if reply is not None:
+            self._send(sock, reply, addr)
+        if accepted:
+            t_done = time.monotonic()
+            proc, gap = self.link.proc, self.link.gap
+            i = self._n_timing % proc.shape[0]
+            proc[i] = t_done - t_rx
+            gap[i] = t_rx - self._last_rx if self._last_rx is not None else 0.0
+            self._n_timing += 1
+            self._last_rx = t_rx
 
     def _loop(self) -> str:
         sock, ctl = self.sock, self.control
         buf = bytearray(2048)
         view = memoryview(buf)
-        session = self.session
-        proc, gap = self.link.proc, self.link.gap
-        win = proc.shape[0]
         t_start = time.monotonic()
-        last_rx: float | None = None
+        self._last_rx = None
         watched: list[socket.socket | int] = [sock, ctl]
         self._publish()
         while True:
@@ -316,44 +329,19 @@ class FriLoop:
                     gc.collect(0)
                 continue
             try:
-                n, addr = sock.recvfrom_into(buf)
+                n, anc, _, addr = sock.recvmsg_into([buf], stamps.ANCILLARY_SIZE)
             except (BlockingIOError, InterruptedError):
                 continue
             except OSError as exc:
                 self._socket_errors += 1
                 return f"the FRI socket failed: {exc}"
-            t_rx = time.monotonic()
+            t_rx = stamps.arrival(anc)
             self._requests()
-            payload: bytes | memoryview = view
-            queued = self._queued(sock)
-            if queued:  # the loop was late: the older ones are answered with the hold
-                newest = self._step_backlog(sock, [(bytes(view[:n]), addr, t_rx)] + queued)
-                if newest is None:
-                    self._publish()
-                    continue
-                payload, addr, t_rx = newest
-                n = len(payload)
-            elif not self._from_controller(addr):
+            if not self._from_controller(addr):
                 self.foreign += 1
-                self._publish()
-                continue
-            before = session.counters.received
-            reply = session.step(payload, n, t_rx)
-            accepted = session.counters.received != before
-            if accepted:
-                self._pin(addr)
-                self._last_ok = t_rx
-                self.link.f[F.LAST_RX] = time.time()
-            elif session.last_drop and session.last_drop != self._last_error:
-                self._last_error = session.last_drop
-                log.debug("fri datagram dropped", why=session.last_drop)
-            if reply is not None:
-                self._send(sock, reply, addr)
-            if accepted:
-                t_done = time.monotonic()
-                i = self._n_timing % win
-                proc[i] = t_done - t_rx
-                gap[i] = t_rx - last_rx if last_rx is not None else 0.0
-                self._n_timing += 1
-                last_rx = t_rx
+            else:
+                self._handle(sock, view, n, addr, t_rx)
+            queued = self._queued(sock)
+            if queued:  # the loop was late: each queued datagram is a controller cycle of its own
+                self._step_queued(sock, queued)
             self._publish()

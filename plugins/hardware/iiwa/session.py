@@ -149,8 +149,6 @@ class FriSession:
         """The last accepted monitoring message, decoded."""
         self.rx_time = 0.0
         """Client clock (``time.monotonic``, s) at which the current datagram arrived."""
-        self.behind = False
-        """True while the current datagram is one a newer datagram has already followed."""
         self.counters = SessionCounters()
         self.last_drop: str | None = None
         """Why the last dropped datagram was dropped."""
@@ -238,14 +236,11 @@ class FriSession:
         self.last_drop = why
 
     def step(self, data: bytes | bytearray | memoryview, length: int | None = None,
-             rx_time: float | None = None, behind: bool = False) -> bytes | None:
+             rx_time: float | None = None) -> bytes | None:
         """Handle one received datagram (``rx_time``: its arrival on the client's monotonic
-        clock, s; now if None); return the reply to send, or None. ``behind``: a newer datagram
-        from the controller has already arrived (the reader was late), so the client should
-        answer without moving on (:attr:`behind`). Never raises: a datagram that is dropped is
-        counted in :attr:`counters` and described in :attr:`last_drop`."""
+        clock, s; now if None); return the reply to send, or None. Never raises: a datagram
+        that is dropped is counted in :attr:`counters` and described in :attr:`last_drop`."""
         self.rx_time = time.monotonic() if rx_time is None else rx_time
-        self.behind = bool(behind)
         try:
             msg = self._codec.decode("FRIMonitoringMessage", data, length)
         except DecodeError as exc:

@@ -15,10 +15,6 @@ callbacks:
   the last good command, else the measured position, else nothing is sent (the controller then
   ends the session). Afterwards it holds, or streams a submitted job.
 
-A datagram the loop reads while a newer one is already queued (the loop was late) is answered
-with the hold and does not count on the client's clock: the stream advances on the newest, so a
-late reader never sends several rows inside one controller cycle.
-
 The per-cycle check is :meth:`SafetyGuard.check_command` with the time between commands
 measured on the client's own clock (the mean over the last ``clock_window`` replies, never more
 than the period the controller declares), so a controller that declares 100 ms and sends every
@@ -199,8 +195,7 @@ class JointStreamer:
                                                f"the arm holds"))
 
     def monitor(self, session: "FriSession") -> Command | None:
-        if not session.behind:
-            self._tick(session.rx_time)
+        self._tick(session.rx_time)
         q = np.array(session.commanded_q, dtype=np.float64)
         if q.shape == (self.n,) and self._inside(q):
             return Command(session.commanded_q)
@@ -208,8 +203,7 @@ class JointStreamer:
         return None if m is None else Command(m.tolist())
 
     def wait_for_command(self, session: "FriSession") -> Command | None:
-        if not session.behind:
-            self._tick(session.rx_time)
+        self._tick(session.rx_time)
         echo = session.echo_ipo()
         ipo = np.array(echo.q, dtype=np.float64)
         meas = self._measured(session)
@@ -225,14 +219,7 @@ class JointStreamer:
         return echo
 
     def command(self, session: "FriSession") -> Command | None:
-        if session.behind and self.hold is not None:
-            # a newer datagram is already waiting: answer this one with the hold and advance on
-            # that one, so a late reader never sends several stream rows inside one cycle
-            if self.job is not None and _bad(session):
-                self._stop_bad(self.job, session)
-            return Command(self.hold.tolist())
-        if not session.behind:
-            self._tick(session.rx_time)
+        self._tick(session.rx_time)
         dt = self.period(session)
         if self.hold is None:
             ipo = session.ipo_q

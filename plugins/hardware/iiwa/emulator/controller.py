@@ -42,7 +42,6 @@ import ipaddress
 import random
 import select
 import socket
-import struct
 import sys
 import threading
 import time
@@ -53,6 +52,7 @@ import numpy as np
 from cell.plugins.hardware.iiwa._log import get_logger
 
 from cell.core.robot.limits import iiwa14_limits
+from cell.plugins.hardware.iiwa import stamps
 from cell.plugins.hardware.iiwa.codec import Codec, DecodeError
 from cell.plugins.hardware.iiwa.emulator import registry
 from cell.plugins.hardware.iiwa.emulator.faults import FaultConfig
@@ -88,23 +88,6 @@ SWITCH_INTERVAL = 0.0005
 """The process's interpreter switch interval (s) while an emulator runs: other threads of the
 process (a plant's sim service, its Modbus server, the caller's work) hand over the lock to the
 cycle thread within this time."""
-_SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35 if sys.platform.startswith("linux") else None)
-_ANC_SIZE = socket.CMSG_SPACE(16)
-
-
-def _arrival(ancillary: list[tuple[int, int, bytes]]) -> float:
-    """The arrival time of a datagram on the monotonic clock (s): the kernel's receive time stamp
-    (SO_TIMESTAMPNS, wall clock) where there is one, else now. So a reply that arrived in time
-    is not judged late because the emulator's thread was busy or waited for the interpreter lock."""
-    now = time.monotonic()
-    for level, kind, data in ancillary:
-        if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and len(data) >= 16:
-            sec, nsec = struct.unpack("qq", data[:16])
-            age = time.time() - (sec + nsec * 1e-9)
-            return now - min(max(age, 0.0), 1.0)
-    return now
-
-
 def require_loopback(host: str) -> str:
     """Return ``host`` if it is an IPv4 loopback address (127.0.0.0/8), else raise ValueError."""
     try:
@@ -307,11 +290,7 @@ class SunriseEmulator:
             raise OSError(exc.errno, f"cannot bind the emulator to {self.config.bind_host}:"
                                      f"{self.config.bind_port}: {exc.strerror}{hint}") from exc
         self._sock.setblocking(False)
-        if _SO_TIMESTAMPNS is not None:  # arrival times from the kernel: our own lateness is not the client's
-            try:
-                self._sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
-            except OSError:
-                pass
+        stamps.enable(self._sock)  # arrival times from the kernel: our own lateness is not the client's
         if self._old_switch is None:  # the cycle thread gets the interpreter lock soon after it asks
             self._old_switch = sys.getswitchinterval()
             sys.setswitchinterval(min(self._old_switch, SWITCH_INTERVAL))
@@ -715,12 +694,12 @@ class SunriseEmulator:
         """Read and handle every datagram waiting on ``sock``, each with its arrival time."""
         while True:
             try:
-                n, anc, _, addr = sock.recvmsg_into([buf], _ANC_SIZE)
+                n, anc, _, addr = sock.recvmsg_into([buf], stamps.ANCILLARY_SIZE)
             except (BlockingIOError, InterruptedError):
                 return
             except OSError:
                 return
-            t_arr = _arrival(anc)
+            t_arr = stamps.arrival(anc)
             if addr[0] != self.config.client_host:
                 self._error(ErrorCode.DECODE, f"datagram from foreign address {addr[0]}")
                 continue
