@@ -108,3 +108,48 @@ def test_a_box_over_two_touching_blocks_is_not_measured_as_one_block() -> None:
     assert meas.single_block(lone) is True
     assert meas.single_block(pair) is False
     assert meas.single_block(table) is False
+
+
+def test_a_patch_of_the_top_without_depth_is_an_opening_the_camera_cannot_see_into() -> None:
+    """A real depth camera gives no depth at the floor of a hole it looks into obliquely: a hole
+    block's top with its hole's pixels missing is not a top "seen whole" (so still a hole block),
+    a cube's whole top still is (so no hole block)."""
+    from cell.core.blocks.identify import OPENING_GAP
+    from cell.core.depth.measure import top_gap
+
+    missing = _top(0.060, 0.060, lambda x, y: np.zeros_like(x, bool))
+    keep = missing[0][:, 0] ** 2 + missing[0][:, 1] ** 2 >= 0.011 ** 2
+    uv = missing[0][keep]
+    gap = top_gap(uv, cv2.minAreaRect(uv), 0.002)
+    assert 0.8 * np.pi * 0.011 ** 2 <= gap <= 1.2 * np.pi * 0.011 ** 2, gap
+    assert gap >= OPENING_GAP
+    whole = _top(0.040, 0.040, lambda x, y: np.zeros_like(x, bool))[0]
+    assert top_gap(whole, cv2.minAreaRect(whole), 0.002) < 0.1 * OPENING_GAP
+
+    def size(gap):  # type: ignore[no-untyped-def]
+        return BlockSize(height=0.040, long=0.060, short=0.060, fill=0.93, pixels=500, corners=4, cavity=None,
+                         top_gap=gap)
+
+    assert size_fits_type(size(gap), "hole_block") is True
+    assert size_fits_type(size(0.0), "hole_block") is False
+
+
+def test_a_thin_footprint_reaches_its_corners_through_lateral_noise() -> None:
+    """A tongue's 10 × 40 mm footprint with 1.5 mm of lateral noise still reaches its rectangle's
+    corners (a box-shaped block), a peg's 20 mm disc with the same noise does not (a round one)."""
+    from cell.core.depth.measure import _corners, _trimmed
+
+    rng = np.random.default_rng(3)
+    xs, ys = np.meshgrid(np.arange(-0.005, 0.005 + 1e-9, 0.001), np.arange(-0.020, 0.020 + 1e-9, 0.001))
+    plate = np.stack([xs.ravel(), ys.ravel()], 1)
+    ang = rng.uniform(0, 2 * np.pi, 1500)
+    rad = 0.010 * np.sqrt(rng.uniform(0, 1, 1500))
+    disc = np.stack([rad * np.cos(ang), rad * np.sin(ang)], 1)
+    plate_corners, disc_corners = [], []
+    for k in range(20):
+        for pts, out in ((plate, plate_corners), (disc, disc_corners)):
+            uv = (pts + rng.normal(0, 0.0015, pts.shape)).astype(np.float32)
+            uv, _ = _trimmed(uv, np.zeros(len(uv)))
+            out.append(_corners(uv, cv2.minAreaRect(uv), 0.08, 3))
+    assert min(plate_corners) >= 1, plate_corners
+    assert max(disc_corners) <= 2, disc_corners

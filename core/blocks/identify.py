@@ -119,11 +119,18 @@ OPENINGS = {"hole_block": "hole", "slot_block": "slot"}
 """The opening each type shows in its top (:func:`cell.core.depth.measure.cavity_kind`). A slot
 block fits every footprint a hole block's does, and a cube fits both (hidden parts shrink a
 footprint), so the opening tells them apart: a block showing another opening is not of the type,
-nor one whose whole top is seen (all four corners, fill ≥ :data:`TOP_SEEN_FILL`) without an
-opening (renders of val: 190 of 214 cubes so excluded, 2 of 235 hole blocks and 0 of 249 slot
-blocks wrongly)."""
+nor one whose whole top is seen (all four corners, fill ≥ :data:`TOP_SEEN_FILL`, no patch of the
+top without depth as large as :data:`OPENING_GAP`) without an opening (renders of val: 190 of 214
+cubes so excluded, 2 of 235 hole blocks and 0 of 249 slot blocks wrongly)."""
 TOP_SEEN_FILL = 0.9
 """Footprint fill above which (with four corners reached) a block's whole top is in view."""
+OPENING_GAP = 150e-6
+"""m²: a patch of a block's top this large that no depth pixel reaches may be an opening the
+camera sees nothing in (a real depth camera gives none at the floor of a hole seen obliquely),
+so the top does not count as seen whole. On the development split (600 images, blocks at least
+90 % visible) no cube, bar, cylinder, peg or tongue reaches it on ideal renders and one bar of
+113 on D435i-model renders; on those, 27 of 298 hole blocks showed no opening and were measured
+as no hole block, none with this rule."""
 
 
 def size_fits_type(size: "BlockSize | None", type_name: str, openings: bool = True) -> bool | None:
@@ -155,6 +162,7 @@ def size_fits_type(size: "BlockSize | None", type_name: str, openings: bool = Tr
     if openings and type_name in OPENINGS:
         if size.cavity is not None and size.cavity != OPENINGS[type_name]:
             return False
-        if size.cavity is None and size.corners == 4 and size.fill >= TOP_SEEN_FILL:
+        if (size.cavity is None and size.corners == 4 and size.fill >= TOP_SEEN_FILL
+                and size.top_gap < OPENING_GAP):
             return False
     return size.long <= max(sx, sy) + FOOTPRINT_TOLERANCE and size.short <= min(sx, sy) + FOOTPRINT_TOLERANCE

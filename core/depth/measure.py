@@ -5,8 +5,11 @@ heights, m). ``long`` / ``short``: the sides of the smallest rectangle around th
 projected onto the table plane (m) — the footprint, smaller than the block's where part of it is
 hidden. ``fill``: the fraction of that rectangle the projected pixels cover (a disc fills π/4 of
 its square, a box all of it; less where parts are hidden); ``corners``: how many of the
-rectangle's four corner squares (``corner`` of each side) hold projected pixels — a box's top
-face reaches all four where nothing hides them, a disc none. ``cavity``: the opening seen in the
+rectangle's four corner squares hold projected pixels — a box's top face reaches all four where
+nothing hides them, a disc none (:func:`_corners`). ``top_gap``: the area of the largest patch of
+the top, well inside the footprint, that no pixel reaches (m²): an opening the camera sees
+nothing in — a real depth camera gives no depth at the floor of a hole it looks into
+obliquely. ``cavity``: the opening seen in the
 top (:func:`cavity_kind`): ``"slot"`` — lower pixels inside the footprint running across a side
 of slot-block length; ``"hole"`` — lower pixels in a compact patch well inside a footprint of
 hole-block size; None — no opening seen, or none that says which. Frames: OpenCV camera, metres.
@@ -62,6 +65,7 @@ class BlockSize:
     pixels: int
     corners: int = 0
     cavity: str | None = None
+    top_gap: float = 0.0
 
 
 def measure_region(region: BlockRegion, cell: float = 0.002, corner: float = 0.08, corner_points: int = 3
@@ -88,7 +92,8 @@ def measure_region(region: BlockRegion, cell: float = 0.002, corner: float = 0.0
     fill = float(min(1.0, area / max(long * short, 1e-9)))
     top = float(np.percentile(h, 97))
     return BlockSize(height=top, long=long, short=short, fill=fill, pixels=int(len(P)),
-                     corners=_corners(uv, rect, corner, corner_points), cavity=cavity_kind(uv, h, rect, top))
+                     corners=_corners(uv, rect, corner, corner_points), cavity=cavity_kind(uv, h, rect, top),
+                     top_gap=top_gap(uv, rect, cell))
 
 
 CAVITY_INSET = 0.006
@@ -128,9 +133,19 @@ def cavity_kind(uv: np.ndarray, heights: np.ndarray, rect: tuple, top: float) ->
     return None
 
 
+CORNER_LONG_SHARE = 0.7
+"""A corner square is ``corner`` of its side, but at least ``corner`` of this share of the
+footprint's long side: on a thin footprint (a tongue's 10 mm side) a square of 8 % of the short
+side (0.8 mm) is below a real camera's lateral noise. A round block's footprint is about square,
+so it is not affected. On D435i-model renders (development split, 600 images) tongues at least
+90 % visible measured as no tongue 50 of 294 times before, 18 after; pegs and cylinders, and the
+ideal renders, unchanged."""
+
+
 def _corners(uv: np.ndarray, rect: tuple, frac: float, min_points: int) -> int:
-    """Corner squares (``frac`` of each side) of the rectangle ``rect`` (OpenCV's rotated rect)
-    holding at least ``min_points`` of the 2-D points ``uv``."""
+    """Corner squares of the rectangle ``rect`` (OpenCV's rotated rect; ``frac`` of each side, at
+    least ``frac`` × :data:`CORNER_LONG_SHARE` × the long side) holding at least ``min_points``
+    of the 2-D points ``uv``."""
     (cx, cy), (w, l), ang = rect
     a = np.deg2rad(ang)
     ax = np.array([np.cos(a), np.sin(a)])
@@ -138,10 +153,36 @@ def _corners(uv: np.ndarray, rect: tuple, frac: float, min_points: int) -> int:
     d = uv - np.array([cx, cy])
     x, y = d @ ax, d @ ay
     hx, hy = w / 2.0, l / 2.0
+    floor = CORNER_LONG_SHARE * max(w, l)
+    ex, ey = frac * max(w, floor), frac * max(l, floor)
     n = 0
     for sx in (-1.0, 1.0):
         for sy in (-1.0, 1.0):
-            inx = (sx * x >= hx * (1 - 2 * frac)) & (sx * x <= hx + 1e-4)
-            iny = (sy * y >= hy * (1 - 2 * frac)) & (sy * y <= hy + 1e-4)
+            inx = (sx * x >= hx - ex) & (sx * x <= hx + 1e-4)
+            iny = (sy * y >= hy - ey) & (sy * y <= hy + 1e-4)
             n += int((inx & iny).sum() >= min_points)
     return n
+
+
+def top_gap(uv: np.ndarray, rect: tuple, cell: float) -> float:
+    """The area (m²) of the largest 4-connected patch of ``cell``-sized grid squares at least
+    :data:`CAVITY_INSET` inside the footprint rectangle ``rect`` that none of the points ``uv``
+    (the block's pixels dropped onto the table, m) falls in; 0 for a footprint too small to
+    have an inside."""
+    import cv2
+
+    (cx, cy), (w, l), ang = rect
+    hx, hy = w / 2.0 - CAVITY_INSET, l / 2.0 - CAVITY_INSET
+    if hx <= cell or hy <= cell:
+        return 0.0
+    a = np.deg2rad(ang)
+    d = uv - np.array([cx, cy])
+    x = d @ np.array([np.cos(a), np.sin(a)])
+    y = d @ np.array([-np.sin(a), np.cos(a)])
+    nx, ny = int(np.ceil(2 * hx / cell)), int(np.ceil(2 * hy / cell))
+    m = (np.abs(x) < hx) & (np.abs(y) < hy)
+    occupied = np.zeros((nx, ny), np.uint8)
+    occupied[np.clip(((x[m] + hx) / cell).astype(int), 0, nx - 1),
+             np.clip(((y[m] + hy) / cell).astype(int), 0, ny - 1)] = 1
+    k, _, stats, _ = cv2.connectedComponentsWithStats(1 - occupied, connectivity=4)
+    return float(stats[1:, cv2.CC_STAT_AREA].max()) * cell * cell if k > 1 else 0.0

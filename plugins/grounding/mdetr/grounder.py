@@ -37,6 +37,7 @@ from cell.core.data import GroundedPhrase, GroundingResult, Observation
 from cell.core.errors import AmbiguousReference, ConfigError, GroundingError, InstructionError, NothingGrounded
 from cell.core.reader.canonical import canonical_instruction
 from cell.core.reader.loose import loose_noun
+from cell.core.reader.place_after import place_after
 from cell.core.stages import Grounder, StageContext
 from cell.plugins.grounding.mdetr.config import DEFAULT_WEIGHTS, MdetrConfig
 
@@ -257,7 +258,7 @@ class MdetrGrounder(Grounder[MdetrConfig]):
         """:meth:`ground` for one reading of the instruction and its canonical ``text``."""
         W, H = observation.width, observation.height
         decisions, _ = self.infer(observation.rgb, text, observation.depth, observation.camera.intrinsics.K,
-                                  places={r: getattr(reading, r).place for r in ROLES})
+                                  places={r: _place(reading, r, instruction) for r in ROLES})
         scale = np.array([W, H, W, H], float)
         phrases: dict[str, GroundedPhrase] = {}
         for role in ROLES:
@@ -288,6 +289,17 @@ class MdetrGrounder(Grounder[MdetrConfig]):
         return GroundingResult(target=phrases["target"], base=phrases["base"], image_size=(W, H),
                                instruction=instruction,
                                action=reading.action)
+
+
+def _place(reading: Any, role: str, instruction: str) -> str | None:
+    """Where ``role``'s reference says its block is: the reader's place, else a place said right
+    after the reference that the reader left out (:func:`~cell.core.reader.place_after.place_after`).
+    It only breaks a tie between blocks that fit the phrase equally (:meth:`MdetrGrounder.settle_by_place`)."""
+    ref = getattr(reading, role)
+    if ref.place is not None:
+        return str(ref.place)
+    other = getattr(reading, "base" if role == "target" else "target")
+    return place_after(ref, instruction, other)
 
 
 class DepthMeasure:
