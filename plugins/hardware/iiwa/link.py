@@ -9,8 +9,8 @@ One :class:`multiprocessing.shared_memory.SharedMemory` block holds, as fixed nu
 * the **requests** the driving process writes (a submitted stream's rows and length, the
   submit and cancel counters, a cancel reason), each written before the counter that
   announces it;
-* two timing rings (processing time and inter-arrival gap, s) that the loop fills and readers
-  take percentiles of.
+* two timing rings (processing time, a datagram's kernel arrival → its reply sent, and the
+  inter-arrival gap, s) that the loop fills and readers take percentiles of.
 
 Nothing in it is a Python object: both sides index preallocated arrays, so publishing allocates
 nothing.

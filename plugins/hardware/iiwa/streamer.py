@@ -69,11 +69,6 @@ class StreamJob:
         return self.done.wait(timeout)
 
 
-def _bad(session: "FriSession") -> bool:
-    """A cycle no stream may advance in: quality below GOOD or a safety state other than normal."""
-    return session.quality < ConnectionQuality.GOOD or session.safety_state != SafetyState.NORMAL_OPERATION
-
-
 class JointStreamer:
     """Joint-position overlay client application (see the module docstring).
 
@@ -238,20 +233,18 @@ class JointStreamer:
             self.hold = cand
             self.last_good = cand
         prev = self.hold
-        bad = _bad(session)
+        bad = session.quality < ConnectionQuality.GOOD or session.safety_state != SafetyState.NORMAL_OPERATION
         if self._pending is not None and self.job is None:
             self._start(prev, bad, session)
         job = self.job
         if job is not None:
             if bad:
-                self._stop_bad(job, session)
+                self._finish(job, DriverFault(
+                    f"stopped streaming: connection quality {session.quality.name}, safety state "
+                    f"{session.safety_state.name}; the arm holds"))
             else:
                 self._advance(job, prev, dt)
         return Command(self.hold.tolist())
-
-    def _stop_bad(self, job: StreamJob, session: "FriSession") -> None:
-        self._finish(job, DriverFault(f"stopped streaming: connection quality {session.quality.name}, safety "
-                                      f"state {session.safety_state.name}; the arm holds"))
 
     def _start(self, prev: np.ndarray, bad: bool, session: "FriSession") -> None:
         job, self._pending = self._pending, None
