@@ -141,6 +141,34 @@ def test_block_types_phrase_first_then_the_type_head() -> None:
     assert resolve_block_types(obs, g2, eye, None) == ([None, "slot_block"], ["unknown", "phrase"])
 
 
+def test_the_action_outranks_a_depth_size_the_type_head_doubts() -> None:
+    """A real sensor widens a tongue's 10 mm side: its depth pixels measure as a bar. With the
+    base a slot block and the action "combine" (only a tongue fits a slot), the type head's
+    tongue is taken over the measured size; where the head rules the tongue out too, the
+    measured bar stays and the wish is left to be refused as impossible."""
+    from cell.core.blocks.vocabulary import BLOCK_TYPES
+    from cell.core.data import Camera, CameraIntrinsics, GroundedPhrase, GroundingResult, Observation
+    from cell.plugins.pose.lanpose.estimator import ACTION_TYPE_MIN_PROB, resolve_block_types, sized_types
+    K = np.array([[600.0, 0, 320], [0, 600, 240], [0, 0, 1]])
+    depth = np.full((480, 640), 0.5, np.float32)  # a table 0.5 m below a camera looking straight down
+    z, w, h = 0.48, 0.06, 0.03  # a 60 × 30 mm top 20 mm above it: a bar's height and footprint
+    x0, x1, y0, y1 = 320 - 300 * w / z, 320 + 300 * w / z, 240 - 300 * h / z, 240 + 300 * h / z
+    depth[int(y0):int(y1), int(x0):int(x1)] = z
+    obs = Observation(rgb=np.zeros((480, 640, 3), np.uint8),
+                      camera=Camera(CameraIntrinsics.from_K(K, 640, 480), np.eye(4)), depth=depth)
+    box = np.array([x0 - 4, y0 - 4, x1 + 4, y1 + 4])
+    assert sized_types(obs, [box]) == [["bar"]]
+    g = GroundingResult(GroundedPhrase(box, 1.0, "the purple piece"), GroundedPhrase(box, 1.0, "the block with the slot"),
+                        image_size=(640, 480), action="combine")
+    eye = [np.eye(4), np.eye(4)]
+    P = np.full((2, len(BLOCK_TYPES)), 0.01)
+    P[0, BLOCK_TYPES.index("tongue")], P[0, BLOCK_TYPES.index("bar")] = 0.7, 0.2
+    assert resolve_block_types(obs, g, eye, P, action="combine")[0] == ["tongue", "slot_block"]
+    assert resolve_block_types(obs, g, eye, P)[0] == ["bar", "slot_block"]  # no action: the size decides
+    P[0, BLOCK_TYPES.index("tongue")] = ACTION_TYPE_MIN_PROB / 2
+    assert resolve_block_types(obs, g, eye, P, action="combine")[0] == ["bar", "slot_block"]
+
+
 def test_the_network_action_is_the_most_probable_one_the_pair_allows() -> None:
     from cell.core.data.actions import ACTIONS
     from cell.plugins.pose.lanpose.estimator import choose_action

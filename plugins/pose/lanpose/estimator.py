@@ -114,6 +114,12 @@ def sized_types(observation: Observation, boxes: Sequence[np.ndarray]) -> list[l
     return out
 
 
+ACTION_TYPE_MIN_PROB = 0.05
+"""The least type-head probability for a type the instruction's action asks for against the
+block's measured size (:func:`resolve_block_types`): below it the network rules the type out too,
+and the wish is refused as impossible rather than approximated."""
+
+
 def resolve_block_types(observation: Observation, grounding: GroundingResult, T_cam_rgb: list[np.ndarray],
                         type_prob: np.ndarray | None = None, action: str | None = None
                         ) -> tuple[list[str | None], list[str]]:
@@ -128,7 +134,9 @@ def resolve_block_types(observation: Observation, grounding: GroundingResult, T_
     pixels in the box around the RGB pose ``T_cam_rgb[i]`` (camera frame), among the types
     that make a valid assembly with the other block when that one is known. ``action`` (the
     one the grounding stage parsed): the pair must also allow it ("put it into the hole" needs a
-    peg), unless no pair does.
+    peg); where no pair of the sizes does, the pairs of any size that allow it whose network-given
+    types the type head gives at least :data:`ACTION_TYPE_MIN_PROB` (a real sensor widens a
+    tongue's 10 mm side past its size), else the pairs without the action.
     """
     from cell.core.assembly.catalog import valid_actions
     from cell.core.blocks.identify import measure_type
@@ -141,13 +149,20 @@ def resolve_block_types(observation: Observation, grounding: GroundingResult, T_
     if type_prob is not None:
         P = np.asarray(type_prob, dtype=np.float64)
         sized = sized_types(observation, [r.box_xyxy for r in roles]) if observation.depth is not None else [None, None]
-        opts: list[list[str]] = [[t] if t else (sized[i] or list(BLOCK_TYPES)) for i, t in enumerate(types)]
-        pairs = [(a, b) for a in opts[0] for b in opts[1] if valid_actions(b, a)]
-        if not pairs:  # the measured sizes allow no assembly: the network alone
-            opts = [[t] if t else list(BLOCK_TYPES) for t in types]
-            pairs = [(a, b) for a in opts[0] for b in opts[1] if valid_actions(b, a)]
+
+        def candidate_pairs(use_sizes: bool) -> list[tuple[str, str]]:
+            opts = [[t] if t else ((sized[i] if use_sizes else None) or list(BLOCK_TYPES)) for i, t in enumerate(types)]
+            return [(a, b) for a in opts[0] for b in opts[1] if valid_actions(b, a)]
+
+        def likely(ab: tuple[str, str]) -> bool:  # the network does not rule out the types it is to give
+            return all(types[i] is not None or P[i, BLOCK_TYPES.index(ab[i])] >= ACTION_TYPE_MIN_PROB for i in range(2))
+
+        pairs = candidate_pairs(True) or candidate_pairs(False)  # sizes allow no assembly: the network alone
         if action is not None:
-            pairs = [ab for ab in pairs if action in valid_actions(ab[1], ab[0])] or pairs
+            allowing = [ab for ab in pairs if action in valid_actions(ab[1], ab[0])]
+            if not allowing:  # the action outranks a depth size (a sensor widens thin parts) the network doubts
+                allowing = [ab for ab in candidate_pairs(False) if action in valid_actions(ab[1], ab[0]) and likely(ab)]
+            pairs = allowing or pairs
         if pairs:
             a, b = max(pairs, key=lambda ab: P[0, BLOCK_TYPES.index(ab[0])] * P[1, BLOCK_TYPES.index(ab[1])])
             for i, t in enumerate((a, b)):
