@@ -46,6 +46,11 @@ def test_a_place_after_the_reference_is_found(text, words, other, want):
     # a negation: the place is the other block's
     ("put it on the blue cylinder, not the blue one in the corner", "the blue cylinder", None),
     ("put it on the blue cylinder and then push it to the right", "the blue cylinder", None),
+    # the reference itself is said under a negation: no evidence for the role it was given
+    ("stack it on the orange cylinder; leave the orange cylinder on the right alone",
+     "the orange cylinder on", None),
+    ("put it on top of the block, not the blue cylinder in the middle", "the blue cylinder", None),
+    ("set it beside the cube rather than the red bar at the top", "the red bar", None),
     # another sentence
     ("put it on the blue cylinder. The red one on the left stays.", "the blue cylinder", None),
     # a place adjective that is not "the ... one"

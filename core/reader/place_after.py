@@ -11,6 +11,7 @@ The words looked at run from the end of the reference (or of its anchor) to the 
 other reference, the end of the sentence, a word that turns to something else ("not",
 "rather", "instead", "ignore", "except", "but", "and", "then") or a word that begins the request
 ("it", "move", "put", …: :data:`STOP_WORDS`), at most :data:`MAX_WORDS` words.
+Nothing is found for a reference said under a negation (:data:`NEGATIONS` just before it).
 A preposition the reference's span swallowed ("the white slab in" of "the white slab in the
 middle") is looked at too. In them, the first of these gives the place: a phrase of
 :data:`~cell.core.language.lexicon.PLACES` (longest match, whole words, its "the" optional: "at
@@ -35,6 +36,16 @@ STOP_WORDS: frozenset[str] = frozenset({"not", "rather", "instead", "ignore", "e
                                         "pick", "fit", "carry", "lift", "go", "goes", "should", "needs"})
 """Words after which the text no longer describes the reference: a turn to another block, or the
 start of the request itself."""
+
+NEGATIONS: frozenset[str] = frozenset({"not", "rather", "than", "leave", "leaving", "ignore", "ignoring", "instead",
+                                       "except", "unlike", "nor", "avoid", "don't", "dont", "never"})
+"""Words that, among the :data:`NEGATION_REACH` words before a reference, say it is a block that
+takes no part ("leave the orange cylinder on the right alone", "not the blue one in the corner"):
+a reader that gave it a role anyway has misread the sentence, and the place said after it is no
+evidence for that role."""
+
+NEGATION_REACH = 3
+"""Words before a reference that are looked at for a negation."""
 
 SWALLOWED: frozenset[str] = frozenset({"in", "at", "on", "near", "up", "down", "by", "toward", "towards", "from"})
 """Prepositions a reference's span may end with that begin its place."""
@@ -72,6 +83,8 @@ def place_after(ref: ReadReference, text: str, other: ReadReference | None = Non
     """The place (a key of :data:`~cell.core.language.lexicon.PLACES`) said in ``text`` right
     after ``ref`` (see the module docstring), or None. ``other``: the instruction's other
     reference, where the words looked at end."""
+    if NEGATIONS.intersection(_WORD.findall(text[:ref.span[0]].lower())[-NEGATION_REACH:]):
+        return None
     start = max(ref.span[1], ref.anchor_span[1] if ref.anchor_span is not None else 0)
     end = len(text)
     if other is not None and other.span[0] >= start:
