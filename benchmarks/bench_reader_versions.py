@@ -45,9 +45,10 @@ def main() -> int:
             for s in args.seeds}
     sets[f"held_out_variety_seed{args.held_seed}"] = Encoded(
         generate_operator_examples(args.n, args.held_seed, "held_out"), enc, f"held-out seed {args.held_seed}")
+    unique_names = len({Path(w).name for w in args.weights}) == len(args.weights)
     out = {"sentences_per_set": args.n, "readers": {}}
     for w, (net, meta) in nets.items():
-        out["readers"][Path(w).name if len(set(Path(x).name for x in args.weights)) == len(args.weights) else w] = {
+        out["readers"][Path(w).name if unique_names else w] = {
             "sha256": meta.get("content_sha256", ""), "trained": {k: meta.get(k, "") for k in ("examples", "seed", "epochs")},
             **{name: evaluate(net, data) for name, data in sets.items()}}
     text = json.dumps(out, indent=1)

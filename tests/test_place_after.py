@@ -29,6 +29,8 @@ def _ref(text: str, words: str, anchor: str | None = None) -> ReadReference:
      "the purple cube", None, "top"),
     ("set it left of the red block with slit, the lower red one.", "the red block", None, "bottom"),
     ("put the green cube under the white slab in the middle", "the white slab in", None, "middle"),
+    # "leave" as the verb that places the block is no negation
+    ("bring the cube over and leave it on the blue cylinder in the middle", "the blue cylinder", None, "middle"),
 ])
 def test_a_place_after_the_reference_is_found(text, words, other, want):
     o = _ref(text, other) if other else None

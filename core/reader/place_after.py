@@ -47,6 +47,10 @@ evidence for that role."""
 NEGATION_REACH = 3
 """Words before a reference that are looked at for a negation."""
 
+ADJACENT_NEGATIONS: frozenset[str] = frozenset({"leave", "leaving"})
+"""Negations that count only right before the reference: "leave the red cube alone" rules the cube
+out, "leave it on the red cube in the middle" places the block on it."""
+
 SWALLOWED: frozenset[str] = frozenset({"in", "at", "on", "near", "up", "down", "by", "toward", "towards", "from"})
 """Prepositions a reference's span may end with that begin its place."""
 
@@ -83,7 +87,8 @@ def place_after(ref: ReadReference, text: str, other: ReadReference | None = Non
     """The place (a key of :data:`~cell.core.language.lexicon.PLACES`) said in ``text`` right
     after ``ref`` (see the module docstring), or None. ``other``: the instruction's other
     reference, where the words looked at end."""
-    if NEGATIONS.intersection(_WORD.findall(text[:ref.span[0]].lower())[-NEGATION_REACH:]):
+    before = _WORD.findall(text[:ref.span[0]].lower())[-NEGATION_REACH:]
+    if any(w in NEGATIONS and (w not in ADJACENT_NEGATIONS or k == len(before) - 1) for k, w in enumerate(before)):
         return None
     start = max(ref.span[1], ref.anchor_span[1] if ref.anchor_span is not None else 0)
     end = len(text)
